@@ -1,0 +1,147 @@
+"""Exact running statistics of one class of embeddings.
+
+The centroid (eq. 5) is a running sum. The mean distance to the centroid
+D_k (eq. 8) is not decomposable: every distance changes when the centroid
+moves. It is recomputed lazily, only when asked after a change, in one
+pass over the members using cached squared norms:
+
+    ||y - c||^2 = ||y||^2 - 2 y.c + ||c||^2,
+
+one matrix-vector product, which reads each member once (the memory-read
+floor). That expansion loses precision when ||y - c|| is small against
+||y|| and ||c||, so
+
+* members are stored relative to an anchor near the centroid (the first
+  member, then the centroid itself each time the buffer grows), which keeps
+  ||y|| and ||c|| of the order of the class's spread, not of its offset
+  from the origin; and
+* any member whose expanded distance falls below ``_RECHECK`` times
+  ``||y||^2 + ||c||^2`` is recomputed by direct subtraction. Above that
+  bound the expansion's relative error is at most about
+  ``2 (dim + 3) eps / _RECHECK`` (3e-11 for dim = 128).
+
+The variance var_k (mean squared distance) falls out of the same pass.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+_RECHECK = 1e-3
+_INITIAL_CAPACITY = 8
+
+
+class ClassMembers:
+    """The members of one class and their exact statistics (float64)."""
+
+    __slots__ = (
+        "_anchor",
+        "_centred",
+        "_sq_norms",
+        "_stats",
+        "_sum",
+        "cache",
+        "count",
+        "dim",
+        "frozen",
+    )  # fmt: skip
+
+    def __init__(self, dim: int) -> None:
+        self.dim = dim
+        self.count = 0
+        self._anchor = np.zeros(dim)
+        self._centred = np.empty((0, dim))
+        self._sq_norms = np.empty(0)
+        self._sum = np.zeros(dim)
+        self._stats: tuple[float, float] | None = None
+        #: Derived values of scoring rules, emptied whenever the class changes.
+        self.cache: dict[str, Any] = {}
+        #: Set when the class is shared (a population class seen by many users).
+        self.frozen = False
+
+    def _reserve(self, extra: int) -> None:
+        needed = self.count + extra
+        if needed <= self._centred.shape[0]:
+            return
+        capacity = max(_INITIAL_CAPACITY, self._centred.shape[0])
+        while capacity < needed:
+            capacity *= 2
+        centred = np.empty((capacity, self.dim))
+        sq_norms = np.empty(capacity)
+        if self.count:
+            # Re-anchor on the centroid while copying anyway: keeps ||y|| of
+            # the order of the spread as the class drifts, at amortised O(dim).
+            shift = self._sum / self.count
+            np.subtract(self._centred[: self.count], shift, out=centred[: self.count])
+            self._anchor = self._anchor + shift
+            live = centred[: self.count]
+            sq_norms[: self.count] = np.einsum("ij,ij->i", live, live)
+            self._sum = live.sum(axis=0)
+        self._centred = centred
+        self._sq_norms = sq_norms
+
+    def add_many(self, embeddings: NDArray[np.float64]) -> None:
+        """Append (n, dim) float64 rows."""
+        if self.frozen:
+            raise RuntimeError("a shared class cannot be modified")
+        n = embeddings.shape[0]
+        if n == 0:
+            return
+        if self.count == 0:
+            self._anchor = embeddings[0].copy()
+        self._reserve(n)
+        rows = self._centred[self.count : self.count + n]
+        np.subtract(embeddings, self._anchor, out=rows)
+        self._sq_norms[self.count : self.count + n] = np.einsum("ij,ij->i", rows, rows)
+        self._sum += rows.sum(axis=0)
+        self.count += n
+        self._stats = None
+        self.cache.clear()
+
+    def add(self, embedding: NDArray[np.float64]) -> None:
+        """Append one (dim,) float64 row."""
+        self.add_many(embedding[None, :])
+
+    def centroid(self) -> NDArray[np.float64]:
+        """Eq. 5: the mean of the members, shape (dim,)."""
+        return self._anchor + self._sum / self.count
+
+    def members(self) -> NDArray[np.float64]:
+        """A fresh (count, dim) array of the members (order of insertion)."""
+        return self._centred[: self.count] + self._anchor
+
+    def _distances_squared(self) -> NDArray[np.float64]:
+        live = self._centred[: self.count]
+        offset = self._sum / self.count
+        offset_sq = float(offset @ offset)
+        squared = self._sq_norms[: self.count] - 2.0 * (live @ offset) + offset_sq
+        unsure = squared < _RECHECK * (self._sq_norms[: self.count] + offset_sq)
+        if unsure.any():
+            diff = live[unsure] - offset
+            squared[unsure] = np.einsum("ij,ij->i", diff, diff)
+        return np.maximum(squared, 0.0, out=squared)
+
+    def statistics(self) -> tuple[float, float]:
+        """``(D_k, var_k)``: mean distance (eq. 8) and mean squared distance."""
+        if self._stats is None:
+            squared = self._distances_squared()
+            self._stats = (float(np.sqrt(squared).mean()), float(squared.mean()))
+        return self._stats
+
+    def distances(self) -> NDArray[np.float64]:
+        """Each member's distance to the centroid, shape (count,)."""
+        return np.sqrt(self._distances_squared())
+
+    def copy(self) -> ClassMembers:
+        """An unfrozen, independent copy."""
+        other = ClassMembers(self.dim)
+        other.count = self.count
+        other._anchor = self._anchor.copy()
+        other._centred = self._centred[: max(self.count, 1)].copy()
+        other._sq_norms = self._sq_norms[: max(self.count, 1)].copy()
+        other._sum = self._sum.copy()
+        other._stats = self._stats
+        return other

@@ -1,0 +1,88 @@
+"""Checks made once, at the public boundary. Inner code trusts its input."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate.errors import NonFiniteError, ParameterError, ShapeError
+
+
+def as_float_array(
+    value: Any, name: str, *, ndim: int, dtype: type = np.float64, finite: bool = True
+) -> NDArray[Any]:
+    """Return ``value`` as a C-contiguous array of ``dtype`` with ``ndim`` dims.
+
+    Raises :class:`ShapeError` for the wrong number of dimensions and, with
+    ``finite``, :class:`NonFiniteError` for NaN or infinity, naming ``name``.
+    Callers that pass ``finite=False`` must prove finiteness themselves.
+    """
+    try:
+        array: NDArray[Any] = np.ascontiguousarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(
+            f"The {name!r} parameter must be a numeric array; got {type(value).__name__} "
+            f"that numpy cannot convert ({exc}).",
+            value,
+        ) from None
+    if array.ndim != ndim:
+        raise ShapeError(
+            f"The {name!r} parameter must be a {ndim}-d array; got shape {array.shape} instead.",
+            array.shape,
+        )
+    if finite:
+        check_finite(array, name)
+    return array
+
+
+def check_finite(array: NDArray[Any], name: str) -> None:
+    """Raise :class:`NonFiniteError` naming the first NaN or infinity."""
+    # A finite sum proves every element finite, in one pass and no temporary;
+    # only an overflowing (or non-finite) sum needs the element-wise look.
+    if not np.isfinite(array.sum()) and not np.isfinite(array).all():
+        bad = np.argwhere(~np.isfinite(array))[0]
+        raise NonFiniteError(
+            f"The {name!r} parameter must be finite; got {array[tuple(bad)]} at index "
+            f"{tuple(int(i) for i in bad)}.",
+            tuple(int(i) for i in bad),
+        )
+
+
+def check_positive_int(value: Any, name: str, *, minimum: int = 1) -> int:
+    """Return ``value`` as an int ``>= minimum`` or raise :class:`ParameterError`."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ParameterError(
+            f"The {name!r} parameter must be an int >= {minimum}; got {value!r} instead.", value
+        )
+    return int(value)
+
+
+def check_probability(value: Any, name: str, *, open_low: bool = True) -> float:
+    """Return ``value`` as a float in (0, 1) or raise :class:`ParameterError`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+        raise ParameterError(
+            f"The {name!r} parameter must be a float in (0, 1); got {value!r} instead.", value
+        )
+    number = float(value)
+    low_ok = number > 0.0 if open_low else number >= 0.0
+    if not (low_ok and number < 1.0):
+        raise ParameterError(
+            f"The {name!r} parameter must be a float in (0, 1); got {value!r} instead.", value
+        )
+    return number
+
+
+def check_finite_number(value: Any, name: str) -> float:
+    """Return ``value`` as a finite float or raise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(
+            f"The {name!r} parameter must be a real number; got {value!r} instead.", value
+        )
+    number = float(value)
+    if not np.isfinite(number):
+        raise NonFiniteError(
+            f"The {name!r} parameter must be finite; got {value!r} instead.", value
+        )
+    return number

@@ -1,0 +1,53 @@
+"""The public surface: names, documentation, typing, and no torch in the core."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+from pathlib import Path
+
+import adlstate
+
+
+def test_all_is_sorted_and_complete() -> None:
+    assert adlstate.__all__ == sorted(adlstate.__all__)
+    for name in adlstate.__all__:
+        assert hasattr(adlstate, name), name
+
+
+def test_every_public_name_is_documented() -> None:
+    for name in adlstate.__all__:
+        obj = getattr(adlstate, name)
+        if name.startswith("__"):
+            continue
+        assert inspect.getdoc(obj), f"adlstate.{name} has no docstring"
+        if inspect.isclass(obj):
+            for member_name, member in vars(obj).items():
+                if member_name.startswith("_") or not callable(member):
+                    continue
+                assert inspect.getdoc(member), f"adlstate.{name}.{member_name} has no docstring"
+
+
+def test_package_is_typed() -> None:
+    assert (Path(adlstate.__file__).parent / "py.typed").is_file()
+
+
+def test_core_never_imports_torch() -> None:
+    code = (
+        "import sys, adlstate, adlstate.testing; "
+        "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if 'torch' in m)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_errors_inherit_matching_builtins() -> None:
+    assert issubclass(adlstate.ShapeError, ValueError)
+    assert issubclass(adlstate.UnknownLabelError, KeyError)
+    assert issubclass(adlstate.NotSeededError, RuntimeError)
+    for name in adlstate.__all__:
+        obj = getattr(adlstate, name)
+        if inspect.isclass(obj) and issubclass(obj, Exception):
+            assert issubclass(obj, adlstate.AdlStateError)
+    error = adlstate.UnknownLabelError("Unknown class 'x'.", "x")
+    assert str(error) == "Unknown class 'x'." and error.value == "x"
