@@ -21,6 +21,13 @@ floor). That expansion loses precision when ||y - c|| is small against
   ``2 (dim + 3) eps / _RECHECK`` (3e-11 for dim = 128).
 
 The variance var_k (mean squared distance) falls out of the same pass.
+
+The stored state is canonical: it depends only on the sequence of members,
+not on how they were batched into calls. The buffer grows (and re-anchors)
+at the same counts whether members come one by one or in blocks, and the
+running sum adds rows strictly in order. So a class rebuilt from a log of
+its members is bit-identical to the one that wrote the log, and decides
+exactly as it would have.
 """
 
 from __future__ import annotations
@@ -62,13 +69,8 @@ class ClassMembers:
         #: Set when the class is shared (a population class seen by many users).
         self.frozen = False
 
-    def _reserve(self, extra: int) -> None:
-        needed = self.count + extra
-        if needed <= self._centred.shape[0]:
-            return
-        capacity = max(_INITIAL_CAPACITY, self._centred.shape[0])
-        while capacity < needed:
-            capacity *= 2
+    def _grow(self) -> None:
+        capacity = max(_INITIAL_CAPACITY, 2 * self._centred.shape[0])
         centred = np.empty((capacity, self.dim))
         sq_norms = np.empty(capacity)
         if self.count:
@@ -87,23 +89,42 @@ class ClassMembers:
         """Append (n, dim) float64 rows."""
         if self.frozen:
             raise RuntimeError("a shared class cannot be modified")
-        n = embeddings.shape[0]
-        if n == 0:
+        if embeddings.shape[0] == 0:
             return
         if self.count == 0:
             self._anchor = embeddings[0].copy()
-        self._reserve(n)
-        rows = self._centred[self.count : self.count + n]
-        np.subtract(embeddings, self._anchor, out=rows)
-        self._sq_norms[self.count : self.count + n] = np.einsum("ij,ij->i", rows, rows)
-        self._sum += rows.sum(axis=0)
-        self.count += n
+        start = 0
+        while start < embeddings.shape[0]:
+            if self.count == self._centred.shape[0]:
+                self._grow()
+            stop = start + min(self._centred.shape[0] - self.count, embeddings.shape[0] - start)
+            n = stop - start
+            rows = self._centred[self.count : self.count + n]
+            np.subtract(embeddings[start:stop], self._anchor, out=rows)
+            self._sq_norms[self.count : self.count + n] = np.einsum("ij,ij->i", rows, rows)
+            # Strictly in order, as one-by-one adds would: a sum over axis 0 of
+            # (running sum, rows...) accumulates row after row.
+            self._sum = np.concatenate([self._sum[None, :], rows]).sum(axis=0)
+            self.count += n
+            start = stop
         self._stats = None
         self.cache.clear()
 
     def add(self, embedding: NDArray[np.float64]) -> None:
         """Append one (dim,) float64 row."""
-        self.add_many(embedding[None, :])
+        if self.frozen:
+            raise RuntimeError("a shared class cannot be modified")
+        if self.count == 0:
+            self._anchor = embedding.copy()
+        if self.count == self._centred.shape[0]:
+            self._grow()
+        row = self._centred[self.count]
+        np.subtract(embedding, self._anchor, out=row)
+        self._sq_norms[self.count] = np.einsum("ij,ij->i", row[None, :], row[None, :])[0]
+        self._sum = self._sum + row
+        self.count += 1
+        self._stats = None
+        self.cache.clear()
 
     def centroid(self) -> NDArray[np.float64]:
         """Eq. 5: the mean of the members, shape (dim,)."""

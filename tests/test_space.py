@@ -221,3 +221,20 @@ def test_nearest_class_is_the_brute_force_argmin(space, data) -> None:
     best = min(distances)
     winners = {c for c, d in zip(space.labels, distances, strict=True) if d <= best * (1 + 1e-12)}
     assert label in winners
+
+
+@given(adl_st.labelled_embeddings(members=st.integers(2, 40)), st.data())
+def test_state_is_bit_identical_however_adds_are_batched(drawn, data) -> None:
+    # The store rebuilds classes from their log in one call; it must decide
+    # exactly as the writer that added them one by one or in other blocks.
+    labels, embeddings = drawn
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(labels)), max_size=5)))
+    one_by_one, blocks = EmbeddingSpace(embeddings.shape[1]), EmbeddingSpace(embeddings.shape[1])
+    for label, embedding in zip(labels, embeddings, strict=True):
+        one_by_one.add(label, embedding)
+    for start, stop in zip([0, *cuts], [*cuts, len(labels)], strict=True):
+        blocks.add_many(labels[start:stop], embeddings[start:stop])
+    for label in one_by_one.labels:
+        assert np.array_equal(one_by_one.centroid(label), blocks.centroid(label))
+        assert one_by_one.mean_distance(label) == blocks.mean_distance(label)
+        assert one_by_one.variance(label) == blocks.variance(label)
