@@ -3,8 +3,10 @@ atypically, something new, or no ADL at all?
 
 The light core of the POVNet+ user state estimation method: motion
 embedding and gate (eq. 1-4), the ADL embedding space with its per-class
-statistics and scores (eq. 5-8). numpy in, numpy out; torch is never
-imported here (the encoder lives in ``adlstate_models``).
+statistics and scores (eq. 5-8), the per-user :class:`Tracker` with
+calibrated seen / unseen / atypical / non-ADL decisions over a persistent
+:class:`Store`. numpy in, numpy out; torch is never imported here (the
+encoder lives in ``adlstate_models``).
 """
 
 from __future__ import annotations
@@ -31,12 +33,16 @@ from adlstate.scoring import (
     RatioScore,
     ScoringRule,
 )
+from adlstate.discovery import Candidate
 from adlstate.space import EmbeddingSpace, Score, Scores
+from adlstate.store import Store
+from adlstate.tracker import Observation, Observations, State, Tracker
 
 __version__ = "0.1.0"
 
 __all__ = [
     "AdlStateError",
+    "Candidate",
     "ClassStatistics",
     "DimensionMismatchError",
     "EmbeddingSpace",
@@ -46,6 +52,8 @@ __all__ = [
     "MotionGate",
     "NonFiniteError",
     "NotSeededError",
+    "Observation",
+    "Observations",
     "PaperScore",
     "ParameterError",
     "RatioScore",
@@ -54,7 +62,10 @@ __all__ = [
     "Scores",
     "ScoringRule",
     "ShapeError",
+    "State",
+    "Store",
     "StoreError",
+    "Tracker",
     "UnknownLabelError",
     "UnknownUserError",
     "__version__",

@@ -50,6 +50,7 @@ class ClassMembers:
         "_sq_norms",
         "_stats",
         "_sum",
+        "_summary",
         "cache",
         "count",
         "dim",
@@ -68,6 +69,27 @@ class ClassMembers:
         self.cache: dict[str, Any] = {}
         #: Set when the class is shared (a population class seen by many users).
         self.frozen = False
+        # (count, centroid) of a class known only by its stored statistics.
+        self._summary: tuple[int, NDArray[np.float64]] | None = None
+
+    @classmethod
+    def from_summary(
+        cls, count: int, centroid: NDArray[np.float64], mean_distance: float, variance: float
+    ) -> ClassMembers:
+        """A class known by its statistics alone, until :meth:`load` gives its members.
+
+        It scores like the class it summarises; it cannot take new members.
+        """
+        summary = cls(centroid.shape[0])
+        summary.count = count
+        summary._summary = (count, centroid.copy())
+        summary._stats = (mean_distance, variance)
+        return summary
+
+    @property
+    def loaded(self) -> bool:
+        """False for a summary whose members have not been given."""
+        return self._summary is None
 
     def _grow(self) -> None:
         capacity = max(_INITIAL_CAPACITY, 2 * self._centred.shape[0])
@@ -87,8 +109,8 @@ class ClassMembers:
 
     def add_many(self, embeddings: NDArray[np.float64]) -> None:
         """Append (n, dim) float64 rows."""
-        if self.frozen:
-            raise RuntimeError("a shared class cannot be modified")
+        if self.frozen or self._summary is not None:
+            raise RuntimeError("a shared or summary class cannot be modified")
         if embeddings.shape[0] == 0:
             return
         if self.count == 0:
@@ -112,8 +134,8 @@ class ClassMembers:
 
     def add(self, embedding: NDArray[np.float64]) -> None:
         """Append one (dim,) float64 row."""
-        if self.frozen:
-            raise RuntimeError("a shared class cannot be modified")
+        if self.frozen or self._summary is not None:
+            raise RuntimeError("a shared or summary class cannot be modified")
         if self.count == 0:
             self._anchor = embedding.copy()
         if self.count == self._centred.shape[0]:
@@ -128,10 +150,14 @@ class ClassMembers:
 
     def centroid(self) -> NDArray[np.float64]:
         """Eq. 5: the mean of the members, shape (dim,)."""
+        if self._summary is not None:
+            return self._summary[1]
         return self._anchor + self._sum / self.count
 
     def members(self) -> NDArray[np.float64]:
         """A fresh (count, dim) array of the members (order of insertion)."""
+        if self._summary is not None:
+            raise RuntimeError("the members of a summary class are not loaded")
         return self._centred[: self.count] + self._anchor
 
     def _distances_squared(self) -> NDArray[np.float64]:
@@ -151,18 +177,3 @@ class ClassMembers:
             squared = self._distances_squared()
             self._stats = (float(np.sqrt(squared).mean()), float(squared.mean()))
         return self._stats
-
-    def distances(self) -> NDArray[np.float64]:
-        """Each member's distance to the centroid, shape (count,)."""
-        return np.sqrt(self._distances_squared())
-
-    def copy(self) -> ClassMembers:
-        """An unfrozen, independent copy."""
-        other = ClassMembers(self.dim)
-        other.count = self.count
-        other._anchor = self._anchor.copy()
-        other._centred = self._centred[: max(self.count, 1)].copy()
-        other._sq_norms = self._sq_norms[: max(self.count, 1)].copy()
-        other._sum = self._sum.copy()
-        other._stats = self._stats
-        return other

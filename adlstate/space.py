@@ -275,6 +275,21 @@ class EmbeddingSpace:
         if self._faiss is not None:
             self._faiss.invalidate()
 
+    def _put_class(self, label: str, members: ClassMembers) -> None:
+        """Make ``members`` (shared or owned) the class ``label``, new or replaced."""
+        if self._anchor is None:
+            self._anchor = members.centroid().copy()
+        index = self._class_index(label)
+        self._classes[index] = members
+        self._views[index] = ClassStatistics(label, members)
+        self._refresh_centroid(index)
+
+    def _add_trusted(self, label: str, vector: NDArray[np.float64]) -> None:
+        """:meth:`add` for a validated float64 vector of an existing class."""
+        index = self._index_of[label]
+        self._classes[index].add(vector)
+        self._refresh_centroid(index)
+
     def add(self, label: str, embedding: Any) -> None:
         """Add one embedding (dim,) to class ``label``, creating the class if new.
 

@@ -43,3 +43,66 @@ def citi_clips() -> list[dict[str, object]]:
             }
         )
     return clips
+
+
+POSTGRES_URL = os.environ.get(
+    "ADLSTATE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+)
+
+
+def _postgres_admin():
+    """An engine on the test server, or None with the reason it is unreachable."""
+    try:
+        import sqlalchemy as sa
+
+        engine = sa.create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT")
+        with engine.connect() as connection:
+            connection.exec_driver_sql("SELECT 1")
+        return engine, None
+    except Exception as exc:  # any failure means: no server for these tests
+        return (
+            None,
+            f"no PostgreSQL at {POSTGRES_URL} ({type(exc).__name__}); "
+            "set ADLSTATE_TEST_POSTGRES_URL",
+        )
+
+
+@pytest.fixture(scope="session")
+def postgres_admin():
+    engine, reason = _postgres_admin()
+    if engine is None:
+        pytest.skip(reason)
+    yield engine
+    engine.dispose()
+
+
+@pytest.fixture
+def postgres_url(postgres_admin, request):
+    """A fresh, empty PostgreSQL schema for one test, dropped afterwards."""
+    import uuid
+
+    schema = f"t_{uuid.uuid4().hex[:12]}"
+    with postgres_admin.connect() as connection:
+        connection.exec_driver_sql(f'CREATE SCHEMA "{schema}"')
+    separator = "&" if "?" in POSTGRES_URL else "?"
+    yield f"{POSTGRES_URL}{separator}options=-csearch_path%3D{schema}"
+    with postgres_admin.connect() as connection:
+        connection.exec_driver_sql(f'DROP SCHEMA "{schema}" CASCADE')
+
+
+@pytest.fixture(params=["memory", "sqlite", "postgres"])
+def store_url(request, tmp_path):
+    """Every backend: in-memory SQLite, a SQLite file, PostgreSQL."""
+    if request.param == "memory":
+        return ":memory:"
+    if request.param == "sqlite":
+        return str(tmp_path / "adlstate.db")
+    return request.getfixturevalue("postgres_url")
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def durable_url(request, tmp_path):
+    """Backends that outlive the process: a SQLite file and PostgreSQL."""
+    if request.param == "sqlite":
+        return str(tmp_path / "adlstate.db")
+    return request.getfixturevalue("postgres_url")

@@ -1,0 +1,176 @@
+"""Conformal thresholds for the seen / atypical / unseen decision.
+
+The nonconformity score of an embedding e against a class k of n members is
+the normalised ratio
+
+    r = (D_min / D_k) * sqrt((n - 1) / (n + 1)),
+
+D_min the distance from e to C_k (eq. 7), D_k the class's mean distance
+(eq. 8). The ratio is scale-free, so a user's tighter copy of a population
+class is judged on the population's shape. The factor undoes the
+small-sample bias of a class of n members: a new point's expected squared
+distance to the centroid of n points is (n + 1)/n sigma^2, a member's is
+(n - 1)/n sigma^2. Within one class r ranks embeddings as the paper's S
+does (S = D_min / D_k / var_k is r times a constant of the class).
+
+Given m calibration scores c_(1) <= ... <= c_(m) of typical performances,
+the thresholds are order statistics,
+
+    t_unseen   = c_(ceil((1 - alpha_unseen) (m + 1)))
+    t_atypical = c_(ceil((1 - alpha_atypical) (m + 1)))
+
+(+inf when the index exceeds m). By the split conformal argument, if the
+new score r is exchangeable with the calibration scores,
+
+    P(r > t_unseen) <= alpha_unseen,   P(r > t_atypical) <= alpha_atypical,
+
+and each rate is at least alpha - 1/(m + 1) when scores do not tie. The
+tracker flags unseen only where r > t_unseen (and more, see
+:mod:`adlstate.tracker`) and atypical only where r > t_atypical, so these
+bound its false-alarm rates on typical performances.
+
+Calibration scores come from the population seed by resampling: a class of
+n members is drawn from the seed class, and a further seed member is
+scored against it (exchangeable with a user's new performance whenever the
+user's class is a shifted and rescaled copy of the population's), or, for
+classes of :data:`LOO_FROM` members and more, by exact leave-one-out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "LOO_FROM",
+    "conformal_thresholds",
+    "leave_one_out_scores",
+    "normalised_ratio",
+    "p_value",
+    "resampled_scores",
+    "size_bucket",
+]
+
+#: Classes of at least this many members are calibrated by leave-one-out.
+LOO_FROM = 64
+#: Class sizes below LOO_FROM are calibrated at the largest of these <= n.
+_BUCKETS = (3, 4, 5, 6, 7, 8, 10, 12, 14, 17, 20, 24, 29, 35, 42, 50, 58)
+_DRAWS = 999
+_LOO_MAX = 2000
+
+
+def small_sample_factor(n: int) -> float:
+    """sqrt((n - 1) / (n + 1)); n >= 2."""
+    return math.sqrt((n - 1) / (n + 1))
+
+
+def normalised_ratio(distance: float, mean_distance: float, n: int) -> float:
+    """The nonconformity score r of an embedding at ``distance`` from C_k.
+
+    0 on the centroid of a zero-spread class, +inf off it.
+    """
+    if mean_distance > 0.0:
+        return distance / mean_distance * small_sample_factor(n)
+    return 0.0 if distance == 0.0 else math.inf
+
+
+def size_bucket(n: int) -> int:
+    """The class size whose calibration serves a class of ``n`` members."""
+    if n >= LOO_FROM:
+        return LOO_FROM
+    best = _BUCKETS[0]
+    for bucket in _BUCKETS:
+        if bucket <= n:
+            best = bucket
+    return best
+
+
+def conformal_thresholds(
+    sorted_scores: NDArray[np.float64], alpha_unseen: float, alpha_atypical: float
+) -> tuple[float, float]:
+    """``(t_unseen, t_atypical)`` from ascending calibration scores."""
+    m = sorted_scores.shape[0]
+
+    def order_statistic(alpha: float) -> float:
+        rank = math.ceil((1.0 - alpha) * (m + 1))
+        return float(sorted_scores[rank - 1]) if 1 <= rank <= m else math.inf
+
+    return order_statistic(alpha_unseen), order_statistic(alpha_atypical)
+
+
+def p_value(score: float, sorted_scores: NDArray[np.float64]) -> float:
+    """Conformal p-value: (1 + #{c >= score}) / (m + 1)."""
+    m = sorted_scores.shape[0]
+    at_least = m - int(np.searchsorted(sorted_scores, score, side="left"))
+    return float((1 + at_least) / (m + 1))
+
+
+def leave_one_out_scores(members: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each member's normalised ratio against the class without it, (N,).
+
+    Exact, through the Gram matrix of the centred members: with z_i the
+    members minus the full centroid, the centroid without j is
+    C + (C - x_j)/(N - 1), so every distance to it follows from z_i.z_j.
+    Needs N >= 3.
+    """
+    n = members.shape[0]
+    centred = members - members.mean(axis=0)
+    squared_norms = np.einsum("ij,ij->i", centred, centred)
+    scores = np.empty(n)
+    step = max(1, 4_000_000 // n)
+    for start in range(0, n, step):
+        stop = min(start + step, n)
+        gram = centred @ centred[start:stop].T  # (n, block)
+        shift_sq = squared_norms[start:stop] / (n - 1) ** 2
+        # ||z_i + z_j/(n-1)||^2 for every i, against held-out j
+        to_loo = squared_norms[:, None] + 2.0 * gram / (n - 1) + shift_sq[None, :]
+        distances = np.sqrt(np.maximum(to_loo, 0.0))
+        distances[np.arange(start, stop), np.arange(stop - start)] = 0.0
+        mean_distance = distances.sum(axis=0) / (n - 1)
+        held_out = np.sqrt(squared_norms[start:stop]) * n / (n - 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(
+                mean_distance > 0.0, held_out / mean_distance, np.where(held_out > 0, np.inf, 0.0)
+            )
+        scores[start:stop] = ratio * small_sample_factor(n - 1)
+    return scores
+
+
+def resampled_scores(
+    members: NDArray[np.float64], n: int, rng: np.random.Generator, draws: int = _DRAWS
+) -> NDArray[np.float64]:
+    """Scores of a held-out member against random classes of ``n`` members.
+
+    Needs ``n + 1 <= len(members)``; returns (draws,) normalised ratios.
+    """
+    total = members.shape[0]
+    picks = np.argsort(rng.random((draws, total)), axis=1)[:, : n + 1]
+    drawn = members[picks]  # (draws, n + 1, dim)
+    classes, held_out = drawn[:, :n], drawn[:, n]
+    centroids = classes.mean(axis=1)
+    spread = np.sqrt(
+        np.einsum("bnd,bnd->bn", classes - centroids[:, None], classes - centroids[:, None])
+    )
+    mean_distance = spread.mean(axis=1)
+    offset = held_out - centroids
+    distance = np.sqrt(np.einsum("bd,bd->b", offset, offset))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(
+            mean_distance > 0, distance / mean_distance, np.where(distance > 0, np.inf, 0.0)
+        )
+    return ratio * small_sample_factor(n)
+
+
+def population_scores(
+    members: NDArray[np.float64], n: int, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """Sorted calibration scores for a class of ``n`` members like ``members``."""
+    total = members.shape[0]
+    bucket = size_bucket(n)
+    if bucket >= LOO_FROM or bucket + 1 > total:
+        if total > _LOO_MAX:
+            members = members[np.sort(rng.choice(total, _LOO_MAX, replace=False))]
+        return np.sort(leave_one_out_scores(members))
+    return np.sort(resampled_scores(members, bucket, rng))

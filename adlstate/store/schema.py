@@ -1,0 +1,114 @@
+"""The store's tables (SQLAlchemy Core). Migrations in ``migrations/`` build them.
+
+Embeddings and motion vectors are float32 little-endian blobs on every
+backend, so that they round-trip bit-exactly. Timestamps are UTC seconds
+since the epoch (float64): one index serves every calendar window, on
+SQLite and PostgreSQL alike.
+"""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+
+#: Names constraints and indexes predictably, so migrations can refer to them.
+NAMING_CONVENTION = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+metadata = sa.MetaData(naming_convention=NAMING_CONVENTION)
+
+#: Marks a database as an adlstate store; anything else is refused.
+meta = sa.Table(
+    "adlstate_meta",
+    metadata,
+    sa.Column("key", sa.String(64), primary_key=True),
+    sa.Column("value", sa.Text, nullable=False),
+)
+
+seeds = sa.Table(
+    "seeds",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("created_at", sa.Float, nullable=False),
+    sa.Column("dim", sa.Integer, nullable=False),
+    sa.Column("n_joints", sa.Integer, nullable=False),
+    sa.Column("m_min", sa.Float, nullable=False),
+    sa.Column("m_max", sa.Float, nullable=False),
+    sa.Column("note", sa.Text, nullable=False, server_default=""),
+)
+
+seed_embeddings = sa.Table(
+    "seed_embeddings",
+    metadata,
+    sa.Column(
+        "seed_id", sa.Integer, sa.ForeignKey("seeds.id", ondelete="CASCADE"), primary_key=True
+    ),
+    sa.Column("position", sa.Integer, primary_key=True),
+    sa.Column("label", sa.String(200), nullable=False),
+    sa.Column("embedding", sa.LargeBinary, nullable=False),
+    sa.Column("motion", sa.LargeBinary, nullable=False),
+)
+
+users = sa.Table(
+    "users",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("name", sa.String(200), nullable=False, unique=True),
+    sa.Column("created_at", sa.Float, nullable=False),
+    sqlite_autoincrement=True,
+)
+
+#: The observation log: every decision, with what it was decided against.
+observations = sa.Table(
+    "observations",
+    metadata,
+    sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+    sa.Column("user_id", sa.Integer, sa.ForeignKey("users.id", ondelete="CASCADE"), nullable=False),
+    sa.Column("seed_id", sa.Integer, sa.ForeignKey("seeds.id"), nullable=False),
+    sa.Column("ts", sa.Float, nullable=False),
+    sa.Column("embedding", sa.LargeBinary, nullable=False),
+    sa.Column("motion", sa.LargeBinary, nullable=False),
+    sa.Column("mean_motion", sa.Float, nullable=False),
+    # 0 non_adl, 1 seen, 2 unseen, 3 atypical (adlstate.tracker.State order)
+    sa.Column("state", sa.SmallInteger, nullable=False),
+    sa.Column("label", sa.String(200)),  # the nearest known ADL
+    sa.Column("given_label", sa.String(200)),  # enrolment / confirmation
+    sa.Column("entered", sa.String(200)),  # the user's class it joined, if any
+    sa.Column("s", sa.Float),
+    sa.Column("d_min", sa.Float),
+    sa.Column("d_k", sa.Float),
+    sa.Column("var_k", sa.Float),
+    sa.Column("n_k", sa.Integer),
+    sa.Column("score", sa.Float),  # the calibrated nonconformity score
+    sa.Column("p_value", sa.Float),
+    sa.Column("t_unseen", sa.Float),
+    sa.Column("t_atypical", sa.Float),
+    sa.Column("n_calibration", sa.Integer),
+    sa.Column("personal", sa.Boolean),  # calibrated on the user's own history
+    sa.Column("calibration_score", sa.Float),  # labelled: score against own class
+    sa.Index("ix_observations_user_id_id", "user_id", "id"),
+    sa.Index("ix_observations_user_id_ts", "user_id", "ts"),
+    sa.Index("ix_observations_user_id_label_ts", "user_id", "label", "ts"),
+    sa.Index("ix_observations_user_id_entered", "user_id", "entered"),
+    sqlite_autoincrement=True,
+)
+
+#: Per-user class statistics, written in the same transaction as the
+#: observation that changed them; ``adlstate verify`` recomputes them.
+class_stats = sa.Table(
+    "class_stats",
+    metadata,
+    sa.Column(
+        "user_id", sa.Integer, sa.ForeignKey("users.id", ondelete="CASCADE"), primary_key=True
+    ),
+    sa.Column("label", sa.String(200), primary_key=True),
+    sa.Column("n", sa.Integer, nullable=False),
+    sa.Column("centroid", sa.LargeBinary, nullable=False),  # float64
+    sa.Column("mean_distance", sa.Float, nullable=False),
+    sa.Column("variance", sa.Float, nullable=False),
+    sa.Column("last_observation", sa.Integer, nullable=False),
+)

@@ -1,0 +1,1040 @@
+"""Per-user, online seen / unseen / atypical / non-ADL decisions.
+
+A :class:`Tracker` keeps one embedding space per user over a
+:class:`~adlstate.store.Store`. Each user's space starts as the population
+seed (the paper's "E is initialized using ADL embeddings from the training
+dataset") and changes only with that user's own observations.
+
+The decision for one performance, embedding e and motion vector m:
+
+1. The motion gate (eq. 3): mean motion <= M_min is **non_adl**.
+2. The nearest class k of the user's space (eq. 7) and the nonconformity
+   r of e against it (:mod:`adlstate.calibration`), with conformal
+   thresholds t_unseen and t_atypical calibrated for this user's class k.
+3. **unseen** when r > t_unseen and the performance is also beyond the
+   population's range: its distance to the user's centroid of k, in units
+   of the population class's mean distance D_k (r_pop), exceeds the
+   population's own t_unseen. A performance unusual for this user but
+   within what the population does is not a new ADL; it is atypical. For a
+   class the user has no own data for, r_pop is r. When the mean motion
+   also reaches M_max, the performance is **non_adl** (movement unlike any
+   ADL) instead.
+4. Otherwise **atypical** when r > t_atypical, or when the mean motion
+   reaches M_max ("exceeding M_max can indicate atypical task execution").
+5. Otherwise **seen**.
+
+The guarantee: for a performance exchangeable with class k's calibration
+(a typical performance, correctly nearest to k), P(unseen) <= alpha_unseen
+and P(atypical) <= alpha_atypical (plus the gate's own upper-tail rate),
+since each flag needs r above the matching conformal threshold. With
+alpha_atypical <= alpha_unseen and no own class, nothing falls between the
+two thresholds: before a user has a class of their own, an unusual
+performance cannot be told from a new one, and comes out unseen.
+
+What each decision does to the user's space (the defaults; see the
+``update_on`` and ``adapt`` parameters):
+
+* a labelled performance (``label=``: enrolment, a caregiver's
+  confirmation) joins class ``label`` whatever its score;
+* seen joins its nearest class; atypical and unseen are stored but move no
+  centroid; non-ADL never enters a space;
+* while the user has no class of their own for k, seen *and* atypical
+  performances nearest to k join the user's own class k: a user whose style
+  differs from the population is adapted to, not flagged forever. Once the
+  user's own class k has ``personal_min`` members (5, as in the paper's
+  protocol where each user's first five trials per ADL build their space),
+  it replaces the population's class k in that user's space.
+
+Calibration of class k: the user's own labelled performances of k once
+there are ``own_calibration_min`` of them (the last
+``calibration_window``), else the population seed's class k resampled at
+the size of the user's class (:mod:`adlstate.calibration` states the
+guarantee and its assumption).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate import calibration, discovery
+from adlstate._members import ClassMembers
+from adlstate._validation import as_float_array, check_positive_int, check_probability
+from adlstate.discovery import Candidate
+from adlstate.errors import (
+    DimensionMismatchError,
+    NotSeededError,
+    ParameterError,
+    ShapeError,
+    UnknownUserError,
+)
+from adlstate.motion import MotionGate
+from adlstate.space import EmbeddingSpace
+from adlstate.store import Store, decode, encode
+
+__all__ = ["Observation", "Observations", "State", "Tracker"]
+
+#: A class the seed does not know becomes scorable at this many members.
+NEW_CLASS_MIN = 3
+#: A user's class statistics are snapshotted every this many new members.
+SNAPSHOT_EVERY = 64
+
+
+class State(StrEnum):
+    """The four decisions."""
+
+    NON_ADL = "non_adl"
+    SEEN = "seen"
+    UNSEEN = "unseen"
+    ATYPICAL = "atypical"
+
+
+_CODES = {State.NON_ADL: 0, State.SEEN: 1, State.UNSEEN: 2, State.ATYPICAL: 3}
+_STATES = list(_CODES)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One decided performance, as stored.
+
+    Attributes
+    ----------
+    id:
+        Persistent id in the store.
+    user, timestamp:
+        Whose, and when (UTC).
+    state:
+        The decision.
+    label:
+        The nearest known ADL (None for non-ADL).
+    given_label:
+        The label given with the observation, if any.
+    entered:
+        The user's class it joined, if any.
+    s, d_min, d_k, var_k, n_k:
+        The paper's S (eq. 6), D_min (eq. 7), D_k (eq. 8), var_k and the
+        class size, against the nearest class (None for gated non-ADL).
+    score, p_value:
+        The calibrated nonconformity r and its conformal p-value.
+    t_unseen, t_atypical, n_calibration, personal:
+        The thresholds used, the calibration sample size, and whether the
+        calibration was the user's own (else the population's).
+    mean_motion:
+        Eq. 2, in the motion vector's unit.
+    """
+
+    id: int
+    user: str
+    timestamp: datetime
+    state: State
+    label: str | None
+    given_label: str | None
+    entered: str | None
+    s: float | None
+    d_min: float | None
+    d_k: float | None
+    var_k: float | None
+    n_k: int | None
+    score: float | None
+    p_value: float | None
+    t_unseen: float | None
+    t_atypical: float | None
+    n_calibration: int | None
+    personal: bool | None
+    mean_motion: float
+
+    def explain(self) -> str:
+        """One sentence on why the decision came out as it did."""
+        if self.score is None:
+            return f"{self.state.value}: mean motion {self.mean_motion:.3g} is at or below M_min"
+        where = "the user's own" if self.personal else "the population's"
+        return (
+            f"{self.state.value}: nearest ADL {self.label!r} at r = {self.score:.3g} "
+            f"(p = {self.p_value:.3g}); atypical above {self.t_atypical:.3g}, unseen above "
+            f"{self.t_unseen:.3g}, from {self.n_calibration} of {where} typical performances"
+        )
+
+
+class Observations(Sequence[Observation]):
+    """A batch of observations (from ``observe_many`` or ``history``)."""
+
+    def __init__(self, items: list[Observation]) -> None:
+        self._items = items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, index: Any) -> Any:
+        return self._items[index]
+
+    def __iter__(self) -> Iterator[Observation]:
+        return iter(self._items)
+
+    @property
+    def ids(self) -> NDArray[np.int64]:
+        """Observation ids, (N,)."""
+        return np.array([o.id for o in self._items], dtype=np.int64)
+
+    @property
+    def states(self) -> NDArray[np.str_]:
+        """State values, (N,) str."""
+        return np.array([o.state.value for o in self._items], dtype=str)
+
+    @property
+    def labels(self) -> list[str | None]:
+        """Nearest labels."""
+        return [o.label for o in self._items]
+
+    def column(self, name: str) -> NDArray[np.float64]:
+        """One numeric attribute as a float64 array, NaN where None."""
+        return np.array(
+            [np.nan if getattr(o, name) is None else getattr(o, name) for o in self._items],
+            dtype=np.float64,
+        )
+
+
+@dataclass
+class _Population:
+    seed_id: int
+    dim: int
+    n_joints: int
+    gate: MotionGate
+    classes: dict[str, ClassMembers]
+    members: dict[str, NDArray[np.float64]]
+    calibration: dict[tuple[str | None, int], NDArray[np.float64]] = field(default_factory=dict)
+
+
+@dataclass
+class _User:
+    id: int
+    name: str
+    space: EmbeddingSpace
+    own: dict[str, ClassMembers]
+    own_last: dict[str, int]
+    active: set[str]
+    calibration: dict[str, list[float]]
+    last_id: int
+    thresholds: dict[str, tuple[Any, float, float, int, bool, NDArray[np.float64]]] = field(
+        default_factory=dict
+    )
+
+
+def _timestamp(value: Any) -> float:
+    if value is None:
+        return time.time()
+    if isinstance(value, datetime):
+        if value.tzinfo is None:
+            value = value.replace(tzinfo=UTC)
+        return float(value.timestamp())
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        number = float(value)
+        if math.isfinite(number):
+            return number
+    raise ParameterError(
+        f"The 'timestamp' parameter must be a datetime or UTC epoch seconds; got {value!r}.",
+        value,
+    )
+
+
+class Tracker:
+    """Per-user ADL state tracking over a store.
+
+    Parameters
+    ----------
+    url:
+        The store: ``":memory:"``, a path, ``"sqlite:///path.db"`` or a
+        PostgreSQL URL (see :class:`~adlstate.store.Store`), or a Store.
+    alpha_unseen, alpha_atypical:
+        Target rates at which typical performances of known ADLs are
+        flagged unseen, and flagged atypical (default 0.05 each).
+    personal_min:
+        Own members of class k after which the user's class k replaces the
+        population's in their space (default 5).
+    own_calibration_min, calibration_window:
+        The user's own labelled performances of k needed before they
+        calibrate k (default 20), and how many of the latest are used (200).
+    update_on:
+        States whose performances join their nearest class once the user's
+        class is their own (default ``("seen",)``).
+    adapt:
+        Whether seen and atypical performances build a user's own class
+        while the population's stands in for it (default True).
+    register_users:
+        When False, observing an unregistered user raises
+        :class:`~adlstate.UnknownUserError` (see :meth:`register`).
+    synchronous:
+        SQLite durability, ``"normal"`` or ``"full"`` (see Store).
+    """
+
+    def __init__(
+        self,
+        url: str | os.PathLike[str] | Store = ":memory:",
+        *,
+        alpha_unseen: float = 0.05,
+        alpha_atypical: float = 0.05,
+        personal_min: int = 5,
+        own_calibration_min: int = 20,
+        calibration_window: int = 200,
+        update_on: Sequence[str] = ("seen",),
+        adapt: bool = True,
+        register_users: bool = True,
+        synchronous: str = "normal",
+    ) -> None:
+        self.alpha_unseen = check_probability(alpha_unseen, "alpha_unseen")
+        self.alpha_atypical = check_probability(alpha_atypical, "alpha_atypical")
+        if self.alpha_unseen + self.alpha_atypical >= 1.0:
+            raise ParameterError(
+                "The 'alpha_unseen' and 'alpha_atypical' parameters must sum to less than 1; "
+                f"got {alpha_unseen!r} + {alpha_atypical!r}.",
+                (alpha_unseen, alpha_atypical),
+            )
+        self.personal_min = check_positive_int(personal_min, "personal_min", minimum=NEW_CLASS_MIN)
+        self.own_calibration_min = check_positive_int(own_calibration_min, "own_calibration_min")
+        self.calibration_window = check_positive_int(calibration_window, "calibration_window")
+        valid = {State.SEEN.value, State.ATYPICAL.value, State.UNSEEN.value}
+        if isinstance(update_on, str) or not set(update_on) <= valid:
+            raise ParameterError(
+                f"The 'update_on' parameter must be a sequence of {sorted(valid)}; got "
+                f"{update_on!r} instead.",
+                update_on,
+            )
+        self.update_on = frozenset(State(value) for value in update_on)
+        self.adapt = bool(adapt)
+        self.register_users = bool(register_users)
+        self.store = url if isinstance(url, Store) else Store(url, synchronous=synchronous)
+        self._lock = threading.RLock()
+        self._users: dict[str, _User] = {}
+        self._population: _Population | None = None
+        seed = self.store.latest_seed()
+        if seed is not None:
+            self._load_population(seed.id)
+
+    # -- population ---------------------------------------------------------
+
+    @property
+    def seed_version(self) -> int | None:
+        """The id of the seed in use, None before :meth:`seed`."""
+        return None if self._population is None else self._population.seed_id
+
+    @property
+    def gate(self) -> MotionGate:
+        """The motion gate fitted at seeding."""
+        return self._require_population().gate
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The population's ADL labels."""
+        return tuple(self._require_population().classes)
+
+    def _require_population(self) -> _Population:
+        if self._population is None:
+            raise NotSeededError(
+                "The tracker has no population seed yet: call Tracker.seed(labels, embeddings, "
+                "motions) first."
+            )
+        return self._population
+
+    def _load_population(self, seed_id: int) -> None:
+        record = self.store.latest_seed()
+        assert record is not None
+        labels, embeddings, _ = self.store.seed_data(seed_id)
+        wide = embeddings.astype(np.float64)
+        keys = np.asarray(labels, dtype=object)
+        classes: dict[str, ClassMembers] = {}
+        members: dict[str, NDArray[np.float64]] = {}
+        for label in dict.fromkeys(labels):
+            rows = wide[keys == label]
+            shared = ClassMembers(record.dim)
+            shared.add_many(rows)
+            shared.frozen = True
+            classes[label] = shared
+            members[label] = rows
+        self._population = _Population(
+            seed_id=seed_id,
+            dim=record.dim,
+            n_joints=record.n_joints,
+            gate=MotionGate(record.m_min, record.m_max),
+            classes=classes,
+            members=members,
+        )
+        self._users.clear()
+
+    def seed(
+        self,
+        labels: Sequence[str],
+        embeddings: Any,
+        motions: Any,
+        *,
+        reseed: bool = False,
+        gate: MotionGate | None = None,
+        note: str = "",
+    ) -> int:
+        """Initialise the population space E from training data; returns the seed version.
+
+        Fits the motion gate to ``motions`` (unless ``gate`` is given) and
+        the population calibration. Every class needs at least 3 members.
+        Seeding a store that has a seed raises unless ``reseed=True``, which
+        adds a new version (the old one stays, with the observations
+        decided against it); a new version keeps the dimension and joints.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError, DimensionMismatchError, ParameterError
+            Malformed input; nothing is stored.
+        """
+        with self._lock:
+            label_list = [str(label) if isinstance(label, str) else label for label in labels]
+            for label in label_list:
+                if not isinstance(label, str) or not label:
+                    raise ParameterError(
+                        f"A class label must be a non-empty str; got {label!r}.", label
+                    )
+            array = as_float_array(embeddings, "embeddings", ndim=2)
+            motion = as_float_array(motions, "motions", ndim=2)
+            if not (len(label_list) == array.shape[0] == motion.shape[0]) or not label_list:
+                raise ShapeError(
+                    "The 'labels', 'embeddings' and 'motions' parameters must have the same "
+                    f"length >= 1; got {len(label_list)}, {array.shape[0]} and {motion.shape[0]}.",
+                    (len(label_list), array.shape[0], motion.shape[0]),
+                )
+            counts = {label: label_list.count(label) for label in dict.fromkeys(label_list)}
+            small = {label: n for label, n in counts.items() if n < NEW_CLASS_MIN}
+            if small:
+                raise ParameterError(
+                    f"Every seed class needs at least {NEW_CLASS_MIN} members; got {small}.", small
+                )
+            current = self.store.latest_seed()
+            if current is not None:
+                if not reseed:
+                    raise ParameterError(
+                        f"The store already has seed version {current.id}; pass reseed=True to "
+                        "add a new version.",
+                        current.id,
+                    )
+                if (current.dim, current.n_joints) != (array.shape[1], motion.shape[1]):
+                    raise DimensionMismatchError(
+                        f"A new seed must keep the store's dimension {current.dim} and "
+                        f"{current.n_joints} joints; got {array.shape[1]} and {motion.shape[1]}.",
+                        (array.shape[1], motion.shape[1]),
+                    )
+            fitted = gate if gate is not None else MotionGate.fit(motion)
+            seed_id = self.store.add_seed(
+                dim=array.shape[1],
+                n_joints=motion.shape[1],
+                m_min=fitted.m_min,
+                m_max=fitted.m_max,
+                labels=label_list,
+                embeddings=array,
+                motions=motion,
+                note=note,
+            )
+            self._load_population(seed_id)
+            population = self._require_population()
+            for label in population.classes:  # calibrate every class now
+                self._population_scores(label, population.classes[label].count)
+            return seed_id
+
+    def _population_scores(self, label: str | None, n: int) -> NDArray[np.float64]:
+        population = self._require_population()
+        bucket = calibration.size_bucket(n)
+        key = (label if label in population.members else None, bucket)
+        cached = population.calibration.get(key)
+        if cached is None:
+            sources = [key[0]] if key[0] is not None else sorted(population.members)
+            parts = []
+            for name in sources:
+                index = list(population.members).index(name)
+                rng = np.random.default_rng([population.seed_id, index, bucket])
+                parts.append(calibration.population_scores(population.members[name], bucket, rng))
+            cached = np.sort(np.concatenate(parts))
+            population.calibration[key] = cached
+        return cached
+
+    # -- users --------------------------------------------------------------
+
+    def register(self, user: str) -> None:
+        """Register ``user`` (needed first when ``register_users`` is False)."""
+        with self._lock:
+            self.store.user_id(user, create=True)
+
+    @property
+    def users(self) -> list[str]:
+        """Every user the store knows."""
+        return sorted(self.store.users())
+
+    def _user(self, name: str, *, create: bool) -> _User:
+        user = self._users.get(name)
+        if user is None:
+            if not isinstance(name, str) or not name:
+                raise ParameterError(f"A user must be a non-empty str; got {name!r} instead.", name)
+            user_id = self.store.user_id(name, create=create and self.register_users)
+            user = self._load_user(user_id, name)
+            self._users[name] = user
+        return user
+
+    def _load_user(self, user_id: int, name: str) -> _User:
+        population = self._require_population()
+        space = EmbeddingSpace(population.dim)
+        for label, shared in population.classes.items():
+            space._put_class(label, shared)
+        user = _User(user_id, name, space, {}, {}, set(), {}, 0)
+        snapshots = {row.label: row for row in self.store.class_stats(user_id)}
+        for label, count, last in self._entered_counts(user_id):
+            snapshot = snapshots.get(label)
+            if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
+                own = ClassMembers.from_summary(
+                    count,
+                    np.frombuffer(snapshot.centroid, dtype="<f8").copy(),
+                    snapshot.mean_distance,
+                    snapshot.variance,
+                )
+            else:
+                own = self._load_members(user_id, label)
+            user.own[label] = own
+            user.own_last[label] = last
+            self._maybe_activate(user, label)
+        for label, score in self._labelled_scores(user_id):
+            user.calibration.setdefault(label, []).append(score)
+        user.last_id = self._last_id(user_id)
+        return user
+
+    def _entered_counts(self, user_id: int) -> list[tuple[str, int, int]]:
+        import sqlalchemy as sa
+
+        from adlstate.store.schema import observations as table
+
+        with self.store.engine.connect() as connection:
+            rows = connection.execute(
+                sa.select(table.c.entered, sa.func.count(), sa.func.max(table.c.id))
+                .where(table.c.user_id == user_id, table.c.entered.is_not(None))
+                .group_by(table.c.entered)
+            ).all()
+        return [(row[0], int(row[1]), int(row[2])) for row in rows]
+
+    def _labelled_scores(self, user_id: int) -> list[tuple[str, float]]:
+        import sqlalchemy as sa
+
+        from adlstate.store.schema import observations as table
+
+        with self.store.engine.connect() as connection:
+            rows = connection.execute(
+                sa.select(table.c.given_label, table.c.calibration_score)
+                .where(table.c.user_id == user_id, table.c.calibration_score.is_not(None))
+                .order_by(table.c.id)
+            ).all()
+        return [(row[0], float(row[1])) for row in rows]
+
+    def _last_id(self, user_id: int) -> int:
+        import sqlalchemy as sa
+
+        from adlstate.store.schema import observations as table
+
+        with self.store.engine.connect() as connection:
+            found = connection.execute(
+                sa.select(sa.func.max(table.c.id)).where(table.c.user_id == user_id)
+            ).scalar()
+        return 0 if found is None else int(found)
+
+    def _load_members(self, user_id: int, label: str) -> ClassMembers:
+        _, embeddings = self.store.members(user_id, label, self._require_population().dim)
+        own = ClassMembers(self._require_population().dim)
+        own.add_many(embeddings.astype(np.float64))
+        return own
+
+    def _ensure_loaded(self, user: _User, label: str) -> ClassMembers:
+        own = user.own.get(label)
+        if own is None:
+            own = ClassMembers(self._require_population().dim)
+            user.own[label] = own
+        elif not own.loaded:
+            own = self._load_members(user.id, label)
+            user.own[label] = own
+            if label in user.active:
+                user.space._put_class(label, own)
+        return own
+
+    def _maybe_activate(self, user: _User, label: str) -> None:
+        population = self._require_population()
+        needed = self.personal_min if label in population.classes else NEW_CLASS_MIN
+        own = user.own[label]
+        if label not in user.active and own.count >= needed:
+            user.active.add(label)
+            user.space._put_class(label, own)
+            user.thresholds.pop(label, None)
+
+    # -- deciding -------------------------------------------------------------
+
+    def _thresholds(
+        self, user: _User, label: str, n: int
+    ) -> tuple[float, float, int, bool, NDArray[np.float64]]:
+        own = user.calibration.get(label, [])
+        personal = len(own) >= self.own_calibration_min
+        key: Any = ("own", len(own)) if personal else ("population", calibration.size_bucket(n))
+        cached = user.thresholds.get(label)
+        if cached is not None and cached[0] == key:
+            return cached[1], cached[2], cached[3], cached[4], cached[5]
+        if personal:
+            scores = np.sort(np.asarray(own[-self.calibration_window :], dtype=np.float64))
+        else:
+            scores = self._population_scores(label, n)
+        t_unseen, t_atypical = calibration.conformal_thresholds(
+            scores, self.alpha_unseen, self.alpha_atypical
+        )
+        user.thresholds[label] = (key, t_unseen, t_atypical, scores.shape[0], personal, scores)
+        return t_unseen, t_atypical, scores.shape[0], personal, scores
+
+    def _decide(self, user: _User, vector: NDArray[np.float64], mean: float) -> dict[str, Any]:
+        gate = self._require_population().gate
+        if mean <= gate.m_min:
+            return {"state": State.NON_ADL, "label": None}
+        score = user.space.score(vector)
+        ratio = calibration.normalised_ratio(score.d_min, score.d_k, score.n_k)
+        t_unseen, t_atypical, size, personal, scores = self._thresholds(
+            user, score.label, score.n_k
+        )
+        beyond_population = True
+        if ratio > t_unseen and score.label in user.active:
+            beyond_population = self._beyond_population(score.label, score.d_min, score.n_k)
+        if ratio > t_unseen and beyond_population:
+            state = State.NON_ADL if mean >= gate.m_max else State.UNSEEN
+        elif ratio > t_atypical or mean >= gate.m_max:
+            state = State.ATYPICAL
+        else:
+            state = State.SEEN
+        return {
+            "state": state,
+            "label": None if state is State.NON_ADL else score.label,
+            "nearest": score.label,
+            "s": None if math.isnan(score.s) else score.s,
+            "d_min": score.d_min,
+            "d_k": score.d_k,
+            "var_k": score.var_k,
+            "n_k": score.n_k,
+            "score": ratio,
+            "p_value": calibration.p_value(ratio, scores),
+            "t_unseen": t_unseen,
+            "t_atypical": t_atypical,
+            "n_calibration": size,
+            "personal": personal,
+        }
+
+    def _beyond_population(self, label: str, distance: float, n: int) -> bool:
+        """Whether a performance is beyond the population's range around the user's habit."""
+        population = self._require_population()
+        shared = population.classes.get(label)
+        if shared is None:  # a class of this user alone: no population to compare with
+            return True
+        mean_distance, _ = shared.statistics()
+        scores = self._population_scores(label, shared.count)
+        t_unseen, _ = calibration.conformal_thresholds(
+            scores, self.alpha_unseen, self.alpha_atypical
+        )
+        # the user's centroid of n members adds (n + 1)/n to a new point's squared distance
+        ratio = calibration.normalised_ratio(distance, mean_distance, shared.count)
+        return ratio * math.sqrt(n / (n + 1)) > t_unseen
+
+    def _destination(self, user: _User, decision: dict[str, Any], given: str | None) -> str | None:
+        if given is not None:
+            return given
+        state, label = decision["state"], decision["label"]
+        if label is None:
+            return None
+        if label in user.active:
+            return label if state in self.update_on else None
+        if self.adapt and state in (State.SEEN, State.ATYPICAL):
+            return str(label)
+        return label if state in self.update_on else None
+
+    def _calibration_score(
+        self, user: _User, vector: NDArray[np.float64], given: str
+    ) -> float | None:
+        if given not in user.active:
+            return None
+        own = user.own[given]
+        mean_distance, _ = own.statistics()
+        distance = float(np.linalg.norm(vector - own.centroid()))
+        return calibration.normalised_ratio(distance, mean_distance, own.count)
+
+    def _check_inputs(
+        self, embedding: Any, motion: Any, name: str, motion_name: str, ndim: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        population = self._require_population()
+        vectors = as_float_array(embedding, name, ndim=ndim)
+        if vectors.shape[-1] != population.dim:
+            raise DimensionMismatchError(
+                f"The {name!r} parameter must have dimension {population.dim} (the seed's); got "
+                f"shape {vectors.shape} instead.",
+                vectors.shape,
+            )
+        motions = as_float_array(motion, motion_name, ndim=ndim)
+        if motions.shape[-1] != population.n_joints:
+            raise DimensionMismatchError(
+                f"The {motion_name!r} parameter must have {population.n_joints} joints (the "
+                f"seed's); got shape {motions.shape} instead.",
+                motions.shape,
+            )
+        if (motions < 0).any():
+            raise ParameterError(
+                f"The {motion_name!r} parameter holds path lengths, which cannot be negative.",
+                motion_name,
+            )
+        # Decide on exactly what is stored: float32 values, widened.
+        return (
+            vectors.astype(np.float32).astype(np.float64),
+            motions.astype(np.float32).astype(np.float64),
+        )
+
+    def _check_label(self, label: Any) -> str | None:
+        if label is None:
+            return None
+        if not isinstance(label, str) or not label:
+            raise ParameterError(
+                f"The 'label' parameter must be a non-empty str or None; got {label!r}.", label
+            )
+        return label
+
+    def observe(
+        self,
+        user: str,
+        embedding: Any,
+        motion: Any,
+        *,
+        timestamp: Any = None,
+        label: str | None = None,
+    ) -> Observation:
+        """Decide one performance of ``user`` and store it; durable on return.
+
+        Parameters
+        ----------
+        user:
+            The user's name (registered on first use unless
+            ``register_users`` is False).
+        embedding:
+            ADL embedding, shape (dim,) of the seed.
+        motion:
+            Motion vector (per-joint path length), shape (n_joints,).
+        timestamp:
+            A datetime (naive means UTC) or UTC epoch seconds; now by default.
+        label:
+            The performance's known ADL (enrolment or confirmation).
+
+        Raises
+        ------
+        NotSeededError, UnknownUserError, ShapeError, DimensionMismatchError,
+        NonFiniteError, ParameterError
+            Nothing is stored then.
+        """
+        with self._lock:
+            vector, motion_vector = self._check_inputs(embedding, motion, "embedding", "motion", 1)
+            given = self._check_label(label)
+            when = _timestamp(timestamp)
+            return self._observe_batch(user, vector[None], motion_vector[None], [when], [given])[0]
+
+    def observe_many(
+        self,
+        user: str | Sequence[str],
+        embeddings: Any,
+        motions: Any,
+        *,
+        timestamps: Sequence[Any] | None = None,
+        labels: Sequence[str | None] | None = None,
+    ) -> Observations:
+        """Decide a batch in one transaction.
+
+        The batch is decided against each user's space as it stood when the
+        batch began; its performances then update the spaces as
+        :meth:`observe` would, in order. ``user`` is one name for the whole
+        batch or one per row.
+        """
+        with self._lock:
+            vectors, motion_vectors = self._check_inputs(
+                embeddings, motions, "embeddings", "motions", 2
+            )
+            n = vectors.shape[0]
+            if motion_vectors.shape[0] != n:
+                raise ShapeError(
+                    f"The 'embeddings' and 'motions' parameters must have the same length; got "
+                    f"{n} and {motion_vectors.shape[0]}.",
+                    (n, motion_vectors.shape[0]),
+                )
+            names = [user] * n if isinstance(user, str) else list(user)
+            given = [None] * n if labels is None else [self._check_label(x) for x in labels]
+            whens = [time.time()] * n if timestamps is None else [_timestamp(t) for t in timestamps]
+            if not (len(names) == len(given) == len(whens) == n):
+                raise ShapeError(
+                    "The 'user', 'labels' and 'timestamps' parameters must have one entry per "
+                    f"embedding ({n}); got {len(names)}, {len(given)} and {len(whens)}.",
+                    (len(names), len(given), len(whens)),
+                )
+            order: dict[str, list[int]] = {}
+            for i, name in enumerate(names):
+                order.setdefault(name, []).append(i)
+            results: list[Observation | None] = [None] * n
+            for name, rows in order.items():
+                decided = self._observe_batch(
+                    name,
+                    vectors[rows],
+                    motion_vectors[rows],
+                    [whens[i] for i in rows],
+                    [given[i] for i in rows],
+                )
+                for i, observation in zip(rows, decided, strict=True):
+                    results[i] = observation
+            return Observations([r for r in results if r is not None])
+
+    def _observe_batch(
+        self,
+        name: str,
+        vectors: NDArray[np.float64],
+        motions: NDArray[np.float64],
+        whens: list[float],
+        given: list[str | None],
+    ) -> list[Observation]:
+        population = self._require_population()
+        user = self._user(name, create=True)
+        means = motions.mean(axis=1)
+        try:
+            with self.store.writing([user.id]) as writer:
+                if writer.last_id(user.id) != user.last_id:
+                    # Another process wrote for this user: decide on the log as it is.
+                    user = self._load_user(user.id, name)
+                    self._users[name] = user
+                decisions = [
+                    self._decide(user, vectors[i], float(means[i])) for i in range(len(whens))
+                ]
+                rows = []
+                for i, decision in enumerate(decisions):
+                    destination = self._destination(user, decision, given[i])
+                    rows.append(
+                        {
+                            "user_id": user.id,
+                            "seed_id": population.seed_id,
+                            "ts": whens[i],
+                            "embedding": encode(vectors[i]),
+                            "motion": encode(motions[i]),
+                            "mean_motion": float(means[i]),
+                            "state": _CODES[decision["state"]],
+                            "label": decision["label"],
+                            "given_label": given[i],
+                            "entered": destination,
+                            "s": decision.get("s"),
+                            "d_min": decision.get("d_min"),
+                            "d_k": decision.get("d_k"),
+                            "var_k": decision.get("var_k"),
+                            "n_k": decision.get("n_k"),
+                            "score": decision.get("score"),
+                            "p_value": decision.get("p_value"),
+                            "t_unseen": decision.get("t_unseen"),
+                            "t_atypical": decision.get("t_atypical"),
+                            "n_calibration": decision.get("n_calibration"),
+                            "personal": decision.get("personal"),
+                            "calibration_score": None,
+                        }
+                    )
+                due: set[str] = set()
+                for i, row in enumerate(rows):
+                    self._apply(user, vectors[i], row, due)
+                ids = writer.insert(rows)
+                for row_id, row in zip(ids, rows, strict=True):
+                    if row["entered"] is not None:
+                        user.own_last[row["entered"]] = row_id
+                writer.put_stats([self._snapshot_row(user, label) for label in sorted(due)])
+        except BaseException:
+            # The in-memory space may hold rolled-back changes: reload on next use.
+            self._users.pop(name, None)
+            raise
+        user.last_id = ids[-1]
+        return [self._observation(name, ids[i], row) for i, row in enumerate(rows)]
+
+    def _apply(
+        self, user: _User, vector: NDArray[np.float64], row: dict[str, Any], due: set[str]
+    ) -> None:
+        """Apply one decided row to the user's space; note classes due a snapshot."""
+        destination = row["entered"]
+        if destination is None:
+            return
+        given = row["given_label"]
+        if given is not None:
+            row["calibration_score"] = self._calibration_score(user, vector, given)
+            if row["calibration_score"] is not None:
+                user.calibration.setdefault(given, []).append(row["calibration_score"])
+        own = self._ensure_loaded(user, destination)
+        if destination in user.active:
+            user.space._add_trusted(destination, vector)
+        else:
+            own.add(vector)
+            self._maybe_activate(user, destination)
+        if own.count % SNAPSHOT_EVERY == 0:
+            due.add(destination)
+
+    def _snapshot_row(self, user: _User, label: str) -> dict[str, Any]:
+        own = user.own[label]
+        mean_distance, variance = own.statistics()
+        return {
+            "user_id": user.id,
+            "label": label,
+            "n": own.count,
+            "centroid": np.ascontiguousarray(own.centroid(), dtype="<f8").tobytes(),
+            "mean_distance": mean_distance,
+            "variance": variance,
+            "last_observation": user.own_last[label],
+        }
+
+    def _observation(self, name: str, observation_id: int, row: dict[str, Any]) -> Observation:
+        return Observation(
+            id=observation_id,
+            user=name,
+            timestamp=datetime.fromtimestamp(row["ts"], tz=UTC),
+            state=_STATES[row["state"]],
+            label=row["label"],
+            given_label=row["given_label"],
+            entered=row["entered"],
+            s=row["s"],
+            d_min=row["d_min"],
+            d_k=row["d_k"],
+            var_k=row["var_k"],
+            n_k=row["n_k"],
+            score=row["score"],
+            p_value=row["p_value"],
+            t_unseen=row["t_unseen"],
+            t_atypical=row["t_atypical"],
+            n_calibration=row["n_calibration"],
+            personal=row["personal"],
+            mean_motion=row["mean_motion"],
+        )
+
+    # -- discovery ------------------------------------------------------------
+
+    def discover(self, user: str, *, min_size: int = 3, max_groups: int = 10) -> list[Candidate]:
+        """Group ``user``'s unseen performances into candidate new ADLs, largest first.
+
+        Only unseen performances that joined no class are considered; see
+        :mod:`adlstate.discovery` for the clustering rule.
+        """
+        with self._lock:
+            minimum = check_positive_int(min_size, "min_size", minimum=NEW_CLASS_MIN)
+            state = self._user(user, create=False)
+            ids, embeddings = self.store.unseen_pool(state.id, self._require_population().dim)
+            if ids.shape[0] < minimum:
+                return []
+            wide = embeddings.astype(np.float64)
+            assignment = discovery.cluster(wide, max_groups=max_groups)
+            found = []
+            for group in np.unique(assignment):
+                rows = np.flatnonzero(assignment == group)
+                if rows.shape[0] < minimum:
+                    continue
+                members = wide[rows]
+                centroid = members.mean(axis=0)
+                distances = np.linalg.norm(members - centroid, axis=1)
+                mean_distance = float(distances.mean())
+                nearest_label, nearest_distance = state.space.nearest(centroid)
+                found.append(
+                    (
+                        rows.shape[0],
+                        tuple(int(i) for i in ids[rows]),
+                        tuple(int(i) for i in ids[rows[np.argsort(distances, kind="stable")[:5]]]),
+                        centroid,
+                        mean_distance,
+                        (
+                            nearest_label,
+                            nearest_distance / mean_distance if mean_distance else math.inf,
+                        ),
+                    )
+                )
+            found.sort(key=lambda item: (-item[0], item[1][0]))
+            return [Candidate(i, *item) for i, item in enumerate(found)]
+
+    def name_activity(
+        self, user: str, candidate: Candidate, label: str, *, population: bool = False
+    ) -> None:
+        """Make a discovered candidate the ADL ``label`` of ``user``.
+
+        Its performances join the user's class ``label`` (new, or an existing
+        ADL the user performs in their own way); similar performances then
+        come out seen. With ``population``, ``label`` must be new, and it
+        also joins the population seed, as a new seed version.
+        """
+        with self._lock:
+            name = self._check_label(label)
+            assert name is not None
+            state = self._user(user, create=False)
+            population_state = self._require_population()
+            if population and name in population_state.classes:
+                raise ParameterError(
+                    f"The population already has an ADL {name!r}; choose a new label.", name
+                )
+            rows = self.store.rows(candidate.observation_ids)
+            if len(rows) != candidate.size or any(
+                row.user_id != state.id or row.entered is not None for row in rows
+            ):
+                raise ParameterError(
+                    f"Candidate {candidate.index} no longer matches {user!r}'s unseen pool; "
+                    "run discover() again.",
+                    candidate.index,
+                )
+            with self.store.writing([state.id]) as writer:
+                writer.set_entered([row.id for row in rows], name)
+            # Rebuilt from the log, in the log's order, exactly as a reopen would.
+            self._users.pop(user, None)
+            self._user(user, create=False)
+            if population:
+                labels, embeddings, motions = self.store.seed_data(population_state.seed_id)
+                extra = np.stack([decode(row.embedding) for row in rows])
+                extra_motion = np.stack([decode(row.motion) for row in rows])
+                self.seed(
+                    [*labels, *[name] * len(rows)],
+                    np.concatenate([embeddings, extra]),
+                    np.concatenate([motions, extra_motion]),
+                    reseed=True,
+                    gate=population_state.gate,
+                    note=f"added {name!r} from {user!r}'s discovered candidate",
+                )
+
+    # -- reading --------------------------------------------------------------
+
+    def history(self, user: str) -> Observations:
+        """``user``'s observations, oldest first (by timestamp, then id)."""
+        with self._lock:
+            try:
+                user_id = self.store.user_id(user)
+            except UnknownUserError:
+                raise
+            rows = self.store.history(user_id)
+            return Observations([self._observation(user, row.id, row._asdict()) for row in rows])
+
+    def close(self) -> None:
+        """Snapshot every loaded user's classes and close the store."""
+        with self._lock:
+            self.flush()
+            self.store.close()
+
+    def flush(self) -> None:
+        """Snapshot the class statistics of every loaded user (done on close)."""
+        with self._lock:
+            for user in self._users.values():
+                rows = [
+                    self._snapshot_row(user, label) for label in user.own if user.own[label].loaded
+                ]
+                if rows:
+                    with self.store.writing([user.id]) as writer:
+                        writer.put_stats(rows)
+
+    def __enter__(self) -> Tracker:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Tracker({self.store!r}, seed_version={self.seed_version})"

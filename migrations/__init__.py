@@ -1,0 +1,1 @@
+"""adlstate's Alembic migrations, shipped inside the package as adlstate._migrations."""

@@ -1,0 +1,265 @@
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+
+from adlstate import (
+    DimensionMismatchError,
+    NonFiniteError,
+    NotSeededError,
+    ParameterError,
+    UnknownUserError,
+)
+from adlstate.simulate import World
+from adlstate.tracker import State, Tracker
+
+DIM = 16
+
+
+@pytest.fixture
+def world():
+    return World(dim=DIM, n_adls=5, seed=11)
+
+
+@pytest.fixture
+def tracker(store_url, world):
+    tracker = Tracker(store_url)
+    tracker.seed(*world.seed_set(per_class=40))
+    yield tracker
+    tracker.close()
+
+
+def test_typical_known_and_still_performances(tracker, world) -> None:
+    embeddings, motions = world.performances("adl_02", 20)
+    states = [tracker.observe("ann", e, m).state for e, m in zip(embeddings, motions, strict=True)]
+    assert states.count(State.SEEN) >= 15
+    still_e, still_m = world.stillness(1)
+    still = tracker.observe("ann", still_e[0], still_m[0])
+    assert still.state is State.NON_ADL and still.label is None and still.s is None
+    assert still.entered is None
+    novel_e, novel_m = world.novel(1)
+    assert tracker.observe("ann", novel_e[0], novel_m[0]).state is State.UNSEEN
+
+
+def test_observation_fields_and_history(tracker, world) -> None:
+    e, m = world.performances("adl_01", 3)
+    start = datetime(2026, 1, 5, 9, 30, tzinfo=UTC)
+    made = [
+        tracker.observe("ann", e[i], m[i], timestamp=start + timedelta(days=2 - i))
+        for i in range(3)
+    ]
+    first = made[0]
+    assert first.label == "adl_01" and first.user == "ann"
+    assert first.timestamp == start + timedelta(days=2)
+    assert first.s == pytest.approx(first.d_min / first.d_k / first.var_k)
+    assert first.mean_motion == pytest.approx(float(np.float32(m[0]).astype(np.float64).mean()))
+    assert first.n_calibration > 0 and first.t_unseen >= first.t_atypical > 0
+    assert "adl_01" in first.explain()
+    history = tracker.history("ann")
+    assert [o.id for o in history] == [made[2].id, made[1].id, made[0].id]  # oldest first
+    assert history[2] == first
+    assert len({o.id for o in made}) == 3
+
+
+def test_observe_before_seed_and_bad_input_store_nothing(store_url, world) -> None:
+    tracker = Tracker(store_url)
+    with pytest.raises(NotSeededError):
+        tracker.observe("ann", np.zeros(DIM), np.ones(19))
+    tracker.seed(*world.seed_set(per_class=10))
+    e, m = world.performances("adl_00", 1)
+    bad = [
+        (lambda: tracker.observe("ann", np.zeros(DIM + 1), m[0]), DimensionMismatchError, "17"),
+        (lambda: tracker.observe("ann", e[0], np.ones(18)), DimensionMismatchError, "19 joints"),
+        (lambda: tracker.observe("ann", np.full(DIM, np.nan), m[0]), NonFiniteError, "nan"),
+        (lambda: tracker.observe("ann", e[0], -m[0]), ParameterError, "negative"),
+        (lambda: tracker.observe("ann", e[0], m[0], label=7), ParameterError, "'label'"),
+        (lambda: tracker.observe("ann", e[0], m[0], timestamp="noon"), ParameterError, "timestamp"),
+        (lambda: tracker.observe("", e[0], m[0]), ParameterError, "user"),
+        (lambda: tracker.observe_many("ann", e, m, labels=[None, None]), Exception, "one entry"),
+    ]
+    for call, error, fragment in bad:
+        with pytest.raises(error) as caught:
+            call()
+        assert fragment in str(caught.value)
+    assert tracker.store.count() == 0
+    tracker.close()
+
+
+def test_unregistered_users_are_refused_when_asked(store_url, world) -> None:
+    tracker = Tracker(store_url, register_users=False)
+    tracker.seed(*world.seed_set(per_class=10))
+    e, m = world.performances("adl_00", 1)
+    with pytest.raises(UnknownUserError, match="'bob'"):
+        tracker.observe("bob", e[0], m[0])
+    tracker.register("bob")
+    assert tracker.observe("bob", e[0], m[0]).user == "bob"
+    with pytest.raises(UnknownUserError):
+        tracker.history("carol")
+    tracker.close()
+
+
+def test_seeding_again_is_explicit_and_versioned(tracker, world) -> None:
+    first = tracker.seed_version
+    with pytest.raises(ParameterError, match="reseed=True"):
+        tracker.seed(*world.seed_set(per_class=10))
+    second = tracker.seed(*world.seed_set(per_class=10), reseed=True)
+    assert second > first and tracker.seed_version == second
+    with pytest.raises(DimensionMismatchError):
+        tracker.seed(["a"] * 3, np.zeros((3, DIM + 2)), np.ones((3, 19)), reseed=True)
+    with pytest.raises(ParameterError, match="at least 3"):
+        tracker.seed(["a", "a", "b", "b", "b"], np.zeros((5, DIM)), np.ones((5, 19)), reseed=True)
+
+
+def test_enrolment_builds_a_personal_class(tracker, world) -> None:
+    style = world.style(offset=1.0, spread=0.5)
+    e, m = world.performances("adl_03", 5, style)
+    for i in range(5):
+        made = tracker.observe("ann", e[i], m[i], label="adl_03")
+        assert made.entered == "adl_03" and made.given_label == "adl_03"
+    e, m = world.performances("adl_03", 30, style)
+    results = [tracker.observe("ann", e[i], m[i]) for i in range(30)]
+    assert sum(o.state is State.SEEN for o in results) >= 25
+    assert results[-1].n_k > 5  # seen performances joined the user's own class
+    # the population, and so another user, is untouched
+    other = tracker.observe("bob", *(x[0] for x in world.performances("adl_03", 1)))
+    assert other.n_k == 40
+
+
+def test_a_user_with_a_personal_style_is_adapted_to(tracker, world) -> None:
+    style = world.style(offset=0.6, spread=0.5)
+    e, m = world.performances("adl_04", 40, style)
+    states = [tracker.observe("ann", e[i], m[i]).state for i in range(40)]
+    assert states[-10:].count(State.SEEN) >= 8, states
+
+
+def test_users_never_touch_each_other(store_url, world) -> None:
+    stream_e, stream_m = world.performances("adl_01", 15)
+    noise_e, noise_m = world.performances("adl_01", 30, world.style(offset=0.4, spread=0.5))
+
+    def decisions(with_other: bool):
+        tracker = Tracker(":memory:")
+        tracker.seed(*World(dim=DIM, n_adls=5, seed=11).seed_set(per_class=40))
+        out = []
+        for i in range(15):
+            if with_other:
+                tracker.observe("other", noise_e[2 * i], noise_m[2 * i], label="adl_01")
+                tracker.observe("other", noise_e[2 * i + 1], noise_m[2 * i + 1])
+            out.append(tracker.observe("ann", stream_e[i], stream_m[i]))
+        return [(o.state, o.s, o.d_k, o.n_k) for o in out]
+
+    assert decisions(True) == decisions(False)
+
+
+def test_non_adl_is_stored_with_its_motion_but_enters_nothing(tracker, world) -> None:
+    e, m = world.stillness(3)
+    for i in range(3):
+        assert tracker.observe("ann", e[i], m[i]).entered is None
+    row = tracker.store.history(tracker.store.user_id("ann"))[0]
+    from adlstate.store import decode
+
+    np.testing.assert_array_equal(decode(row.motion), m[0].astype(np.float32))
+
+
+def test_a_high_motion_known_performance_is_atypical(tracker, world) -> None:
+    e, _ = world.performances("adl_00", 1)
+    result = tracker.observe("ann", e[0], np.full(19, tracker.gate.m_max * 1.5))
+    assert result.state is State.ATYPICAL and result.label == "adl_00"
+
+
+def test_observe_many_decides_against_the_space_at_batch_start(store_url, world) -> None:
+    # With no updates, deciding against the batch's starting space is deciding
+    # one by one.
+    seed = world.seed_set(per_class=40)
+    e, m = world.performances("adl_02", 12)
+    one = Tracker(":memory:", update_on=(), adapt=False)
+    many = Tracker(store_url, update_on=(), adapt=False)
+    one.seed(*seed)
+    many.seed(*seed)
+    one_by_one = [one.observe("ann", e[i], m[i], timestamp=1000.0 + i) for i in range(12)]
+    batch = many.observe_many("ann", e, m, timestamps=[1000.0 + i for i in range(12)])
+    assert len(batch) == 12
+    for a, b in zip(one_by_one, batch, strict=True):
+        assert (a.state, a.label, a.s, a.score) == (b.state, b.label, b.s, b.score)
+    assert list(batch.states) == [o.state.value for o in one_by_one]
+    one.close()
+    many.close()
+
+
+def test_reopened_tracker_decides_exactly_as_the_writer(durable_url, world) -> None:
+    style = world.style(offset=0.5, spread=0.6)
+    streams = []
+    for label in world.labels:
+        e, m = world.performances(label, 12, style)
+        streams += [(label, e[i], m[i]) for i in range(12)]
+    order = np.random.default_rng(3).permutation(len(streams))
+    plan = [streams[i] for i in order]
+    seed = world.seed_set(per_class=40)
+
+    reference = Tracker(":memory:")
+    reference.seed(*seed)
+    expected = []
+    for i, (label, e, m) in enumerate(plan):
+        given = label if i < 25 else None
+        expected.append(reference.observe("ann", e, m, label=given, timestamp=float(i)))
+
+    first = Tracker(durable_url)
+    first.seed(*seed)
+    got = [
+        first.observe("ann", e, m, label=label if i < 25 else None, timestamp=float(i))
+        for i, (label, e, m) in enumerate(plan[:40])
+    ]
+    first.store.close()  # no flush: the next tracker must cope with stale snapshots
+    second = Tracker(durable_url)
+    got += [
+        second.observe("ann", e, m, label=None, timestamp=float(i + 40))
+        for i, (label, e, m) in enumerate(plan[40:])
+    ]
+    for a, b in zip(expected, got, strict=True):
+        assert (a.state, a.label, a.entered, a.s, a.d_k, a.var_k, a.n_k, a.score, a.t_unseen) == (
+            b.state,
+            b.label,
+            b.entered,
+            b.s,
+            b.d_k,
+            b.var_k,
+            b.n_k,
+            b.score,
+            b.t_unseen,
+        )
+    second.close()
+    third = Tracker(durable_url)  # from flushed snapshots
+    e, m = world.performances("adl_01", 1, style)
+    assert third.observe("ann", e[0], m[0]).score == reference.observe("ann", e[0], m[0]).score
+    third.close()
+
+
+def test_discovery_and_naming_a_new_activity(tracker, world) -> None:
+    novel_e, novel_m = world.novel(15)
+    for i in range(15):
+        tracker.observe("ann", novel_e[i], novel_m[i])
+    candidates = tracker.discover("ann")
+    assert candidates and candidates[0].size >= 12
+    best = candidates[0]
+    assert set(best.representatives) <= set(best.observation_ids)
+    tracker.name_activity("ann", best, "arm exercises")
+    more_e, more_m = world.novel(0)  # same generator state would give another ADL; reuse centre
+    fresh = best.centroid + np.random.default_rng(0).normal(size=DIM) * world.spreads.mean() * 0.8
+    result = tracker.observe("ann", fresh, novel_m[0])
+    assert result.label == "arm exercises" and result.state is State.SEEN
+    assert tracker.discover("ann") == [] or all(c.size < best.size for c in tracker.discover("ann"))
+    with pytest.raises(ParameterError, match="discover"):
+        tracker.name_activity("ann", best, "again")
+    del more_e, more_m
+
+
+def test_naming_for_the_population_adds_a_seed_version(tracker, world) -> None:
+    novel_e, novel_m = world.novel(10)
+    for i in range(10):
+        tracker.observe("ann", novel_e[i], novel_m[i])
+    version = tracker.seed_version
+    tracker.name_activity("ann", tracker.discover("ann")[0], "stretching", population=True)
+    assert tracker.seed_version == version + 1 and "stretching" in tracker.labels
+    probe = novel_e[:3].mean(axis=0)
+    assert tracker.observe("bob", probe, novel_m[0]).label == "stretching"
