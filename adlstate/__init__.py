@@ -12,6 +12,7 @@ encoder lives in ``adlstate_models``).
 from __future__ import annotations
 
 from adlstate import skeleton
+from adlstate.discovery import Candidate
 from adlstate.errors import (
     AdlStateError,
     DimensionMismatchError,
@@ -33,7 +34,6 @@ from adlstate.scoring import (
     RatioScore,
     ScoringRule,
 )
-from adlstate.discovery import Candidate
 from adlstate.space import EmbeddingSpace, Score, Scores
 from adlstate.store import Store
 from adlstate.tracker import Observation, Observations, State, Tracker

@@ -1019,10 +1019,19 @@ class Tracker:
             self.flush()
             self.store.close()
 
+    def delete_user(self, user: str) -> int:
+        """Erase ``user`` and all their data, atomically; returns observations removed."""
+        with self._lock:
+            self._users.pop(user, None)
+            return self.store.delete_user(user)
+
     def flush(self) -> None:
         """Snapshot the class statistics of every loaded user (done on close)."""
         with self._lock:
+            existing = set(self.store.users().values())
             for user in self._users.values():
+                if user.id not in existing:  # deleted through the store meanwhile
+                    continue
                 rows = [
                     self._snapshot_row(user, label) for label in user.own if user.own[label].loaded
                 ]

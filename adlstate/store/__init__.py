@@ -480,6 +480,47 @@ class Store:
                 handle.write(json.dumps(record) + "\n")
         return len(rows)
 
+    def import_user(
+        self, path: str | os.PathLike[str], *, name: str | None = None
+    ) -> tuple[str, int]:
+        """Add the user in an export file (as ``name``, if given); all or nothing.
+
+        Observations keep their order, values and decisions and get new ids;
+        they are attached to this store's newest seed, which must have the
+        same embedding dimension. Returns the user's name and the count.
+        """
+        exported, records = self.read_export(path)
+        user = exported if name is None else name
+        if user in self.users():
+            raise ParameterError(
+                f"The store already has a user {user!r}; import under another name.", user
+            )
+        seed = self.latest_seed()
+        if seed is None:
+            raise StoreError("Cannot import into a store without a seed: seed it first.", user)
+        for record in records:
+            if (
+                len(record["embedding"]) != 4 * seed.dim
+                or len(record["motion"]) != 4 * seed.n_joints
+            ):
+                raise StoreError(
+                    f"The export's embeddings or motions do not fit this store's seed "
+                    f"(dimension {seed.dim}, {seed.n_joints} joints).",
+                    (len(record["embedding"]) // 4, len(record["motion"]) // 4),
+                )
+        with self.engine.begin() as connection:
+            user_id = connection.execute(
+                sa.insert(users).values(name=user, created_at=time.time())
+            ).inserted_primary_key[0]  # type: ignore[index]
+            rows = []
+            for record in sorted(records, key=lambda r: r["original_id"]):
+                row = {k: v for k, v in record.items() if k != "original_id"}
+                row.update(user_id=user_id, seed_id=seed.id)
+                rows.append(row)
+            if rows:
+                connection.execute(sa.insert(observations), rows)
+        return user, len(records)
+
     def read_export(self, path: str | os.PathLike[str]) -> tuple[str, list[dict[str, Any]]]:
         """The user name and observation records of an export file."""
         try:

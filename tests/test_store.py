@@ -1,0 +1,320 @@
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sqlalchemy as sa
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+
+from adlstate import ParameterError, SchemaError, StoreError, Tracker, UnknownUserError
+from adlstate.simulate import World
+from adlstate.store import Store, _migrate, decode
+from adlstate.store.integrity import rebuild, verify
+from adlstate.store.schema import class_stats, metadata, observations
+
+WORKERS = Path(__file__).with_name("workers.py")
+
+
+def seeded(url, *, seed=5, **kwargs):
+    tracker = Tracker(url, **kwargs)
+    tracker.seed(*World(dim=16, n_adls=4, seed=seed).seed_set(per_class=20))
+    return tracker
+
+
+def fill(tracker, n=60, names=("ann", "bob"), seed=1):
+    world = World(dim=16, n_adls=4, seed=seed)
+    made = []
+    for i in range(n):
+        label = world.labels[i % 4]
+        e, m = world.performances(label, 1)
+        made.append(
+            tracker.observe(
+                names[i % len(names)],
+                e[0],
+                m[0],
+                timestamp=1e9 + i,
+                label=label if i < 20 else None,
+            )
+        )
+    return made
+
+
+def test_a_new_store_is_at_the_newest_revision(store_url) -> None:
+    with Store(store_url) as store:
+        assert store.revision() == _migrate.head()
+        assert store.latest_seed() is None and store.count() == 0
+
+
+def test_full_upgrade_equals_the_models(durable_url) -> None:
+    with Store(durable_url) as store, store.engine.connect() as connection:
+        differences = compare_metadata(MigrationContext.configure(connection), metadata)
+    assert differences == []
+
+
+def test_sqlite_settings(tmp_path) -> None:
+    for synchronous, code in (("normal", 1), ("full", 2)):
+        with Store(tmp_path / f"{synchronous}.db", synchronous=synchronous) as store:
+            with store.engine.connect() as connection:
+                assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+                assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+                assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == code
+                assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
+    with pytest.raises(ParameterError, match="synchronous"):
+        Store(tmp_path / "x.db", synchronous="extra")
+
+
+def untouched(path: Path):
+    before = path.read_bytes()
+    yield
+    assert path.read_bytes() == before
+    assert not Path(str(path) + "-wal").exists()
+
+
+def test_foreign_and_corrupt_files_are_refused_untouched(tmp_path) -> None:
+    foreign = tmp_path / "foreign.db"
+    import sqlite3
+
+    with sqlite3.connect(foreign) as connection:
+        connection.execute("CREATE TABLE invoices (id INTEGER PRIMARY KEY)")
+    corrupt = tmp_path / "corrupt.db"
+    corrupt.write_bytes(b"this is not a database" * 100)
+    for path, fragment in ((foreign, "not an adlstate store"), (corrupt, "not a SQLite database")):
+        before = path.read_bytes()
+        with pytest.raises(SchemaError, match=fragment):
+            Store(path)
+        assert path.read_bytes() == before
+        assert not Path(f"{path}-wal").exists()
+    with pytest.raises(StoreError, match="No such folder"):
+        Store(tmp_path / "missing" / "x.db")
+
+
+def test_a_newer_schema_is_refused_untouched(durable_url) -> None:
+    with Store(durable_url) as store, store.engine.begin() as connection:
+        connection.exec_driver_sql("UPDATE alembic_version SET version_num = '9999'")
+    engine = sa.create_engine(Store.__module__ and _url(durable_url))
+    before = _dump(engine)
+    with pytest.raises(SchemaError, match="'9999'"):
+        Store(durable_url)
+    assert _dump(engine) == before
+    engine.dispose()
+
+
+def test_a_foreign_postgres_schema_is_refused(postgres_url) -> None:
+    engine = sa.create_engine(postgres_url)
+    with engine.begin() as connection:
+        connection.exec_driver_sql("CREATE TABLE invoices (id INTEGER PRIMARY KEY)")
+    with pytest.raises(SchemaError, match="not an adlstate store"):
+        Store(postgres_url)
+    with engine.connect() as connection:
+        assert sa.inspect(connection).get_table_names() == ["invoices"]
+    engine.dispose()
+
+
+def _url(url: str) -> str:
+    return url if "://" in url else f"sqlite:///{url}"
+
+
+def _dump(engine):
+    with engine.connect() as connection:
+        names = sorted(sa.inspect(connection).get_table_names())
+        return {
+            name: sorted(
+                map(tuple, connection.execute(sa.text(f'SELECT * FROM "{name}"'))), key=repr
+            )
+            for name in names
+        }
+
+
+@pytest.mark.parametrize("revision", _migrate.known_revisions()[:-1])
+def test_every_past_revision_upgrades_without_losing_rows(durable_url, revision) -> None:
+    engine = sa.create_engine(_url(durable_url))
+    with engine.begin() as connection:
+        _migrate.upgrade(connection, revision)
+        tables = sa.MetaData()
+        tables.reflect(connection)
+        connection.execute(
+            tables.tables["seeds"].insert(),
+            [{"created_at": 1.0, "dim": 2, "n_joints": 19, "m_min": 0.1, "m_max": 2.0, "note": ""}],
+        )
+        connection.execute(tables.tables["users"].insert(), [{"name": "ann", "created_at": 2.0}])
+        rows = [
+            {
+                "user_id": 1,
+                "seed_id": 1,
+                "ts": float(i),
+                "embedding": np.float32([i, -i]).tobytes(),
+                "motion": np.ones(19, np.float32).tobytes(),
+                "mean_motion": 1.0,
+                "state": i % 4,
+                "label": "drink",
+                "entered": "drink" if i % 2 else None,
+                "s": 0.5 * i,
+            }
+            for i in range(25)
+        ]
+        connection.execute(tables.tables["observations"].insert(), rows)
+    engine.dispose()
+    with Store(durable_url) as store:
+        assert store.revision() == _migrate.head()
+        history = store.history(store.user_id("ann"))
+        assert len(history) == 25
+        for row, original in zip(history, rows, strict=True):
+            for key, value in original.items():
+                if key not in ("user_id", "seed_id"):
+                    assert getattr(row, key) == value, key
+
+
+def test_blobs_round_trip_bit_exactly(store_url) -> None:
+    tracker = seeded(store_url)
+    embedding = np.random.default_rng(0).normal(size=16).astype(np.float32)
+    embedding[3] = np.float32(1e-38)  # subnormal-adjacent values survive too
+    motion = np.abs(np.random.default_rng(1).normal(size=19)).astype(np.float32)
+    made = tracker.observe("ann", embedding, motion)
+    row = tracker.store.rows([made.id])[0]
+    assert decode(row.embedding).tobytes() == embedding.tobytes()
+    assert decode(row.motion).tobytes() == motion.tobytes()
+    tracker.close()
+
+
+def test_delete_user_erases_everything_of_theirs_alone(store_url) -> None:
+    tracker = seeded(store_url)
+    fill(tracker)
+    tracker.flush()
+    store = tracker.store
+    bob = store.user_id("bob")
+    bob_rows = len(store.history(bob))
+    removed = tracker.delete_user("ann")
+    assert removed == 30
+    with pytest.raises(UnknownUserError):
+        store.user_id("ann")
+    with store.engine.connect() as connection:
+        assert (
+            connection.execute(
+                sa.select(sa.func.count())
+                .select_from(class_stats)
+                .where(class_stats.c.user_id != bob)
+            ).scalar()
+            == 0
+        )
+        assert (
+            connection.execute(sa.select(sa.func.count()).select_from(observations)).scalar()
+            == bob_rows
+        )
+    tracker.close()
+
+
+def test_export_and_import_are_lossless(store_url, tmp_path) -> None:
+    tracker = seeded(store_url)
+    fill(tracker)
+    store = tracker.store
+    before = [row._asdict() for row in store.history(store.user_id("ann"))]
+    path = tmp_path / "ann.jsonl"
+    assert store.export_user("ann", path) == 30
+    with pytest.raises(ParameterError, match="already has a user 'ann'"):
+        store.import_user(path)
+    store.delete_user("ann")
+    assert store.import_user(path) == ("ann", 30)
+    after = [row._asdict() for row in store.history(store.user_id("ann"))]
+    skip = {"id", "user_id", "seed_id"}
+    assert [{k: v for k, v in r.items() if k not in skip} for r in before] == [
+        {k: v for k, v in r.items() if k not in skip} for r in after
+    ]
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"format": "something else"}\n')
+    with pytest.raises(StoreError, match="not an adlstate user export"):
+        store.import_user(bad)
+    tracker.close()
+
+
+def test_verify_finds_tampering_and_rebuild_repairs(durable_url) -> None:
+    tracker = seeded(durable_url)
+    fill(tracker, n=80)
+    tracker.close()
+    store = Store(durable_url)
+    assert verify(store) == []
+    with store.engine.begin() as connection:
+        connection.execute(
+            sa.update(class_stats).values(mean_distance=class_stats.c.mean_distance * 1.0001)
+        )
+    problems = verify(store)
+    assert problems and {p.field for p in problems} == {"mean_distance"}
+    assert rebuild(store) > 0
+    assert verify(store) == []
+    store.close()
+
+
+def _spawn(*args: str) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, str(WORKERS), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def test_acknowledged_observations_survive_kill_9(tmp_path) -> None:
+    path = tmp_path / "crash.db"
+    seeded(str(path)).close()
+    rng = np.random.default_rng(9)
+    acknowledged: set[int] = set()
+    for round_ in range(8):
+        worker = _spawn("observe", str(path), str(round_), "100000", "ann", "bob")
+        time.sleep(0.6 + rng.random() * 0.8)  # start-up, then a random moment of the loop
+        os.kill(worker.pid, signal.SIGKILL)
+        out, _ = worker.communicate()
+        acknowledged |= {int(line) for line in out.split()}
+    assert len(acknowledged) > 50
+    store = Store(path)
+    with store.engine.connect() as connection:
+        stored = set(connection.execute(sa.select(observations.c.id)).scalars())
+    assert acknowledged <= stored
+    assert verify(store) == []
+    store.close()
+    # and the tracker decides on it as on an uninterrupted log
+    tracker = Tracker(path)
+    tracker.observe("ann", np.zeros(16), np.ones(19))
+    tracker.close()
+
+
+def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None:
+    path = durable_url
+    seeded(str(path)).close()
+    writers = [_spawn("observe", str(path), str(i), "150", "ann", "bob", "carol") for i in range(4)]
+    reader = _spawn("read", str(path), "4")
+    for process in [*writers, reader]:
+        out, err = process.communicate(timeout=300)
+        assert process.returncode == 0, err[-2000:]
+    store = Store(path)
+    assert store.count() == 600
+    assert verify(store) == []
+    store.close()
+    # Replaying the log in commit (id) order through one tracker reproduces
+    # every stored decision: no update was lost or applied twice.
+    replay = seeded(":memory:")
+    with Store(path) as original:
+        names = {v: k for k, v in original.users().items()}
+        with original.engine.connect() as connection:
+            rows = connection.execute(sa.select(observations).order_by(observations.c.id)).all()
+    for row in rows:
+        made = replay.observe(
+            names[row.user_id],
+            decode(row.embedding),
+            decode(row.motion),
+            timestamp=row.ts,
+            label=row.given_label,
+        )
+        assert (made.state.value, made.entered, made.score, made.n_k) == (
+            ["non_adl", "seen", "unseen", "atypical"][row.state],
+            row.entered,
+            row.score,
+            row.n_k,
+        )
