@@ -60,21 +60,14 @@ def test_full_upgrade_equals_the_models(durable_url) -> None:
 
 def test_sqlite_settings(tmp_path) -> None:
     for synchronous, code in (("normal", 1), ("full", 2)):
-        with Store(tmp_path / f"{synchronous}.db", synchronous=synchronous) as store:
-            with store.engine.connect() as connection:
-                assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
-                assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
-                assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == code
-                assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
+        store = Store(tmp_path / f"{synchronous}.db", synchronous=synchronous)
+        with store, store.engine.connect() as connection:
+            assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+            assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+            assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == code
+            assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() == 30000
     with pytest.raises(ParameterError, match="synchronous"):
         Store(tmp_path / "x.db", synchronous="extra")
-
-
-def untouched(path: Path):
-    before = path.read_bytes()
-    yield
-    assert path.read_bytes() == before
-    assert not Path(str(path) + "-wal").exists()
 
 
 def test_foreign_and_corrupt_files_are_refused_untouched(tmp_path) -> None:
@@ -98,7 +91,7 @@ def test_foreign_and_corrupt_files_are_refused_untouched(tmp_path) -> None:
 def test_a_newer_schema_is_refused_untouched(durable_url) -> None:
     with Store(durable_url) as store, store.engine.begin() as connection:
         connection.exec_driver_sql("UPDATE alembic_version SET version_num = '9999'")
-    engine = sa.create_engine(Store.__module__ and _url(durable_url))
+    engine = sa.create_engine(_url(durable_url))
     before = _dump(engine)
     with pytest.raises(SchemaError, match="'9999'"):
         Store(durable_url)
@@ -290,9 +283,11 @@ def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None
     seeded(str(path)).close()
     writers = [_spawn("observe", str(path), str(i), "150", "ann", "bob", "carol") for i in range(4)]
     reader = _spawn("read", str(path), "4")
-    for process in [*writers, reader]:
-        out, err = process.communicate(timeout=300)
+    for process in writers:
+        _, err = process.communicate(timeout=300)
         assert process.returncode == 0, err[-2000:]
+    reads, err = reader.communicate(timeout=300)
+    assert reader.returncode == 0 and int(reads) > 0, err[-2000:]
     store = Store(path)
     assert store.count() == 600
     assert verify(store) == []
