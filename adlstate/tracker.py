@@ -31,6 +31,15 @@ alpha_atypical <= alpha_unseen and no own class, nothing falls between the
 two thresholds: before a user has a class of their own, an unusual
 performance cannot be told from a new one, and comes out unseen.
 
+Two caveats, both measured in ``tests/test_calibration.py``. The default
+``update_on=("seen",)`` keeps atypical performances out of the user's
+habit; that censors the class a little (its spread shrinks), and the
+false-atypical rate of styled users came out at 6.5% for
+alpha_atypical = 0.05 over 40 random worlds. ``update_on=("seen", "atypical")`` removes the
+censoring and the excess. And the population calibration is exact only in
+the limit of a large seed: with about 50 seed members per class the excess
+was about 1 point, with 200 or more none was measurable.
+
 What each decision does to the user's space (the defaults; see the
 ``update_on`` and ``adapt`` parameters):
 

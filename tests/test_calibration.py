@@ -1,0 +1,101 @@
+"""The decision rule's stated guarantee, over many random worlds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from adlstate import Tracker, calibration
+from adlstate.simulate import World
+
+
+def test_leave_one_out_scores_equal_a_direct_recomputation(rng) -> None:
+    members = rng.normal(size=(40, 6)) * 3 + 10
+    scores = calibration.leave_one_out_scores(members)
+    for j in range(40):
+        rest = np.delete(members, j, axis=0)
+        centroid = rest.mean(axis=0)
+        mean_distance = np.linalg.norm(rest - centroid, axis=1).mean()
+        expected = calibration.normalised_ratio(np.linalg.norm(members[j] - centroid), mean_distance, 39)
+        assert scores[j] == pytest.approx(expected, rel=1e-10)
+
+
+@given(st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=60),
+       st.floats(0.01, 0.5), st.floats(0.01, 0.5))
+def test_thresholds_are_the_conformal_order_statistics(values, alpha_u, alpha_a) -> None:
+    scores = np.sort(np.asarray(values))
+    m = scores.shape[0]
+    t_unseen, t_atypical = calibration.conformal_thresholds(scores, alpha_u, alpha_a)
+    for threshold, alpha in ((t_unseen, alpha_u), (t_atypical, alpha_a)):
+        rank = math.ceil((1 - alpha) * (m + 1))
+        assert threshold == (scores[rank - 1] if rank <= m else math.inf)
+        # a score above the threshold has a conformal p-value <= alpha
+        if math.isfinite(threshold):
+            assert calibration.p_value(np.nextafter(threshold, np.inf), scores) <= alpha + 1e-12
+
+
+def false_alarm_rates(worlds: int, per_class: int, *, styled: bool, **tracker_options):
+    flagged_unseen = flagged_atypical = total = 0
+    sizes = []
+    for index in range(worlds):
+        rng = np.random.default_rng(1000 + index)
+        world = World(dim=int(rng.integers(8, 33)), n_adls=int(rng.integers(3, 6)),
+                      separation=float(rng.uniform(5, 8)), seed=1000 + index)
+        tracker = Tracker(":memory:", **tracker_options)
+        tracker.seed(*world.seed_set(per_class=per_class))
+        style = world.style(offset=float(rng.uniform(0, 1)), spread=float(rng.uniform(0.4, 1))) \
+            if styled else world.neutral()
+        if styled:  # the paper's protocol: five enrolment trials per ADL
+            for label in world.labels:
+                e, m = world.performances(label, 5, style)
+                for i in range(5):
+                    tracker.observe("user", e[i], m[i], label=label)
+        for _ in range(30):
+            for label in world.labels:
+                e, m = world.performances(label, 1, style)
+                made = tracker.observe("user", e[0], m[0])
+                total += 1
+                flagged_unseen += made.state == "unseen"
+                flagged_atypical += made.state == "atypical"
+                if made.n_calibration is not None:
+                    sizes.append(made.n_calibration)
+    return flagged_unseen / total, flagged_atypical / total, total, min(sizes)
+
+
+@pytest.mark.parametrize("styled", [False, True], ids=["population-like users", "styled users"])
+def test_false_alarms_stay_within_alpha_over_random_worlds(styled) -> None:
+    # The guarantee's setting: typical performances exchangeable with the
+    # calibration, classes updated by every performance not flagged unseen
+    # (so that the decision does not censor the class it is measured on).
+    alpha_u, alpha_a = 0.05, 0.05
+    unseen, atypical, total, smallest = false_alarm_rates(
+        10, 250, styled=styled, update_on=("seen", "atypical"),
+        alpha_unseen=alpha_u, alpha_atypical=alpha_a,
+    )
+    slack = 3 * math.sqrt(alpha_u * (1 - alpha_u) / total)  # Monte Carlo error, 3 sigma
+    print(f"\n{total} typical performances: false unseen {unseen:.3f}, false atypical {atypical:.3f}")
+    assert unseen <= alpha_u + slack
+    assert atypical <= alpha_a + 1 / (smallest + 1) + slack
+
+
+@pytest.mark.slow
+def test_false_alarms_over_many_worlds_and_the_default_policy() -> None:
+    slack = 3 * math.sqrt(0.05 * 0.95 / 4000)
+    for styled in (False, True):
+        unseen, atypical, total, smallest = false_alarm_rates(
+            40, 250, styled=styled, update_on=("seen", "atypical")
+        )
+        print(f"\nguarantee setting, styled={styled}: {total} performances, false unseen "
+              f"{unseen:.4f}, false atypical {atypical:.4f}")
+        assert unseen <= 0.05 + slack
+        assert atypical <= 0.05 + 1 / (smallest + 1) + slack
+    # The default keeps atypical performances out of the habit; that censors
+    # the class a little, and the docs state the excess this measures.
+    unseen, atypical, total, _ = false_alarm_rates(40, 250, styled=True)
+    print(f"default policy, styled users: false unseen {unseen:.4f}, false atypical {atypical:.4f}")
+    assert unseen <= 0.05 + slack
+    assert atypical <= 0.05 + 0.02
