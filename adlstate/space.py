@@ -290,6 +290,12 @@ class EmbeddingSpace:
         self._classes[index].add(vector)
         self._refresh_centroid(index)
 
+    def _add_many_trusted(self, label: str, vectors: NDArray[np.float64]) -> None:
+        """:meth:`add_many` for validated float64 rows of one existing class."""
+        index = self._index_of[label]
+        self._classes[index].add_many(vectors)
+        self._refresh_centroid(index)
+
     def add(self, label: str, embedding: Any) -> None:
         """Add one embedding (dim,) to class ``label``, creating the class if new.
 

@@ -175,41 +175,83 @@ class Observation:
 
 
 class Observations(Sequence[Observation]):
-    """A batch of observations (from ``observe_many`` or ``history``)."""
+    """A batch of observations (from ``observe_many`` or ``history``).
 
-    def __init__(self, items: list[Observation]) -> None:
-        self._items = items
+    Holds the stored rows; an :class:`Observation` is made when one is
+    asked for, so large batches cost no objects they do not need.
+    """
+
+    def __init__(
+        self, user: str | list[str], ids: Sequence[int], rows: list[dict[str, Any]]
+    ) -> None:
+        self._users = user
+        self._ids = list(ids)
+        self._rows = rows
 
     def __len__(self) -> int:
-        return len(self._items)
+        return len(self._rows)
+
+    def _make(self, index: int) -> Observation:
+        user = self._users if isinstance(self._users, str) else self._users[index]
+        return _observation(user, self._ids[index], self._rows[index])
 
     def __getitem__(self, index: Any) -> Any:
-        return self._items[index]
+        if isinstance(index, slice):
+            return [self._make(i) for i in range(*index.indices(len(self)))]
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        return self._make(index)
 
     def __iter__(self) -> Iterator[Observation]:
-        return iter(self._items)
+        return (self._make(i) for i in range(len(self)))
 
     @property
     def ids(self) -> NDArray[np.int64]:
         """Observation ids, (N,)."""
-        return np.array([o.id for o in self._items], dtype=np.int64)
+        return np.array(self._ids, dtype=np.int64)
 
     @property
     def states(self) -> NDArray[np.str_]:
         """State values, (N,) str."""
-        return np.array([o.state.value for o in self._items], dtype=str)
+        return np.array([_STATES[row["state"]].value for row in self._rows], dtype=str)
 
     @property
     def labels(self) -> list[str | None]:
         """Nearest labels."""
-        return [o.label for o in self._items]
+        return [row["label"] for row in self._rows]
 
     def column(self, name: str) -> NDArray[np.float64]:
         """One numeric attribute as a float64 array, NaN where None."""
+        key = "ts" if name == "timestamp" else name
         return np.array(
-            [np.nan if getattr(o, name) is None else getattr(o, name) for o in self._items],
-            dtype=np.float64,
+            [np.nan if row[key] is None else row[key] for row in self._rows], dtype=np.float64
         )
+
+
+def _observation(name: str, observation_id: int, row: dict[str, Any]) -> Observation:
+    return Observation(
+        id=observation_id,
+        user=name,
+        timestamp=datetime.fromtimestamp(row["ts"], tz=UTC),
+        state=_STATES[row["state"]],
+        label=row["label"],
+        given_label=row["given_label"],
+        entered=row["entered"],
+        s=row["s"],
+        d_min=row["d_min"],
+        d_k=row["d_k"],
+        var_k=row["var_k"],
+        n_k=row["n_k"],
+        score=row["score"],
+        p_value=row["p_value"],
+        t_unseen=row["t_unseen"],
+        t_atypical=row["t_atypical"],
+        n_calibration=row["n_calibration"],
+        personal=None if row["personal"] is None else bool(row["personal"]),
+        mean_motion=row["mean_motion"],
+    )
 
 
 @dataclass
@@ -637,6 +679,76 @@ class Tracker:
             "personal": personal,
         }
 
+    def _decide_many(
+        self, user: _User, vectors: NDArray[np.float64], means: NDArray[np.float64]
+    ) -> list[dict[str, Any]]:
+        """:meth:`_decide` for a batch, against the space as it stands."""
+        gate = self._require_population().gate
+        decisions: list[dict[str, Any]] = [{"state": State.NON_ADL, "label": None}] * len(means)
+        rows = np.flatnonzero(means > gate.m_min)
+        if rows.shape[0] == 0:
+            return decisions
+        scores = user.space.score_many(vectors[rows])
+        n_k = scores.n_k.astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(
+                scores.d_k > 0,
+                scores.d_min / scores.d_k * np.sqrt((n_k - 1) / (n_k + 1)),
+                np.where(scores.d_min > 0, np.inf, 0.0),
+            )
+        t_unseen = np.empty(rows.shape[0])
+        t_atypical = np.empty(rows.shape[0])
+        size = np.empty(rows.shape[0], dtype=np.int64)
+        personal = np.empty(rows.shape[0], dtype=bool)
+        p_values = np.empty(rows.shape[0])
+        beyond = np.ones(rows.shape[0], dtype=bool)
+        labels = scores.labels
+        for label in dict.fromkeys(labels.tolist()):
+            mask = labels == label
+            n = int(scores.n_k[np.argmax(mask)])
+            tu, ta, m, own, calibration_scores = self._thresholds(user, label, n)
+            t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, m, own
+            at_least = m - np.searchsorted(calibration_scores, ratio[mask], side="left")
+            p_values[mask] = (1 + at_least) / (m + 1)
+            if label in user.active:
+                shared = self._require_population().classes.get(label)
+                if shared is not None:
+                    mean_distance, _ = shared.statistics()
+                    population_scores = self._population_scores(label, shared.count)
+                    pu, _ = calibration.conformal_thresholds(
+                        population_scores, self.alpha_unseen, self.alpha_atypical
+                    )
+                    factor = calibration.small_sample_factor(shared.count)
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        population_ratio = scores.d_min[mask] / mean_distance * factor
+                    beyond[mask] = population_ratio * np.sqrt(n_k[mask] / (n_k[mask] + 1)) > pu
+        high = means[rows] >= gate.m_max
+        unseen = (ratio > t_unseen) & beyond
+        states = np.where(
+            unseen,
+            np.where(high, 0, 2),
+            np.where((ratio > t_atypical) | high, 3, 1),
+        )
+        for j, i in enumerate(rows.tolist()):
+            state = _STATES[int(states[j])]
+            s = float(scores.s[j])
+            decisions[i] = {
+                "state": state,
+                "label": None if state is State.NON_ADL else str(labels[j]),
+                "s": None if math.isnan(s) else s,
+                "d_min": float(scores.d_min[j]),
+                "d_k": float(scores.d_k[j]),
+                "var_k": float(scores.var_k[j]),
+                "n_k": int(scores.n_k[j]),
+                "score": float(ratio[j]),
+                "p_value": float(p_values[j]),
+                "t_unseen": float(t_unseen[j]),
+                "t_atypical": float(t_atypical[j]),
+                "n_calibration": int(size[j]),
+                "personal": bool(personal[j]),
+            }
+        return decisions
+
     def _beyond_population(self, label: str, distance: float, n: int) -> bool:
         """Whether a performance is beyond the population's range around the user's habit."""
         population = self._require_population()
@@ -747,7 +859,10 @@ class Tracker:
             vector, motion_vector = self._check_inputs(embedding, motion, "embedding", "motion", 1)
             given = self._check_label(label)
             when = _timestamp(timestamp)
-            return self._observe_batch(user, vector[None], motion_vector[None], [when], [given])[0]
+            ids, rows = self._observe_batch(
+                user, vector[None], motion_vector[None], [when], [given]
+            )
+            return _observation(user, ids[0], rows[0])
 
     def observe_many(
         self,
@@ -777,7 +892,9 @@ class Tracker:
                     (n, motion_vectors.shape[0]),
                 )
             names = [user] * n if isinstance(user, str) else list(user)
-            given = [None] * n if labels is None else [self._check_label(x) for x in labels]
+            given: list[str | None] = (
+                [None] * n if labels is None else [self._check_label(x) for x in labels]
+            )
             whens = [time.time()] * n if timestamps is None else [_timestamp(t) for t in timestamps]
             if not (len(names) == len(given) == len(whens) == n):
                 raise ShapeError(
@@ -788,18 +905,22 @@ class Tracker:
             order: dict[str, list[int]] = {}
             for i, name in enumerate(names):
                 order.setdefault(name, []).append(i)
-            results: list[Observation | None] = [None] * n
-            for name, rows in order.items():
-                decided = self._observe_batch(
+            if len(order) == 1:
+                ids, rows = self._observe_batch(names[0], vectors, motion_vectors, whens, given)
+                return Observations(names[0], ids, rows)
+            all_ids: list[int] = [0] * n
+            all_rows: list[dict[str, Any]] = [{}] * n
+            for name, indices in order.items():
+                ids, rows = self._observe_batch(
                     name,
-                    vectors[rows],
-                    motion_vectors[rows],
-                    [whens[i] for i in rows],
-                    [given[i] for i in rows],
+                    vectors[indices],
+                    motion_vectors[indices],
+                    [whens[i] for i in indices],
+                    [given[i] for i in indices],
                 )
-                for i, observation in zip(rows, decided, strict=True):
-                    results[i] = observation
-            return Observations([r for r in results if r is not None])
+                for i, row_id, row in zip(indices, ids, rows, strict=True):
+                    all_ids[i], all_rows[i] = row_id, row
+            return Observations(names, all_ids, all_rows)
 
     def _observe_batch(
         self,
@@ -808,7 +929,8 @@ class Tracker:
         motions: NDArray[np.float64],
         whens: list[float],
         given: list[str | None],
-    ) -> list[Observation]:
+    ) -> tuple[list[int], list[dict[str, Any]]]:
+        """Decide and store one user's batch; returns the ids and stored rows."""
         population = self._require_population()
         user = self._user(name, create=True)
         means = motions.mean(axis=1)
@@ -818,9 +940,10 @@ class Tracker:
                     # Another process wrote for this user: decide on the log as it is.
                     user = self._load_user(user.id, name)
                     self._users[name] = user
-                decisions = [
-                    self._decide(user, vectors[i], float(means[i])) for i in range(len(whens))
-                ]
+                if len(whens) == 1:
+                    decisions = [self._decide(user, vectors[0], float(means[0]))]
+                else:
+                    decisions = self._decide_many(user, vectors, means)
                 rows = []
                 for i, decision in enumerate(decisions):
                     destination = self._destination(user, decision, given[i])
@@ -851,8 +974,7 @@ class Tracker:
                         }
                     )
                 due: set[str] = set()
-                for i, row in enumerate(rows):
-                    self._apply(user, vectors[i], row, due)
+                self._apply_many(user, vectors, rows, due)
                 ids = writer.insert(rows)
                 for row_id, row in zip(ids, rows, strict=True):
                     if row["entered"] is not None:
@@ -863,7 +985,57 @@ class Tracker:
             self._users.pop(name, None)
             raise
         user.last_id = ids[-1]
-        return [self._observation(name, ids[i], row) for i, row in enumerate(rows)]
+        return ids, rows
+
+    def _apply_many(
+        self,
+        user: _User,
+        vectors: NDArray[np.float64],
+        rows: list[dict[str, Any]],
+        due: set[str],
+    ) -> None:
+        """Apply decided rows in order; unlabelled runs of one class in one add."""
+        waiting: dict[str, list[int]] = {}
+
+        def flush(label: str) -> None:
+            indices = waiting.pop(label, [])
+            if not indices:
+                return
+            own = self._ensure_loaded(user, label)
+            needed = (
+                self.personal_min if label in self._require_population().classes else NEW_CLASS_MIN
+            )
+            before = own.count
+            if label not in user.active and before + len(indices) >= needed:
+                # Activation happens part-way: add up to it, then the rest.
+                split = max(0, needed - before)
+                for part in (indices[:split], indices[split:]):
+                    if part:
+                        self._add_run(user, label, vectors[part])
+            else:
+                self._add_run(user, label, vectors[indices])
+            if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY:
+                due.add(label)
+
+        for i, row in enumerate(rows):
+            destination = row["entered"]
+            if destination is None:
+                continue
+            if row["given_label"] is None:
+                waiting.setdefault(destination, []).append(i)
+                continue
+            flush(destination)
+            self._apply(user, vectors[i], row, due)
+        for label in list(waiting):
+            flush(label)
+
+    def _add_run(self, user: _User, label: str, vectors: NDArray[np.float64]) -> None:
+        own = user.own[label]
+        if label in user.active:
+            user.space._add_many_trusted(label, vectors)
+        else:
+            own.add_many(vectors)
+            self._maybe_activate(user, label)
 
     def _apply(
         self, user: _User, vector: NDArray[np.float64], row: dict[str, Any], due: set[str]
@@ -898,29 +1070,6 @@ class Tracker:
             "variance": variance,
             "last_observation": user.own_last[label],
         }
-
-    def _observation(self, name: str, observation_id: int, row: dict[str, Any]) -> Observation:
-        return Observation(
-            id=observation_id,
-            user=name,
-            timestamp=datetime.fromtimestamp(row["ts"], tz=UTC),
-            state=_STATES[row["state"]],
-            label=row["label"],
-            given_label=row["given_label"],
-            entered=row["entered"],
-            s=row["s"],
-            d_min=row["d_min"],
-            d_k=row["d_k"],
-            var_k=row["var_k"],
-            n_k=row["n_k"],
-            score=row["score"],
-            p_value=row["p_value"],
-            t_unseen=row["t_unseen"],
-            t_atypical=row["t_atypical"],
-            n_calibration=row["n_calibration"],
-            personal=row["personal"],
-            mean_motion=row["mean_motion"],
-        )
 
     # -- discovery ------------------------------------------------------------
 
@@ -1020,7 +1169,7 @@ class Tracker:
             except UnknownUserError:
                 raise
             rows = self.store.history(user_id)
-            return Observations([self._observation(user, row.id, row._asdict()) for row in rows])
+            return Observations(user, [row.id for row in rows], [row._asdict() for row in rows])
 
     def close(self) -> None:
         """Snapshot every loaded user's classes and close the store."""

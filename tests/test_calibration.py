@@ -20,12 +20,17 @@ def test_leave_one_out_scores_equal_a_direct_recomputation(rng) -> None:
         rest = np.delete(members, j, axis=0)
         centroid = rest.mean(axis=0)
         mean_distance = np.linalg.norm(rest - centroid, axis=1).mean()
-        expected = calibration.normalised_ratio(np.linalg.norm(members[j] - centroid), mean_distance, 39)
+        expected = calibration.normalised_ratio(
+            np.linalg.norm(members[j] - centroid), mean_distance, 39
+        )
         assert scores[j] == pytest.approx(expected, rel=1e-10)
 
 
-@given(st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=60),
-       st.floats(0.01, 0.5), st.floats(0.01, 0.5))
+@given(
+    st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=60),
+    st.floats(0.01, 0.5),
+    st.floats(0.01, 0.5),
+)
 def test_thresholds_are_the_conformal_order_statistics(values, alpha_u, alpha_a) -> None:
     scores = np.sort(np.asarray(values))
     m = scores.shape[0]
@@ -43,12 +48,19 @@ def false_alarm_rates(worlds: int, per_class: int, *, styled: bool, **tracker_op
     sizes = []
     for index in range(worlds):
         rng = np.random.default_rng(1000 + index)
-        world = World(dim=int(rng.integers(8, 33)), n_adls=int(rng.integers(3, 6)),
-                      separation=float(rng.uniform(5, 8)), seed=1000 + index)
+        world = World(
+            dim=int(rng.integers(8, 33)),
+            n_adls=int(rng.integers(3, 6)),
+            separation=float(rng.uniform(5, 8)),
+            seed=1000 + index,
+        )
         tracker = Tracker(":memory:", **tracker_options)
         tracker.seed(*world.seed_set(per_class=per_class))
-        style = world.style(offset=float(rng.uniform(0, 1)), spread=float(rng.uniform(0.4, 1))) \
-            if styled else world.neutral()
+        style = (
+            world.style(offset=float(rng.uniform(0, 1)), spread=float(rng.uniform(0.4, 1)))
+            if styled
+            else world.neutral()
+        )
         if styled:  # the paper's protocol: five enrolment trials per ADL
             for label in world.labels:
                 e, m = world.performances(label, 5, style)
@@ -73,11 +85,17 @@ def test_false_alarms_stay_within_alpha_over_random_worlds(styled) -> None:
     # (so that the decision does not censor the class it is measured on).
     alpha_u, alpha_a = 0.05, 0.05
     unseen, atypical, total, smallest = false_alarm_rates(
-        10, 250, styled=styled, update_on=("seen", "atypical"),
-        alpha_unseen=alpha_u, alpha_atypical=alpha_a,
+        10,
+        250,
+        styled=styled,
+        update_on=("seen", "atypical"),
+        alpha_unseen=alpha_u,
+        alpha_atypical=alpha_a,
     )
     slack = 3 * math.sqrt(alpha_u * (1 - alpha_u) / total)  # Monte Carlo error, 3 sigma
-    print(f"\n{total} typical performances: false unseen {unseen:.3f}, false atypical {atypical:.3f}")
+    print(
+        f"\n{total} typical performances: false unseen {unseen:.3f}, false atypical {atypical:.3f}"
+    )
     assert unseen <= alpha_u + slack
     assert atypical <= alpha_a + 1 / (smallest + 1) + slack
 
@@ -89,8 +107,10 @@ def test_false_alarms_over_many_worlds_and_the_default_policy() -> None:
         unseen, atypical, total, smallest = false_alarm_rates(
             40, 250, styled=styled, update_on=("seen", "atypical")
         )
-        print(f"\nguarantee setting, styled={styled}: {total} performances, false unseen "
-              f"{unseen:.4f}, false atypical {atypical:.4f}")
+        print(
+            f"\nguarantee setting, styled={styled}: {total} performances, false unseen "
+            f"{unseen:.4f}, false atypical {atypical:.4f}"
+        )
         assert unseen <= 0.05 + slack
         assert atypical <= 0.05 + 1 / (smallest + 1) + slack
     # The default keeps atypical performances out of the habit; that censors

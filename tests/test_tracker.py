@@ -181,7 +181,8 @@ def test_observe_many_decides_against_the_space_at_batch_start(store_url, world)
     batch = many.observe_many("ann", e, m, timestamps=[1000.0 + i for i in range(12)])
     assert len(batch) == 12
     for a, b in zip(one_by_one, batch, strict=True):
-        assert (a.state, a.label, a.s, a.score) == (b.state, b.label, b.s, b.score)
+        assert (a.state, a.label) == (b.state, b.label)
+        assert a.s == pytest.approx(b.s, rel=1e-12) and a.score == pytest.approx(b.score, rel=1e-12)
     assert list(batch.states) == [o.state.value for o in one_by_one]
     one.close()
     many.close()

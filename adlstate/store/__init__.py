@@ -134,6 +134,7 @@ class Store:
             ) from None
         self.upgrade()
         self._writer = self.engine.raw_connection()
+        self._writer_state: Writer | None = None
 
     # -- opening -------------------------------------------------------------
 
@@ -187,7 +188,11 @@ class Store:
 
         @sa.event.listens_for(engine, "begin")
         def _begin(connection: sa.Connection) -> None:
-            connection.exec_driver_sql("BEGIN")
+            # A writing transaction takes the write lock up front: a deferred
+            # one that reads and then writes can fail at once with "database
+            # is locked" when another writer got there first.
+            writes = connection.get_execution_options().get("adlstate_write", False)
+            connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
 
         return engine
 
@@ -219,6 +224,13 @@ class Store:
                 revision,
             )
 
+    @contextmanager
+    def transaction(self) -> Iterator[sa.Connection]:
+        """A SQLAlchemy connection in a writing transaction; commits on exit."""
+        connection = self.engine.connect().execution_options(adlstate_write=True)
+        with connection, connection.begin():
+            yield connection
+
     def revision(self) -> str | None:
         """The schema revision the store is at."""
         with self.engine.connect() as connection:
@@ -228,7 +240,7 @@ class Store:
         """Apply every shipped migration the store lacks (done on open)."""
         if self.revision() == _migrate.head():
             return
-        with self.engine.begin() as connection:
+        with self.transaction() as connection:
             _migrate.upgrade(connection)
 
     def close(self) -> None:
@@ -262,7 +274,7 @@ class Store:
         note: str = "",
     ) -> int:
         """Store a new seed version; returns its id."""
-        with self.engine.begin() as connection:
+        with self.transaction() as connection:
             seed_id = connection.execute(
                 sa.insert(seeds).values(
                     created_at=time.time(),
@@ -324,12 +336,17 @@ class Store:
             return int(found)
         if not create:
             raise UnknownUserError(f"Unknown user {name!r}.", name)
-        with self.engine.begin() as connection:
-            found = connection.execute(sa.select(users.c.id).where(users.c.name == name)).scalar()
-            if found is None:
+        try:
+            with self.transaction() as connection:
                 found = connection.execute(
-                    sa.insert(users).values(name=name, created_at=time.time())
-                ).inserted_primary_key[0]  # type: ignore[index]
+                    sa.select(users.c.id).where(users.c.name == name)
+                ).scalar()
+                if found is None:
+                    found = connection.execute(
+                        sa.insert(users).values(name=name, created_at=time.time())
+                    ).inserted_primary_key[0]  # type: ignore[index]
+        except sa.exc.IntegrityError:  # PostgreSQL: another process created it first
+            return self.user_id(name)
         return int(found)
 
     def users(self) -> dict[str, int]:
@@ -429,7 +446,9 @@ class Store:
         """
         if self._writer is None:
             raise StoreError("The store is closed.", self.url)
-        writer = Writer(self, self._writer)
+        if self._writer_state is None:
+            self._writer_state = Writer(self, self._writer)
+        writer = self._writer_state
         writer.begin(sorted(set(user_ids)))
         try:
             yield writer
@@ -441,7 +460,7 @@ class Store:
     def delete_user(self, name: str) -> int:
         """Erase user ``name`` and all their data, atomically; returns rows removed."""
         user_id = self.user_id(name)
-        with self.engine.begin() as connection:
+        with self.transaction() as connection:
             removed = connection.execute(
                 sa.delete(observations).where(observations.c.user_id == user_id)
             ).rowcount
@@ -508,7 +527,7 @@ class Store:
                     f"(dimension {seed.dim}, {seed.n_joints} joints).",
                     (len(record["embedding"]) // 4, len(record["motion"]) // 4),
                 )
-        with self.engine.begin() as connection:
+        with self.transaction() as connection:
             user_id = connection.execute(
                 sa.insert(users).values(name=user, created_at=time.time())
             ).inserted_primary_key[0]  # type: ignore[index]
@@ -542,7 +561,11 @@ class Store:
 
 
 class Writer:
-    """The raw DBAPI side of one write transaction (the hot path of observe)."""
+    """The raw DBAPI side of write transactions (the hot path of observe).
+
+    One per store: its statements are compiled once, from the SQLAlchemy
+    tables, and its cursor is reused.
+    """
 
     def __init__(self, store: Store, connection: Any) -> None:
         self._store = store

@@ -86,7 +86,7 @@ def rebuild(store: Store) -> int:
     if dim is None:
         return 0
     written = 0
-    with store.engine.begin() as connection:
+    with store.transaction() as connection:
         connection.execute(sa.delete(class_stats))
         classes = connection.execute(
             sa.select(
