@@ -275,6 +275,8 @@ class _User:
     active: set[str]
     calibration: dict[str, list[float]]
     last_id: int
+    # The store's data_version when last_id was last checked against the log.
+    checked_version: int | None = None
     thresholds: dict[str, tuple[Any, float, float, int, bool, NDArray[np.float64]]] = field(
         default_factory=dict
     )
@@ -538,7 +540,9 @@ class Tracker:
         space = EmbeddingSpace(population.dim)
         for label, shared in population.classes.items():
             space._put_class(label, shared)
-        user = _User(user_id, name, space, {}, {}, set(), {}, 0)
+        # The newest id first: anything committed while the rest is read makes
+        # it stale, and the check under the write lock then reloads.
+        user = _User(user_id, name, space, {}, {}, set(), {}, self._last_id(user_id))
         snapshots = {row.label: row for row in self.store.class_stats(user_id)}
         for label, count, last in self._entered_counts(user_id):
             snapshot = snapshots.get(label)
@@ -556,7 +560,6 @@ class Tracker:
             self._maybe_activate(user, label)
         for label, score in self._labelled_scores(user_id):
             user.calibration.setdefault(label, []).append(score)
-        user.last_id = self._last_id(user_id)
         return user
 
     def _entered_counts(self, user_id: int) -> list[tuple[str, int, int]]:
@@ -936,10 +939,13 @@ class Tracker:
         means = motions.mean(axis=1)
         try:
             with self.store.writing([user.id]) as writer:
-                if writer.last_id(user.id) != user.last_id:
-                    # Another process wrote for this user: decide on the log as it is.
-                    user = self._load_user(user.id, name)
-                    self._users[name] = user
+                version = writer.data_version()
+                if version is None or version != user.checked_version:
+                    if writer.last_id(user.id) != user.last_id:
+                        # Another process wrote for this user: decide on the log as it is.
+                        user = self._load_user(user.id, name)
+                        self._users[name] = user
+                    user.checked_version = version
                 if len(whens) == 1:
                     decisions = [self._decide(user, vectors[0], float(means[0]))]
                 else:
@@ -1032,9 +1038,15 @@ class Tracker:
     def _add_run(self, user: _User, label: str, vectors: NDArray[np.float64]) -> None:
         own = user.own[label]
         if label in user.active:
-            user.space._add_many_trusted(label, vectors)
+            if vectors.shape[0] == 1:
+                user.space._add_trusted(label, vectors[0])
+            else:
+                user.space._add_many_trusted(label, vectors)
         else:
-            own.add_many(vectors)
+            if vectors.shape[0] == 1:
+                own.add(vectors[0])
+            else:
+                own.add_many(vectors)
             self._maybe_activate(user, label)
 
     def _apply(

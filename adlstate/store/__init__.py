@@ -597,6 +597,17 @@ class Writer:
         else:
             self._cursor.execute("ROLLBACK")
 
+    def data_version(self) -> int | None:
+        """SQLite's ``data_version``: it changes exactly when another connection commits.
+
+        A caller that saw the same value when it last checked a user knows
+        nobody else wrote since. None on PostgreSQL: always check there.
+        """
+        if self._postgres:
+            return None
+        self._cursor.execute("PRAGMA data_version")
+        return int(self._cursor.fetchone()[0])
+
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
         self._cursor.execute(self._sql["last_id"], {"user_id": user_id})

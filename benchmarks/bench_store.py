@@ -1,0 +1,213 @@
+"""The store's speed against raw sqlite3 doing the same inserts (issue 4).
+
+Run: python benchmarks/bench_store.py  [--million]   (a minute; --million adds
+the 1,000,000-observation open test, several minutes more)
+
+Raw sqlite3 inserts the same rows (same columns, same float32 blobs) into
+the same schema (made by adlstate, same indexes), in WAL mode, measured in
+the same run. Ours includes everything observe does: validation, scoring
+against the user's space, the decision, the class update and the commit.
+The tracker runs in steady state: one user with their own class for each
+of 11 ADLs (about 300 members each), performing the ADLs in turn.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from adlstate import Tracker
+from adlstate.simulate import World
+from adlstate.store import Store, encode
+from adlstate.store.schema import observations
+
+COLUMNS = [c.name for c in observations.columns if c.name != "id"]
+N_SINGLE = 3000
+N_BATCH = 100_000
+
+
+def world_and_tracker(path: Path, synchronous: str = "normal"):
+    world = World(dim=128, n_adls=11, seed=7)
+    labels, embeddings, motions = world.seed_set(per_class=200)
+    tracker = Tracker(path, synchronous=synchronous)
+    tracker.seed(labels, embeddings, motions)
+    warm_e, warm_m = [], []
+    for _ in range(300):
+        for label in world.labels:
+            e, m = world.performances(label, 1)
+            warm_e.append(e[0])
+            warm_m.append(m[0])
+    tracker.observe_many(
+        "ann", np.array(warm_e), np.array(warm_m), timestamps=np.arange(len(warm_e)) + 1e9
+    )
+    return world, tracker
+
+
+def stream(world: World, n: int):
+    embeddings, motions = [], []
+    for i in range(n):
+        e, m = world.performances(world.labels[i % len(world.labels)], 1)
+        embeddings.append(e[0])
+        motions.append(m[0])
+    return np.array(embeddings), np.array(motions)
+
+
+def raw_rows(embeddings, motions, labels):
+    """The rows observe writes for this stream: its ADLs in turn, decided seen."""
+    rows = []
+    for i, (e, m) in enumerate(zip(embeddings, motions, strict=True)):
+        label = labels[i % len(labels)]
+        values = {c: None for c in COLUMNS}
+        values.update(
+            user_id=1,
+            seed_id=1,
+            ts=2e9 + i,
+            embedding=encode(e),
+            motion=encode(m),
+            mean_motion=float(m.mean()),
+            state=1,
+            label=label,
+            entered=label,
+            s=0.01,
+            d_min=1.0,
+            d_k=1.0,
+            var_k=1.0,
+            n_k=300,
+            score=1.0,
+            p_value=0.5,
+            t_unseen=1.3,
+            t_atypical=1.2,
+            n_calibration=999,
+            personal=False,
+        )
+        rows.append(tuple(values[c] for c in COLUMNS))
+    return rows
+
+
+def raw_connection(path: Path, synchronous: str) -> sqlite3.Connection:
+    Store(path).close()  # the same schema and indexes
+    connection = sqlite3.connect(path, isolation_level=None)
+    connection.execute("PRAGMA journal_mode=WAL")
+    connection.execute(f"PRAGMA synchronous={synchronous.upper()}")
+    connection.execute(
+        "INSERT INTO seeds (created_at, dim, n_joints, m_min, m_max, note) "
+        "VALUES (0, 128, 19, 0.1, 1.0, '')"
+    )
+    connection.execute("INSERT INTO users (name, created_at) VALUES ('ann', 0)")
+    return connection
+
+
+SQL = f"INSERT INTO observations ({', '.join(COLUMNS)}) VALUES ({', '.join('?' * len(COLUMNS))})"
+
+
+def raw_single(path: Path, rows, synchronous: str) -> float:
+    connection = raw_connection(path, synchronous)
+    start = time.perf_counter()
+    for row in rows:
+        connection.execute("BEGIN")
+        connection.execute(SQL, row)
+        connection.execute("COMMIT")
+    rate = len(rows) / (time.perf_counter() - start)
+    connection.close()
+    return rate
+
+
+def raw_many(path: Path, rows) -> float:
+    connection = raw_connection(path, "normal")
+    start = time.perf_counter()
+    connection.execute("BEGIN")
+    connection.executemany(SQL, rows)
+    connection.execute("COMMIT")
+    rate = len(rows) / (time.perf_counter() - start)
+    connection.close()
+    return rate
+
+
+def ours_single(tracker: Tracker, embeddings, motions) -> float:
+    start = time.perf_counter()
+    for i in range(embeddings.shape[0]):
+        tracker.observe("ann", embeddings[i], motions[i], timestamp=2e9 + i)
+    return embeddings.shape[0] / (time.perf_counter() - start)
+
+
+def report(name: str, ours: float, raw: float, target: float) -> None:
+    ratio = ours / raw
+    print(
+        f"{name:<48} ours {ours:9,.0f}/s  raw sqlite3 {raw:9,.0f}/s  ratio {ratio:5.2f}  "
+        f"target >= {target}  {'OK' if ratio >= target else 'MISSED'}"
+    )
+
+
+def million(folder: Path) -> None:
+    path = folder / "million.db"
+    world = World(dim=128, n_adls=10, seed=11)
+    tracker = Tracker(path)
+    tracker.seed(*world.seed_set(per_class=100))
+    start = time.perf_counter()
+    for user in range(100):
+        embeddings, motions = [], []
+        for label in world.labels:
+            e, m = world.performances(label, 1000)
+            embeddings.append(e)
+            motions.append(m)
+        tracker.observe_many(
+            f"user_{user:03d}",
+            np.concatenate(embeddings),
+            np.concatenate(motions),
+            timestamps=np.arange(10_000) * 9000.0 + 1.6e9,
+        )
+    tracker.close()
+    print(
+        f"\nbuilt a store of {100 * 10_000:,} observations in {time.perf_counter() - start:.0f} s"
+    )
+    start = time.perf_counter()
+    reopened = Tracker(path)
+    opened = time.perf_counter() - start
+    e, m = world.performances("adl_03", 1)
+    start = time.perf_counter()
+    reopened.observe("user_042", e[0], m[0])
+    first = time.perf_counter() - start
+    print(
+        f"open: {opened * 1e3:.0f} ms (target <= 1000 ms) {'OK' if opened <= 1 else 'MISSED'}; "
+        f"first observe of a user with 10,000 observations: {first * 1e3:.0f} ms "
+        "(their class statistics come from snapshots, not the log)"
+    )
+    reopened.close()
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as folder_name:
+        folder = Path(folder_name)
+        world, tracker = world_and_tracker(folder / "ours.db")
+        embeddings, motions = stream(world, N_SINGLE)
+        rows = raw_rows(embeddings, motions, world.labels)
+        raw = raw_single(folder / "raw.db", rows, "normal")
+        ours = ours_single(tracker, embeddings, motions)
+        report("durable observe, one transaction each", ours, raw, 0.5)
+        tracker.close()
+
+        batch_e, batch_m = stream(world, N_BATCH)
+        raw = raw_many(folder / "raw_many.db", raw_rows(batch_e, batch_m, world.labels))
+        _, many_tracker = world_and_tracker(folder / "ours_many.db")
+        start = time.perf_counter()
+        many_tracker.observe_many("ann", batch_e, batch_m, timestamps=np.arange(N_BATCH) + 2e9)
+        ours = N_BATCH / (time.perf_counter() - start)
+        report("observe_many 100,000 in one transaction", ours, raw, 0.5)
+        many_tracker.close()
+
+        _, full_tracker = world_and_tracker(folder / "ours_full.db", "full")
+        raw = raw_single(folder / "raw_full.db", rows[:1000], "full")
+        ours = ours_single(full_tracker, embeddings[:1000], motions[:1000])
+        report("durable observe, synchronous FULL", ours, raw, 0.8)
+        full_tracker.close()
+        if "--million" in sys.argv:
+            million(folder)
+
+
+if __name__ == "__main__":
+    main()
