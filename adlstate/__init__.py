@@ -11,7 +11,7 @@ encoder lives in ``adlstate_models``).
 
 from __future__ import annotations
 
-from adlstate import skeleton
+from adlstate import skeleton, trends
 from adlstate.discovery import Candidate
 from adlstate.errors import (
     AdlStateError,
@@ -72,4 +72,5 @@ __all__ = [
     "mean_motion",
     "motion_embedding",
     "skeleton",
+    "trends",
 ]

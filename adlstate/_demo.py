@@ -24,7 +24,7 @@ def _say(quiet: bool, text: str = "") -> None:
         print(text)
 
 
-def run(folder: Path, *, days: int = 60, quiet: bool = False) -> dict[str, Any]:
+def run(folder: Path, *, days: int = 180, quiet: bool = False) -> dict[str, Any]:
     """Run the demo in ``folder``; returns a summary (printed unless ``quiet``)."""
     folder.mkdir(parents=True, exist_ok=True)
     database = folder / "adlstate.db"
@@ -63,8 +63,9 @@ def run(folder: Path, *, days: int = 60, quiet: bool = False) -> dict[str, Any]:
                 when = start + timedelta(days=day, hours=2 * slot + float(rng.random()))
                 label = ADL_NAMES[int(rng.integers(len(ADL_NAMES)))]
                 displacement = 0.0
-                if (name, label) == declining:  # a slow drift away from her habit
-                    displacement = 2.0 * day / max(days - 1, 1)
+                if (name, label) == declining and day >= days // 3:
+                    # after a stable first third, a slow drift away from her habit
+                    displacement = 2.0 * (day - days // 3) / max(days - days // 3, 1)
                 e, m = world.performances(label, 1, style, displacement=displacement)
                 plan.append((when, name, e[0], m[0], None, label))
             if name == "ben" and day % 3 == 0:
@@ -86,15 +87,12 @@ def run(folder: Path, *, days: int = 60, quiet: bool = False) -> dict[str, Any]:
                 )
     plan.sort(key=lambda item: item[0])
     decided: dict[str, Counter[str]] = {name: Counter() for name in styles}
-    cleo_washes: list[tuple[datetime, str]] = []
-    for when, name, embedding, motion, given, truth in tqdm(
+    for when, name, embedding, motion, given, _ in tqdm(
         plan, desc="observing", unit="obs", disable=quiet
     ):
         made = tracker.observe(name, embedding, motion, timestamp=when, label=given)
         if given is None:
             decided[name][made.state.value] += 1
-        if name == declining[0] and truth == declining[1]:
-            cleo_washes.append((when, made.state.value))
 
     _say(quiet, f"\nDecisions over {days} days (enrolment excluded):")
     _say(quiet, f"{'user':<8}{'seen':>7}{'atypical':>10}{'unseen':>8}{'non_adl':>9}")
@@ -105,20 +103,41 @@ def run(folder: Path, *, days: int = 60, quiet: bool = False) -> dict[str, Any]:
             f"{counts['non_adl']:>9}",
         )
 
-    _say(quiet, f"\n{declining[0]}'s '{declining[1]}', share performed atypically, by fortnight:")
-    fortnights: dict[int, list[bool]] = {}
-    for when, state in cleo_washes:
-        fortnights.setdefault((when - start).days // 14, []).append(state != "seen")
-    series = []
-    for index in sorted(fortnights):
-        flags = fortnights[index]
-        share = float(np.mean(flags))
-        series.append(share)
+    from adlstate import trends
+
+    weekly = trends.trend(
+        tracker.store, declining[0], adl=declining[1], by="week", detect=["drift"]
+    )
+    _say(
+        quiet,
+        f"\n{declining[0]}'s '{declining[1]}' by week: drift from her first "
+        f"{min(8, len(weekly.starts))} weeks, in typical spreads, and the share performed "
+        "atypically:",
+    )
+    drift, atypical = weekly.values("drift"), weekly.values("atypical_rate")
+    for start_of_week, d, a in zip(weekly.starts, drift, atypical, strict=True):
+        bar = "" if np.isnan(d) else "#" * round(10 * d)
+        _say(quiet, f"  {start_of_week:%Y-%m-%d}  drift {d:4.2f}  atypical {a:4.0%}  {bar}")
+    for change in weekly.changes:
         _say(
             quiet,
-            f"  from {start + timedelta(days=14 * index):%Y-%m-%d}: {share:5.0%} "
-            f"{'#' * round(20 * share)}  ({len(flags)} performances)",
+            f"  change point: {change.metric} went {change.direction} from the week of "
+            f"{change.when:%Y-%m-%d}",
         )
+    plot_path: Path | None = folder / "cleo-wash-hands.png"
+    try:
+        trends.plot(
+            [
+                weekly,
+                trends.trend(tracker.store, "ada", adl=declining[1], by="week", detect=["drift"]),
+            ],
+            "drift",
+            plot_path,
+        )
+    except ImportError:
+        plot_path = None
+        _say(quiet, "  (install the 'plot' extra for the plot)")
+    series = [None if np.isnan(x) else float(x) for x in drift]
 
     candidates = tracker.discover("ben")
     named = None
@@ -136,10 +155,17 @@ def run(folder: Path, *, days: int = 60, quiet: bool = False) -> dict[str, Any]:
         _say(quiet, f"Next time ben does it: {after.explain()}")
     tracker.close()
     _say(quiet, f"\nThe database is at {database.resolve()}")
-    _say(quiet, f"Look at it with: adlstate history cleo --db {database} --limit 10")
+    if plot_path is not None:
+        _say(quiet, f"The plot is at {plot_path.resolve()}")
+    _say(quiet, f"Look at it with: adlstate trend cleo --adl '{declining[1]}' --db {database}")
     return {
         "database": str(database.resolve()),
+        "plot": None if plot_path is None else str(plot_path.resolve()),
         "decisions": {name: dict(counts) for name, counts in decided.items()},
-        "declining_share_by_fortnight": series,
+        "drift_by_week": series,
+        "changes": [
+            {"metric": c.metric, "direction": c.direction, "when": c.when.isoformat()}
+            for c in weekly.changes
+        ],
         "named_activity_size": named,
     }

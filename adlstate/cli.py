@@ -82,7 +82,7 @@ def main() -> None:
     show_default=True,
     help="Folder for the demo's database.",
 )
-@click.option("--days", default=60, show_default=True, help="Days of simulated life.")
+@click.option("--days", default=180, show_default=True, help="Days of simulated life.")
 @json_option
 @_guarded
 def demo(folder: str, days: int, as_json: bool) -> None:
@@ -224,6 +224,128 @@ def discover(user: str, min_size: int, names: tuple[str, ...], url: str, as_json
         lines.append(line)
     text = "\n".join(lines) or f"no candidate new ADL among {user}'s unseen performances"
     _emit(as_json, rows, text)
+
+
+def _window(value: str) -> Any:
+    from datetime import timedelta
+
+    if value in ("day", "week", "month"):
+        return value
+    if value.endswith("d") and value[:-1].isdigit() and int(value[:-1]) > 0:
+        return timedelta(days=int(value[:-1]))
+    raise click.BadParameter(f"use day, week, month or Nd (N days); got {value!r}")
+
+
+@main.command()
+@click.argument("users", nargs=-1, required=True)
+@click.option(
+    "--adl", "adls", multiple=True, help="An ADL (repeatable: one panel each); all by default."
+)
+@click.option("--by", "window", default="week", show_default=True, help="day, week, month or Nd.")
+@click.option(
+    "--metric", "metrics", multiple=True, help="Metrics to show (repeatable); all by default."
+)
+@click.option("--start", default=None, help="Start (ISO 8601, UTC by default).")
+@click.option("--end", default=None, help="End (ISO 8601).")
+@click.option(
+    "--detect/--no-detect",
+    default=True,
+    show_default=True,
+    help="Mark change points (CUSUM) on the metrics shown.",
+)
+@click.option(
+    "--format",
+    "output",
+    type=click.Choice(["table", "json", "csv"]),
+    default="table",
+    show_default=True,
+)
+@click.option("--plot", "plot_path", default=None, help="Draw the first metric to this PNG file.")
+@db_option
+@json_option
+@_guarded
+def trend(
+    users: tuple[str, ...],
+    adls: tuple[str, ...],
+    window: str,
+    metrics: tuple[str, ...],
+    start: str | None,
+    end: str | None,
+    detect: bool,
+    output: str,
+    plot_path: str | None,
+    url: str,
+    as_json: bool,
+) -> None:
+    """Windowed trends of USERS (one, several, or 'all'): rates, S, motion, drift."""
+    from datetime import datetime
+
+    from adlstate import trends as trends_module
+
+    by = _window(window)
+    shown = list(metrics) or list(trends_module.METRICS)
+    unknown = [m for m in shown if m not in trends_module.METRICS]
+    if unknown:
+        _fail(f"unknown metric {unknown[0]!r}; choose from {', '.join(trends_module.METRICS)}")
+    cohort = None if users == ("all",) else list(users)
+    with Store(url) as store:
+        results = [
+            trends_module.trend(
+                store,
+                cohort,
+                adl=adl,
+                by=by,
+                start=None if start is None else datetime.fromisoformat(start),
+                end=None if end is None else datetime.fromisoformat(end),
+                detect=shown if detect else (),
+            )
+            for adl in (adls or (None,))
+        ]
+    if plot_path:
+        trends_module.plot(results, shown[0], plot_path)
+    if as_json or output == "json":
+        click.echo(
+            json.dumps(
+                [
+                    {
+                        "adl": r.adl,
+                        "windows": r.to_records(),
+                        "changes": [
+                            {
+                                "when": c.when.isoformat(),
+                                "metric": c.metric,
+                                "direction": c.direction,
+                            }
+                            for c in r.changes
+                        ],
+                    }
+                    for r in results
+                ]
+            )
+        )
+        return
+    for result in results:
+        header = ["start", *shown]
+        if output == "csv":
+            click.echo(",".join(["adl", *header]))
+        else:
+            click.echo(f"# {', '.join(result.users)}: {result.adl or 'all ADLs'}, by {result.by}")
+            click.echo("\t".join(header))
+        for record in result.to_records():
+            cells = [record["start"][:10]] + [
+                "" if record[m] is None else f"{record[m]:.4g}" for m in shown
+            ]
+            click.echo(
+                ",".join([result.adl or "", *cells]) if output == "csv" else "\t".join(cells)
+            )
+        if output == "table":
+            for change in result.changes:
+                click.echo(
+                    f"change point: {change.metric} went {change.direction} from the "
+                    f"window of {change.when:%Y-%m-%d}"
+                )
+    if plot_path and output == "table":
+        click.echo(f"plot written to {plot_path}")
 
 
 @main.command("verify")

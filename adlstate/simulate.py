@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from adlstate._validation import check_positive_int
 from adlstate.errors import ParameterError, UnknownLabelError
 
-__all__ = ["Style", "World"]
+__all__ = ["Style", "World", "history"]
 
 
 @dataclass(frozen=True)
@@ -168,3 +168,59 @@ class World:
             embeddings.append(e)
             motions.append(m)
         return labels, np.concatenate(embeddings), np.concatenate(motions)
+
+
+def history(
+    world: World,
+    style: Style,
+    *,
+    days: int,
+    per_day: int = 6,
+    start: float = 1_767_225_600.0,
+    decline: dict[str, float] | None = None,
+    still_per_day: float = 0.5,
+) -> tuple[NDArray[np.float64], list[str | None], NDArray[np.float64], NDArray[np.float64]]:
+    """A long simulated history of one user: ``(timestamps, truths, embeddings, motions)``.
+
+    ``per_day`` performances of random known ADLs each day from ``start``
+    (UTC epoch seconds, default 2026-01-01), plus stillness (truth None) on
+    about ``still_per_day`` occasions a day. ``decline`` maps an ADL to
+    the displacement (in the user's typical distances) reached at the end,
+    growing linearly from 0: a gradual decline in that ADL, with its motion
+    shrinking by up to a third over the same period.
+    """
+    decline = decline or {}
+    rng = world.rng
+    stamps: list[float] = []
+    truths: list[str | None] = []
+    embeddings: list[NDArray[np.float64]] = []
+    motions: list[NDArray[np.float64]] = []
+    for day in range(days):
+        progress = day / max(days - 1, 1)
+        for _ in range(per_day):
+            label = world.labels[int(rng.integers(world.n_adls))]
+            displacement = decline.get(label, 0.0) * progress
+            shrink = 1.0 - (progress / 3 if label in decline else 0.0)
+            e, m = world.performances(
+                label,
+                1,
+                Style(style.offset, style.spread, style.motion * shrink),
+                displacement=displacement,
+            )
+            stamps.append(start + 86400.0 * (day + float(rng.random())))
+            truths.append(label)
+            embeddings.append(e[0])
+            motions.append(m[0])
+        if rng.random() < still_per_day:
+            e, m = world.stillness(1)
+            stamps.append(start + 86400.0 * (day + float(rng.random())))
+            truths.append(None)
+            embeddings.append(e[0])
+            motions.append(m[0])
+    order = np.argsort(stamps, kind="stable")
+    return (
+        np.asarray(stamps)[order],
+        [truths[i] for i in order],
+        np.asarray(embeddings)[order],
+        np.asarray(motions)[order],
+    )

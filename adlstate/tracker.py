@@ -1183,6 +1183,13 @@ class Tracker:
             rows = self.store.history(user_id)
             return Observations(user, [row.id for row in rows], [row._asdict() for row in rows])
 
+    def trend(self, users: str | Sequence[str] | None = None, **options: Any) -> Any:
+        """:func:`adlstate.trends.trend` over this tracker's store."""
+        from adlstate import trends
+
+        with self._lock:
+            return trends.trend(self.store, users, **options)
+
     def close(self) -> None:
         """Snapshot every loaded user's classes and close the store."""
         with self._lock:

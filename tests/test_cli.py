@@ -110,10 +110,66 @@ def test_store_commands(seeded_db, tmp_path) -> None:
 
 
 def test_demo_runs_end_to_end(tmp_path) -> None:
-    result = CliRunner().invoke(
-        main, ["demo", "--out", str(tmp_path / "demo"), "--days", "20", "--json"]
-    )
+    result = CliRunner().invoke(main, ["demo", "--out", str(tmp_path / "demo"), "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert set(summary["decisions"]) == {"ada", "ben", "cleo"}
     assert summary["named_activity_size"]
+    assert any(c["metric"] == "drift" and c["direction"] == "up" for c in summary["changes"])
+    assert summary["plot"] and (tmp_path / "demo" / "cleo-wash-hands.png").stat().st_size > 10_000
+
+
+def test_trend_command_table_json_csv_and_plot(tmp_path) -> None:
+    folder = tmp_path / "demo"
+    demo = CliRunner().invoke(main, ["demo", "--out", str(folder), "--days", "120", "--json"])
+    assert demo.exit_code == 0, demo.output
+    db = str(folder / "adlstate.db")
+    runner = CliRunner()
+    table = runner.invoke(
+        main, ["trend", "cleo", "--adl", "wash hands", "--metric", "drift", "--db", db]
+    )
+    assert table.exit_code == 0, table.output
+    assert "change point: drift went up" in table.output
+    data = json.loads(
+        runner.invoke(
+            main,
+            [
+                "trend",
+                "cleo",
+                "--adl",
+                "wash hands",
+                "--by",
+                "month",
+                "--format",
+                "json",
+                "--db",
+                db,
+            ],
+        ).output
+    )
+    assert data[0]["adl"] == "wash hands" and data[0]["windows"]
+    csv = runner.invoke(
+        main, ["trend", "all", "--by", "10d", "--metric", "count", "--format", "csv", "--db", db]
+    ).output.splitlines()
+    assert csv[0] == "adl,start,count" and len(csv) > 3
+    plot = tmp_path / "panels.png"
+    result = runner.invoke(
+        main,
+        [
+            "trend",
+            "cleo",
+            "--adl",
+            "wash hands",
+            "--adl",
+            "drink water",
+            "--metric",
+            "atypical_rate",
+            "--plot",
+            str(plot),
+            "--db",
+            db,
+        ],
+    )
+    assert result.exit_code == 0 and plot.stat().st_size > 10_000
+    bad = runner.invoke(main, ["trend", "cleo", "--metric", "mood", "--db", db])
+    assert bad.exit_code == 2 and bad.output.startswith("error:")

@@ -1,0 +1,217 @@
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+
+from adlstate import ParameterError, Tracker, UnknownLabelError, trends
+from adlstate.simulate import World, history
+from adlstate.store import decode
+
+START = datetime(2026, 1, 1, tzinfo=UTC)
+
+
+@pytest.fixture
+def populated(store_url):
+    world = World(dim=12, n_adls=4, seed=21)
+    tracker = Tracker(store_url)
+    tracker.seed(*world.seed_set(per_class=60))
+    for name, decline in (("stable", None), ("declining", {"adl_01": 2.5})):
+        style = world.style(offset=0.5, spread=0.6)
+        for label in world.labels:
+            e, m = world.performances(label, 5, style)
+            tracker.observe_many(
+                name, e, m, labels=[label] * 5, timestamps=[START.timestamp() - 86400] * 5
+            )
+        stamps, _, e, m = history(
+            world, style, days=120, per_day=4, start=START.timestamp(), decline=decline
+        )
+        tracker.observe_many(name, e, m, timestamps=stamps)
+    yield tracker, world
+    tracker.close()
+
+
+def by_hand(tracker, name, adl, starts, ends):
+    rows = [
+        r
+        for r in tracker.store.history(tracker.store.user_id(name))
+        if adl is None or r.label == adl
+    ]
+    out = []
+    for start, end in zip(starts, ends, strict=True):
+        # windows are aligned to calendar boundaries; data is that of the period
+        low = max(start, START).timestamp()
+        inside = [r for r in rows if low <= r.ts < end.timestamp()]
+        s = [r.s for r in inside if r.s is not None]
+        out.append(
+            {
+                "count": len(inside),
+                "atypical_rate": np.mean([r.state == 3 for r in inside]) if inside else np.nan,
+                "seen_rate": np.mean([r.state == 1 for r in inside]) if inside else np.nan,
+                "s_mean": np.mean(s) if s else np.nan,
+                "mean_motion": np.mean([r.mean_motion for r in inside]) if inside else np.nan,
+            }
+        )
+    return out
+
+
+@pytest.mark.parametrize("by", ["day", "week", "month", timedelta(days=10)])
+def test_sql_aggregates_equal_a_recomputation(populated, by) -> None:
+    tracker, _ = populated
+    got = trends.trend(
+        tracker.store,
+        "declining",
+        adl="adl_01",
+        start=START,
+        end=START + timedelta(days=120),
+        by=by,
+    )
+    starts = list(got.starts)
+    ends = [*starts[1:], START + timedelta(days=120)]
+    expected = by_hand(tracker, "declining", "adl_01", starts, ends)
+    for metric in ("count", "atypical_rate", "seen_rate", "s_mean", "mean_motion"):
+        np.testing.assert_allclose(
+            got.values(metric),
+            [e[metric] for e in expected],
+            rtol=1e-9,
+            equal_nan=True,
+            err_msg=metric,
+        )
+    if by == "week":
+        assert all(s.weekday() == 0 for s in got.starts)
+    if by == "month":
+        assert [s.month for s in got.starts] == [1, 2, 3, 4, 5][: len(got.starts)]
+
+
+def test_cohort_and_all_adls(populated) -> None:
+    tracker, _ = populated
+    cohort = trends.trend(
+        tracker.store,
+        ["stable", "declining"],
+        by="month",
+        start=START,
+        end=START + timedelta(days=120),
+    )
+    everyone = trends.trend(
+        tracker.store, None, by="month", start=START, end=START + timedelta(days=120)
+    )
+    np.testing.assert_array_equal(cohort.values("count"), everyone.values("count"))
+    assert cohort.values("count").sum() == sum(
+        len(
+            [
+                r
+                for r in tracker.store.history(tracker.store.user_id(n))
+                if START.timestamp() <= r.ts < (START + timedelta(days=120)).timestamp()
+            ]
+        )
+        for n in ("stable", "declining")
+    )
+    assert np.nansum(cohort.values("non_adl_rate")) > 0
+
+
+def test_drift_and_change_detection(populated) -> None:
+    tracker, _ = populated
+    declining = trends.trend(
+        tracker.store, "declining", adl="adl_01", by="week", detect=["drift"], per_joint=True
+    )
+    stable = trends.trend(tracker.store, "stable", adl="adl_01", by="week", detect=["drift"])
+    assert np.nanmean(declining.values("drift")[-4:]) > 2 * np.nanmean(stable.values("drift")[-4:])
+    assert declining.changes and declining.changes[0].direction == "up"
+    assert not stable.changes
+    # drift by hand: window centroid vs baseline centroid, in baseline D_k units
+    rows = [
+        r
+        for r in tracker.store.history(tracker.store.user_id("declining"))
+        if r.label == "adl_01" and r.state in (1, 3)
+    ]
+    base = np.array(
+        [
+            decode(r.embedding)
+            for r in rows
+            if declining.baseline[0].timestamp() <= r.ts < declining.baseline[1].timestamp()
+        ],
+        dtype=np.float64,
+    )
+    centre = base.mean(axis=0)
+    spread = np.linalg.norm(base - centre, axis=1).mean()
+    last = declining.starts[-1]  # outside the baseline: against the whole baseline
+    window = np.array(
+        [decode(r.embedding) for r in rows if r.ts >= last.timestamp()], dtype=np.float64
+    )
+    assert declining.values("drift")[-1] == pytest.approx(
+        np.linalg.norm(window.mean(axis=0) - centre) / spread, rel=1e-9
+    )
+    assert declining.baseline_mean_distance == pytest.approx(spread, rel=1e-12)
+    assert declining.joint_motion.shape == (len(declining.starts), 19)
+
+
+def test_cusum_keeps_quiet_on_stable_series_and_finds_shifts() -> None:
+    rng = np.random.default_rng(0)
+    times = [START + timedelta(weeks=i) for i in range(150)]
+    false_alarms = sum(len(trends.detect_changes(rng.normal(size=150), times)) for _ in range(200))
+    monitored = 200 * (150 - 37)  # windows after each baseline quarter
+    assert false_alarms <= 2 * monitored / 1000  # measured ~1.2 per 1,000 (docstring)
+    shifted = rng.normal(size=150)
+    shifted[90:] -= 2.0
+    found = trends.detect_changes(shifted, times)
+    assert found and found[0].direction == "down" and 90 <= found[0].index <= 100
+    with pytest.raises(ParameterError):
+        trends.detect_changes([1.0, 2.0], times)
+
+
+def test_similar_episodes_match_brute_force(populated) -> None:
+    tracker, world = populated
+    query = world.centres[2]
+    found = trends.similar_episodes(tracker.store, query, users_="stable", k=7)
+    rows = tracker.store.history(tracker.store.user_id("stable"))
+    distances = sorted(
+        (
+            float(
+                np.linalg.norm(decode(r.embedding).astype(np.float64) - query.astype(np.float32))
+            ),
+            r.id,
+        )
+        for r in rows
+    )[:7]
+    assert [e.id for e in found] == [i for _, i in distances]
+    np.testing.assert_allclose([e.distance for e in found], [d for d, _ in distances], rtol=1e-4)
+    adl_only = trends.similar_episodes(tracker.store, query, users_="stable", adl="adl_02", k=3)
+    assert all(e.label == "adl_02" for e in adl_only)
+
+
+def test_records_numpy_and_bad_arguments(populated) -> None:
+    tracker, _ = populated
+    result = trends.trend(tracker.store, "stable", by="week")
+    assert result.to_numpy().shape == (len(result.starts), len(trends.METRICS))
+    assert result.to_records()[0]["start"].startswith("2025-12-29")
+    with pytest.raises(UnknownLabelError, match="atypical_rate"):
+        result.values("happiness")
+    with pytest.raises(ParameterError, match="'by'"):
+        trends.trend(tracker.store, "stable", by="fortnight")
+    with pytest.raises(ParameterError, match="No observations"):
+        trends.trend(tracker.store, "stable", adl="no such ADL")
+
+
+def test_plot_has_the_panels_asked_for(populated, tmp_path) -> None:
+    pytest.importorskip("matplotlib")
+    tracker, _ = populated
+    panels = [
+        trends.trend(tracker.store, name, adl="adl_01", by="week", detect=["drift"])
+        for name in ("stable", "declining")
+    ]
+    path = tmp_path / "drift.png"
+    figure = trends.plot(panels, "drift", path)
+    assert path.stat().st_size > 10_000
+    assert len(figure.axes) == 2
+    import matplotlib.image
+
+    pixels = matplotlib.image.imread(path)
+    assert pixels.std() > 0.05  # not blank
+
+
+def test_tracker_trend_is_the_same_call(populated) -> None:
+    tracker, _ = populated
+    direct = trends.trend(tracker.store, "stable", adl="adl_00", by="month")
+    through = tracker.trend("stable", adl="adl_00", by="month")
+    np.testing.assert_array_equal(direct.to_numpy(), through.to_numpy())
