@@ -32,7 +32,7 @@ import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
 
-from adlstate.errors import ParameterError, UnknownLabelError
+from adlstate.errors import ParameterError, UnknownLabelError, UnknownUserError
 from adlstate.store import Store, decode
 from adlstate.store.schema import observations, users
 
@@ -176,39 +176,72 @@ def _window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[
     return starts
 
 
-def _bucket(store: Store, starts: list[datetime], by: str | timedelta) -> Any:
-    """A SQL expression giving each row's window index."""
+def _bucket(backend: str, monthly: bool) -> Any:
+    """A SQL expression giving each row's window index, from bound parameters."""
     ts = observations.c.ts
-    if by == "month":
-        first = starts[0]
-        if store.backend == "postgresql":
+    if monthly:
+        if backend == "postgresql":
             moment = sa.func.timezone("UTC", sa.func.to_timestamp(ts))
             year: Any = sa.extract("year", moment)
             month: Any = sa.extract("month", moment)
         else:
             year = sa.cast(sa.func.strftime("%Y", ts, "unixepoch"), sa.Integer)
             month = sa.cast(sa.func.strftime("%m", ts, "unixepoch"), sa.Integer)
-        return sa.cast((year - first.year) * 12 + (month - first.month), sa.Integer)
-    width = (_FIXED[by] if isinstance(by, str) else by).total_seconds()
-    offset = (ts - starts[0].timestamp()) / width
+        months = (year - sa.bindparam("first_year")) * 12 + (month - sa.bindparam("first_month"))
+        return sa.cast(months, sa.Integer)
+    offset = (ts - sa.bindparam("origin")) / sa.bindparam("width")
     # ts >= the first start, so truncation is floor; PostgreSQL's cast rounds
-    return (
-        sa.cast(sa.func.floor(offset), sa.Integer)
-        if store.backend == "postgresql"
-        else sa.cast(offset, sa.Integer)
-    )
+    if backend == "postgresql":
+        return sa.cast(sa.func.floor(offset), sa.Integer)
+    return sa.cast(offset, sa.Integer)
+
+
+_AGGREGATES: dict[tuple[str, bool, bool, bool], Any] = {}
+
+
+def _aggregate(backend: str, monthly: bool, by_user: bool, by_adl: bool) -> Any:
+    """The windowed aggregate, built once per shape and cached (SQL with bound values)."""
+    key = (backend, monthly, by_user, by_adl)
+    if key not in _AGGREGATES:
+        bucket = _bucket(backend, monthly).label("bucket")
+        state = observations.c.state
+        where = [
+            observations.c.ts >= sa.bindparam("low"),
+            observations.c.ts < sa.bindparam("high"),
+        ]
+        if by_user:
+            where.append(observations.c.user_id.in_(sa.bindparam("user_ids", expanding=True)))
+        if by_adl:
+            where.append(observations.c.label == sa.bindparam("adl"))
+        _AGGREGATES[key] = (
+            sa.select(
+                bucket,
+                sa.func.count(),
+                *(
+                    sa.func.sum(sa.case((state == code, 1), else_=0))
+                    for code in _STATE_CODES.values()
+                ),
+                sa.func.avg(observations.c.s),
+                sa.func.avg(observations.c.mean_motion),
+            )
+            .where(*where)
+            .group_by(bucket)
+        )
+    return _AGGREGATES[key]
 
 
 def _user_ids(
-    store: Store, names: Sequence[str] | None
+    store: Store, names: Sequence[str] | None, connection: sa.Connection | None = None
 ) -> tuple[tuple[str, ...], list[int] | None]:
-    known = store.users()
     if names is None:
-        return tuple(sorted(known)), None
-    ids = []
-    for name in names:
-        ids.append(store.user_id(name))
-    return tuple(names), ids
+        return tuple(sorted(store.users())), None
+    if connection is None or len(names) != 1:
+        return tuple(names), [store.user_id(name) for name in names]
+    # one user, on the caller's connection: the common case stays one round trip
+    found = connection.execute(sa.select(users.c.id).where(users.c.name == names[0])).scalar()
+    if found is None:
+        raise UnknownUserError(f"Unknown user {names[0]!r}.", names[0])
+    return tuple(names), [int(found)]
 
 
 def trend(
@@ -222,6 +255,7 @@ def trend(
     baseline: tuple[Any, Any] | None = None,
     baseline_windows: int = 8,
     per_joint: bool = False,
+    drift: bool = True,
     detect: Sequence[str] = (),
     cusum_k: float = 0.75,
     cusum_h: float = 6.0,
@@ -247,17 +281,61 @@ def trend(
         first ``baseline_windows`` windows.
     per_joint:
         Also each joint's mean motion per window (reads motion blobs).
+    drift:
+        Compute centroid drift when ``adl`` is given (reads embedding blobs).
     detect:
         Metrics to run :func:`detect_changes` on.
     """
     names = [users_] if isinstance(users_, str) else (None if users_ is None else list(users_))
-    user_names, user_ids = _user_ids(store, names)
-    scope: list[Any] = []
-    if user_ids is not None:
-        scope.append(observations.c.user_id.in_(user_ids))
-    if adl is not None:
-        scope.append(observations.c.label == adl)
     with store.engine.connect() as connection:
+        user_names, user_ids = _user_ids(store, names, connection)
+        return _trend(
+            store,
+            connection,
+            user_names,
+            user_ids,
+            adl=adl,
+            start=start,
+            end=end,
+            by=by,
+            baseline=baseline,
+            baseline_windows=baseline_windows,
+            per_joint=per_joint,
+            drift=drift,
+            detect=detect,
+            cusum_k=cusum_k,
+            cusum_h=cusum_h,
+        )
+
+
+def _trend(
+    store: Store,
+    connection: sa.Connection,
+    user_names: tuple[str, ...],
+    user_ids: list[int] | None,
+    *,
+    adl: str | None,
+    start: Any,
+    end: Any,
+    by: str | timedelta,
+    baseline: tuple[Any, Any] | None,
+    baseline_windows: int,
+    per_joint: bool,
+    drift: bool,
+    detect: Sequence[str],
+    cusum_k: float,
+    cusum_h: float,
+) -> Trend:
+    reads_blobs = per_joint or (adl is not None and drift)
+    scope: list[Any] = []
+    if start is None or end is None or reads_blobs:  # expressions only where they are used
+        if user_ids is not None:
+            scope.append(observations.c.user_id.in_(user_ids))
+        if adl is not None:
+            scope.append(observations.c.label == adl)
+    low: Any = None
+    high: Any = None
+    if start is None or end is None:
         low, high = connection.execute(
             sa.select(sa.func.min(observations.c.ts), sa.func.max(observations.c.ts)).where(*scope)
         ).one()
@@ -270,39 +348,44 @@ def trend(
             f"The period must have start < end; got {first} and {last}.", (first, last)
         )
     starts = _window_starts(first, last, by)
-    period = [observations.c.ts >= first.timestamp(), observations.c.ts < last.timestamp()]
-    bucket = _bucket(store, starts, by).label("bucket")
-    state = observations.c.state
-    query = (
-        sa.select(
-            bucket,
-            sa.func.count().label("count"),
-            *(
-                sa.func.sum(sa.case((state == code, 1), else_=0)).label(name)
-                for name, code in _STATE_CODES.items()
-            ),
-            sa.func.avg(observations.c.s).label("s_mean"),
-            sa.func.avg(observations.c.mean_motion).label("mean_motion"),
+    monthly = by == "month"
+    params: dict[str, Any] = {"low": first.timestamp(), "high": last.timestamp()}
+    if monthly:
+        params.update(first_year=starts[0].year, first_month=starts[0].month)
+    else:
+        params.update(
+            origin=starts[0].timestamp(),
+            width=(_FIXED[by] if isinstance(by, str) else by).total_seconds(),
         )
-        .where(*scope, *period)
-        .group_by(bucket)
-    )
+    if user_ids is not None:
+        params["user_ids"] = user_ids
+    if adl is not None:
+        params["adl"] = adl
+    query = _aggregate(store.backend, monthly, user_ids is not None, adl is not None)
+    rows = connection.execute(query, params).all()
     windows = len(starts)
     series = {metric: np.full(windows, np.nan) for metric in METRICS}
     series["count"] = np.zeros(windows)
-    with store.engine.connect() as connection:
-        for row in connection.execute(query):
-            i = int(row.bucket)
-            if not 0 <= i < windows:
-                continue
-            series["count"][i] = row.count
-            for name in _STATE_CODES:
-                series[f"{name}_rate"][i] = getattr(row, name) / row.count
-            series["s_mean"][i] = np.nan if row.s_mean is None else row.s_mean
-            series["mean_motion"][i] = row.mean_motion
+    if rows:
+        table = np.array(
+            [[np.nan if value is None else value for value in row] for row in rows],
+            dtype=np.float64,
+        )
+        index = table[:, 0].astype(np.intp)
+        inside = (index >= 0) & (index < windows)
+        table, index = table[inside], index[inside]
+        counts = table[:, 1]
+        series["count"][index] = counts
+        for offset, name in enumerate(_STATE_CODES, start=2):
+            series[f"{name}_rate"][index] = table[:, offset] / counts
+        series["s_mean"][index] = table[:, 6]
+        series["mean_motion"][index] = table[:, 7]
+    if reads_blobs:
+        period = [observations.c.ts >= first.timestamp(), observations.c.ts < last.timestamp()]
+        bucket = _bucket(store.backend, monthly).label("bucket")
     joint_motion = None
     if per_joint:
-        joint_motion = _per_joint(store, scope, period, bucket, windows)
+        joint_motion = _per_joint(connection, scope, period, bucket, windows, params)
     window_starts = tuple(starts)
     if baseline is None:
         base = (
@@ -313,10 +396,13 @@ def trend(
     else:
         base = (_as_datetime(baseline[0], "baseline"), _as_datetime(baseline[1], "baseline"))
     baseline_distance = None
-    if adl is not None:
-        series["drift"], baseline_distance = _drift(store, scope, period, bucket, windows, base)
-    in_base = np.array([base[0] <= s < base[1] for s in starts])
+    if adl is not None and drift:
+        series["drift"], baseline_distance = _drift(
+            connection, scope, period, bucket, windows, base, params
+        )
     changes: list[Change] = []
+    if detect:
+        in_base = np.array([base[0] <= s < base[1] for s in starts])
     for metric in detect:
         values = series.get(metric)
         if values is None:
@@ -340,22 +426,36 @@ def trend(
 
 
 def _rows_with_blob(
-    store: Store, column: Any, scope: list[Any], period: list[Any], bucket: Any
+    connection: sa.Connection,
+    column: Any,
+    scope: list[Any],
+    period: list[Any],
+    bucket: Any,
+    params: dict[str, Any],
 ) -> list[Any]:
-    with store.engine.connect() as connection:
-        return list(
-            connection.execute(
-                sa.select(bucket, column, observations.c.state, observations.c.ts)
-                .where(*scope, *period)
-                .order_by(observations.c.ts, observations.c.id)
-            )
+    return list(
+        connection.execute(
+            sa.select(bucket, column, observations.c.state, observations.c.ts)
+            .where(*scope, *period)
+            .order_by(observations.c.ts, observations.c.id),
+            {
+                k: v
+                for k, v in params.items()
+                if k in ("origin", "width", "first_year", "first_month")
+            },
         )
+    )
 
 
 def _per_joint(
-    store: Store, scope: list[Any], period: list[Any], bucket: Any, windows: int
+    connection: sa.Connection,
+    scope: list[Any],
+    period: list[Any],
+    bucket: Any,
+    windows: int,
+    params: dict[str, Any],
 ) -> NDArray[np.float64]:
-    rows = _rows_with_blob(store, observations.c.motion, scope, period, bucket)
+    rows = _rows_with_blob(connection, observations.c.motion, scope, period, bucket, params)
     if not rows:
         return np.full((windows, 0), np.nan)
     index = np.array([row.bucket for row in rows], dtype=np.intp)
@@ -369,24 +469,24 @@ def _per_joint(
 
 
 def _drift(
-    store: Store,
+    connection: sa.Connection,
     scope: list[Any],
     period: list[Any],
     bucket: Any,
     windows: int,
     base: tuple[datetime, datetime],
+    params: dict[str, Any],
 ) -> tuple[NDArray[np.float64], float | None]:
     performed = [*scope, observations.c.state.in_((_STATE_CODES["seen"], _STATE_CODES["atypical"]))]
-    rows = _rows_with_blob(store, observations.c.embedding, performed, period, bucket)
+    rows = _rows_with_blob(connection, observations.c.embedding, performed, period, bucket, params)
     drift = np.full(windows, np.nan)
-    with store.engine.connect() as connection:
-        baseline_rows = connection.execute(
-            sa.select(observations.c.embedding).where(
-                *performed,
-                observations.c.ts >= base[0].timestamp(),
-                observations.c.ts < base[1].timestamp(),
-            )
-        ).all()
+    baseline_rows = connection.execute(
+        sa.select(observations.c.embedding).where(
+            *performed,
+            observations.c.ts >= base[0].timestamp(),
+            observations.c.ts < base[1].timestamp(),
+        )
+    ).all()
     if not rows or len(baseline_rows) < 2:
         return drift, None
     reference = (

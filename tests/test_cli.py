@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from adlstate.cli import main
 from adlstate.simulate import World
+from adlstate.store import _migrate
 
 
 def all_commands(group: click.Group, prefix: str = ""):
@@ -96,7 +97,7 @@ def test_store_commands(seeded_db, tmp_path) -> None:
     runner = CliRunner()
     assert (
         json.loads(runner.invoke(main, ["db", "current", "--db", db, "--json"]).output)["revision"]
-        == "0002"
+        == _migrate.head()
     )
     assert runner.invoke(main, ["db", "upgrade", "--db", db]).exit_code == 0
     assert runner.invoke(main, ["verify", "--db", db]).exit_code == 0

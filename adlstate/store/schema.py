@@ -92,7 +92,16 @@ observations = sa.Table(
     sa.Column("calibration_score", sa.Float),  # labelled: score against own class
     sa.Index("ix_observations_user_id_id", "user_id", "id"),
     sa.Index("ix_observations_user_id_ts", "user_id", "ts"),
-    sa.Index("ix_observations_user_id_label_ts", "user_id", "label", "ts"),
+    # covers the per-user trend aggregates (adlstate.trends)
+    sa.Index(
+        "ix_observations_user_id_label_ts_state_s_mean_motion",
+        "user_id",
+        "label",
+        "ts",
+        "state",
+        "s",
+        "mean_motion",
+    ),
     sa.Index("ix_observations_user_id_entered", "user_id", "entered"),
     sqlite_autoincrement=True,
 )
