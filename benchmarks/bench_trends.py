@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import per_call  # noqa: E402
+from _timing import per_call
 
-from adlstate import Tracker, trends  # noqa: E402
-from adlstate.simulate import World  # noqa: E402
+from adlstate import Tracker, trends
+from adlstate.simulate import World
 
 START = datetime(2023, 1, 2, tzinfo=UTC)  # a Monday
 DAYS = 3 * 365
