@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from adlstate import skeleton, trends
 from adlstate.discovery import Candidate
+from adlstate.encoder import Encoder
 from adlstate.errors import (
     AdlStateError,
     DimensionMismatchError,
@@ -47,6 +48,7 @@ __all__ = [
     "DimensionMismatchError",
     "EmbeddingSpace",
     "EmptySpaceError",
+    "Encoder",
     "GateExplanation",
     "MahalanobisScore",
     "MotionGate",

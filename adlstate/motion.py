@@ -256,7 +256,10 @@ class MotionGate:
                 f"log mean motion is 0 (median mean motion {np.exp(centre)!r}).",
                 float(np.exp(centre)),
             )
-        return cls(float(np.exp(centre - band * spread)), float(np.exp(centre + band * spread)))
+        # A band wider than float64 (absurd spreads) is clipped to the largest float.
+        with np.errstate(over="ignore"):
+            high = min(float(np.exp(centre + band * spread)), float(np.finfo(np.float64).max))
+        return cls(float(np.exp(centre - band * spread)), high)
 
     def is_adl(self, motion: Any) -> Any:
         """Eq. 3 for a motion vector (J,) -> bool, or a batch (N, J) -> (N,) bool."""

@@ -51,3 +51,14 @@ def test_errors_inherit_matching_builtins() -> None:
             assert issubclass(obj, adlstate.AdlStateError)
     error = adlstate.UnknownLabelError("Unknown class 'x'.", "x")
     assert str(error) == "Unknown class 'x'." and error.value == "x"
+
+
+def test_models_package_documents_every_public_name() -> None:
+    import pytest
+
+    pytest.importorskip("torch")
+    import adlstate_models
+
+    assert adlstate_models.__all__ == sorted(adlstate_models.__all__)
+    for name in adlstate_models.__all__:
+        assert inspect.getdoc(getattr(adlstate_models, name)), f"adlstate_models.{name}"

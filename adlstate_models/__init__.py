@@ -1,0 +1,51 @@
+"""adlstate_models: the POVNet+ encoder in PyTorch, pluggable into adlstate.
+
+The core (``adlstate``) never imports torch; this package implements its
+:class:`adlstate.Encoder` protocol.
+
+>>> import adlstate_models
+>>> adlstate_models.list_models()
+['povnet_plus', 'povnet_plus_pose', 'povnet_plus_tiny']
+"""
+
+from __future__ import annotations
+
+from adlstate_models import povnet as _register  # noqa: F401  (fills the registry)
+from adlstate_models.checkpoint import CheckpointError, load_checkpoint, load_model, save_checkpoint
+from adlstate_models.config import POVNetConfig
+from adlstate_models.data import SkeletonSet, cross_subject_split, load_citi, load_etri
+from adlstate_models.detect import Detector, UltralyticsDetector, centroids
+from adlstate_models.encoder import POVNetEncoder
+from adlstate_models.normalize import normalize_skeleton
+from adlstate_models.povnet import POVNet
+from adlstate_models.registry import create_model, list_models, register_model
+from adlstate_models.sampler import MultimodalSampler, Window
+from adlstate_models.train import fine_tune, macro_scores, predict, skeleton_inputs, train
+
+__all__ = [
+    "CheckpointError",
+    "Detector",
+    "MultimodalSampler",
+    "POVNet",
+    "POVNetConfig",
+    "POVNetEncoder",
+    "SkeletonSet",
+    "UltralyticsDetector",
+    "Window",
+    "centroids",
+    "create_model",
+    "cross_subject_split",
+    "fine_tune",
+    "list_models",
+    "load_checkpoint",
+    "load_citi",
+    "load_etri",
+    "load_model",
+    "macro_scores",
+    "normalize_skeleton",
+    "predict",
+    "register_model",
+    "save_checkpoint",
+    "skeleton_inputs",
+    "train",
+]

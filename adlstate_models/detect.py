@@ -1,0 +1,95 @@
+"""Object detections for the object backbone: a protocol, and adapters.
+
+POVNet+ uses the centroids of 38 COCO household objects in the scene
+image. Anything with :class:`Detector`'s shape can provide them; detections
+computed elsewhere go straight in through :func:`centroids`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate.errors import ParameterError
+
+__all__ = ["HOUSEHOLD_OBJECTS", "Detection", "Detector", "UltralyticsDetector", "centroids"]
+
+#: The 38 COCO classes POVNet+ keeps: objects of daily living.
+HOUSEHOLD_OBJECTS: tuple[str, ...] = (
+    "chair", "couch", "bed", "dining table", "toilet", "tv", "laptop", "mouse", "remote",
+    "keyboard", "cell phone", "microwave", "oven", "toaster", "sink", "refrigerator", "book",
+    "clock", "vase", "scissors", "teddy bear", "hair drier", "toothbrush", "bottle",
+    "wine glass", "cup", "fork", "knife", "spoon", "bowl", "banana", "apple", "sandwich",
+    "orange", "potted plant", "backpack", "umbrella", "handbag",
+)  # fmt: skip
+
+#: (class name, u, v): a box centroid in image coordinates scaled to [0, 1].
+Detection = tuple[str, float, float]
+
+
+@runtime_checkable
+class Detector(Protocol):
+    """Finds household objects in an RGB image (H, W, 3) uint8."""
+
+    def detect(self, image: NDArray[np.uint8]) -> Sequence[Detection]:
+        """The detections in ``image``."""
+        ...
+
+
+def centroids(detections: Iterable[Detection]) -> NDArray[np.float32]:
+    """(38, 2) centroids, one per class of :data:`HOUSEHOLD_OBJECTS`, NaN if absent.
+
+    Several instances of a class are averaged; classes outside the 38 are
+    ignored.
+    """
+    sums = np.zeros((len(HOUSEHOLD_OBJECTS), 2))
+    counts = np.zeros(len(HOUSEHOLD_OBJECTS))
+    for name, u, v in detections:
+        if not (0.0 <= u <= 1.0 and 0.0 <= v <= 1.0):
+            raise ParameterError(
+                f"Detection {name!r} has centroid ({u}, {v}) outside [0, 1]^2.", name
+            )
+        if name in HOUSEHOLD_OBJECTS:
+            index = HOUSEHOLD_OBJECTS.index(name)
+            sums[index] += (u, v)
+            counts[index] += 1
+    with np.errstate(invalid="ignore"):
+        out = sums / counts[:, None]
+    out[counts == 0] = np.nan
+    return out.astype(np.float32)
+
+
+class UltralyticsDetector:
+    """A :class:`Detector` over an ultralytics YOLO model (optional dependency).
+
+    Parameters
+    ----------
+    model:
+        An ``ultralytics.YOLO`` object, or the path of its weights (which
+        must already be on disk: nothing is downloaded here).
+    """
+
+    def __init__(self, model: Any, *, confidence: float = 0.25) -> None:
+        try:
+            from ultralytics import YOLO
+        except ImportError as exc:
+            raise ImportError(
+                "UltralyticsDetector needs the 'ultralytics' package; pass precomputed detections "
+                "to adlstate_models.detect.centroids instead."
+            ) from exc
+        self.model = YOLO(model) if isinstance(model, str) else model
+        self.confidence = confidence
+
+    def detect(self, image: NDArray[np.uint8]) -> list[Detection]:
+        """Centroids of the household objects YOLO finds in ``image``."""
+        height, width = image.shape[:2]
+        result = self.model(image, conf=self.confidence, verbose=False)[0]
+        names = result.names
+        found = []
+        for box, cls in zip(result.boxes.xyxy.tolist(), result.boxes.cls.tolist(), strict=True):
+            x0, y0, x1, y1 = box
+            found.append((names[int(cls)], (x0 + x1) / 2 / width, (y0 + y1) / 2 / height))
+        return found

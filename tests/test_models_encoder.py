@@ -1,0 +1,67 @@
+"""The encoder feeds the tracker; the sampler cuts a stream into windows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import adlstate_models as am  # noqa: E402
+from adlstate import Encoder, Tracker, motion_embedding, skeleton  # noqa: E402
+
+
+def test_embeddings_feed_tracker_observe_end_to_end(citi_clips) -> None:
+    encoder = am.POVNetEncoder(am.create_model("povnet_plus_pose", classes=15))
+    assert isinstance(encoder, Encoder) and encoder.embedding_dim == 128
+    windows = [am.data.resample(skeleton.from_citi(c["positions"]), 16) for c in citi_clips[:120]]
+    labels = [f"action_{c['action']}" for c in citi_clips[:120]]
+    embeddings = np.stack([encoder.encode(w) for w in windows])
+    motions = np.stack([motion_embedding(w) for w in windows])
+    assert embeddings.dtype == np.float32 and np.isfinite(embeddings).all()
+    tracker = Tracker(":memory:")
+    tracker.seed(labels, embeddings, motions)
+    made = tracker.observe("ann", encoder.encode(windows[7]), motion_embedding(windows[7]))
+    assert made.state.value in {"seen", "atypical", "unseen", "non_adl"}
+    assert made.id == 1
+
+
+def test_full_encoder_with_video_objects_and_motion() -> None:
+    model = am.create_model("povnet_plus_tiny", include_motion=True)
+    encoder = am.POVNetEncoder(model)
+    joints = np.random.default_rng(0).normal(size=(16, 19, 3))
+    embedding = encoder.encode(
+        joints,
+        video=np.random.rand(3, 16, 64, 64).astype(np.float32),
+        detections=[("cup", 0.4, 0.6), ("chair", 0.1, 0.9)],
+    )
+    assert embedding.shape == (model.config.embedding_dim + 19,)
+    np.testing.assert_allclose(embedding[:19], motion_embedding(joints), rtol=1e-5)
+    with pytest.raises(Exception, match="video"):
+        encoder.encode(joints)
+
+
+def test_sampler_keeps_every_sixth_frame_and_rolls() -> None:
+    sampler = am.MultimodalSampler(video_size=32, image_size=48, hop=4)
+    windows = []
+    for frame in range(6 * 24):
+        rgb = np.full((60, 80, 3), frame % 256, dtype=np.uint8)
+        joints = np.full((19, 3), float(frame))
+        window = sampler.push(rgb, joints, depth=np.ones((60, 80)))
+        if window is not None:
+            windows.append(window)
+    assert [w.frame for w in windows] == [6 * 15, 6 * 19, 6 * 23]
+    first = windows[0]
+    assert first.video.shape == (3, 16, 32, 32) and first.image.shape == (3, 48, 48)
+    assert first.joints.shape == (16, 19, 3) and first.depth.shape == (16, 32, 32)
+    np.testing.assert_array_equal(first.joints[:, 0, 0], np.arange(0, 96, 6))
+    assert first.video.max() <= 1.0
+
+
+def test_precomputed_detections_become_centroids() -> None:
+    table = am.centroids([("cup", 0.2, 0.4), ("cup", 0.4, 0.6), ("giraffe", 0.5, 0.5)])
+    assert table.shape == (38, 2)
+    np.testing.assert_allclose(table[am.detect.HOUSEHOLD_OBJECTS.index("cup")], [0.3, 0.5])
+    assert np.isnan(table[0]).all()
+    with pytest.raises(Exception, match="outside"):
+        am.centroids([("cup", 1.5, 0.2)])

@@ -1,0 +1,177 @@
+"""Training, fine-tuning and checkpoints on small generated data."""
+
+from __future__ import annotations
+
+import os
+import pickle
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import adlstate_models as am  # noqa: E402
+from adlstate_models.checkpoint import CheckpointError  # noqa: E402
+
+
+def generated(n=96, classes=3, seed=0):
+    """Skeleton windows whose class is a distinct arm motion, easy to learn."""
+    rng = np.random.default_rng(seed)
+    base = rng.normal(size=(19, 3)) * 0.3
+    base[4] = 0  # waist at the origin; hips apart, collar above, as a body
+    base[13], base[16], base[2] = [-0.2, 0, 0], [0.2, 0, 0], [0, 0, 0.5]
+    labels = np.arange(n) % classes
+    t = np.linspace(0, 1, 16)[:, None]
+    windows = np.repeat(base[None], 16, axis=0)[None].repeat(n, axis=0).copy()
+    for i, label in enumerate(labels):
+        windows[i, :, 12, label] += (
+            np.sin(2 * np.pi * t[:, 0]) * 0.5
+        )  # right hand moves on one axis
+        windows[i] += rng.normal(size=(16, 19, 3)) * 0.02
+    inputs = {"joints": torch.tensor(am.normalize_skeleton(windows), dtype=torch.float32)}
+    return inputs, labels.astype(np.int64)
+
+
+def tiny_pose(**overrides):
+    return am.create_model(
+        "povnet_plus_pose",
+        gcn_hidden=16,
+        attention_heads=2,
+        fusion_channels=16,
+        embedding_dim=16,
+        classes=3,
+        **overrides,
+    )
+
+
+def test_training_makes_the_loss_fall_and_learns() -> None:
+    inputs, labels = generated()
+    model = tiny_pose()
+    result = am.train(model, inputs, labels, epochs=25, lr=3e-3, batch_size=32, progress=False)
+    assert result.history[-1]["loss"] < 0.5 * result.history[0]["loss"]
+    assert result.best_f1 > 0.8
+    assert set(result.history[-1]) >= {"loss", "precision", "recall", "f1"}
+
+
+def test_training_resumes_from_its_checkpoint(tmp_path) -> None:
+    inputs, labels = generated()
+    path = tmp_path / "run.pt"
+    straight = am.train(
+        tiny_pose(),
+        inputs,
+        labels,
+        epochs=4,
+        lr=3e-3,
+        batch_size=32,
+        progress=False,
+        checkpoint=path,
+    )
+    torch.manual_seed(0)
+    model = tiny_pose()
+    am.train(
+        model,
+        inputs,
+        labels,
+        epochs=2,
+        lr=3e-3,
+        batch_size=32,
+        progress=False,
+        checkpoint=tmp_path / "half.pt",
+    )
+    resumed = am.train(
+        model,
+        inputs,
+        labels,
+        epochs=4,
+        lr=3e-3,
+        batch_size=32,
+        progress=False,
+        checkpoint=tmp_path / "half.pt",
+        resume=True,
+    )
+    assert [h["epoch"] for h in resumed.history] == [1.0, 2.0, 3.0, 4.0]
+    assert am.load_checkpoint(path)["epoch"] == 4
+    assert len(straight.history) == 4
+
+
+def test_fine_tuning_trains_only_the_chosen_parts() -> None:
+    inputs, labels = generated()
+    model = am.create_model("povnet_plus_tiny", classes=3)
+    full = {
+        "joints": inputs["joints"][:24],
+        "video": torch.rand(24, 3, 16, 64, 64),
+        "objects": torch.full((24, 38, 2), float("nan")),
+    }
+    before = {name: p.detach().clone() for name, p in model.named_parameters()}
+    running = model.video.stem[2].running_mean.clone()
+    am.fine_tune(
+        model,
+        {k: v[:12] for k, v in full.items()},
+        labels[:12],
+        replay_inputs={k: v[12:] for k, v in full.items()},
+        replay_labels=labels[12:24],
+        replay_fraction=0.5,
+        epochs=2,
+        lr=1e-2,
+        batch_size=8,
+        progress=False,
+    )
+    for name, p in model.named_parameters():
+        changed = not torch.equal(before[name], p.detach())
+        if name.startswith(("video.", "head.")):
+            assert not changed, name
+    assert any(
+        not torch.equal(before[n], p.detach())
+        for n, p in model.named_parameters()
+        if n.startswith("pose.")
+    )
+    assert torch.equal(running, model.video.stem[2].running_mean)  # frozen batch norm
+
+
+def test_macro_scores_by_hand() -> None:
+    truth = np.array([0, 0, 1, 1, 2])
+    predicted = np.array([0, 1, 1, 1, 1])
+    scores = am.macro_scores(truth, predicted)
+    # class 0: P 1, R .5; class 1: P 2/4, R 1; class 2: P 0, R 0
+    assert scores["precision"] == pytest.approx((1 + 0.5 + 0) / 3)
+    assert scores["recall"] == pytest.approx((0.5 + 1 + 0) / 3)
+    assert scores["f1"] == pytest.approx((2 / 3 + 2 / 3 + 0) / 3)
+
+
+def test_checkpoints_round_trip_with_their_config(tmp_path) -> None:
+    model = am.create_model("povnet_plus_tiny", classes=4).eval()
+    path = tmp_path / "tiny.pt"
+    am.save_checkpoint(path, model, epoch=3)
+    loaded = am.load_model(path)
+    assert loaded.config == model.config and loaded.name == "povnet_plus_tiny"
+    inputs = {
+        "joints": torch.randn(1, 16, 19, 3),
+        "video": torch.rand(1, 3, 16, 64, 64),
+        "objects": torch.rand(1, 38, 2),
+    }
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(inputs), model(inputs))
+
+
+class _Exploit:
+    def __reduce__(self):
+        return (os.system, ("echo pwned > /tmp/adlstate_pwned",))
+
+
+def test_a_malicious_pickle_is_refused_without_running(tmp_path) -> None:
+    marker = "/tmp/adlstate_pwned"
+    if os.path.exists(marker):
+        os.remove(marker)
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "adlstate-models-checkpoint", "version": 1, "payload": _Exploit()}, path)
+    with pytest.raises(CheckpointError, match="not a loadable checkpoint"):
+        am.load_checkpoint(path)
+    assert not os.path.exists(marker)
+    raw = tmp_path / "raw.pkl"
+    raw.write_bytes(pickle.dumps(_Exploit()))
+    with pytest.raises(CheckpointError):
+        am.load_model(raw)
+    assert not os.path.exists(marker)
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(CheckpointError):
+        am.load_checkpoint(tmp_path / "junk.pt")
