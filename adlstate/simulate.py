@@ -179,18 +179,24 @@ def history(
     start: float = 1_767_225_600.0,
     decline: dict[str, float] | None = None,
     still_per_day: float = 0.5,
+    motion_loss: float = 0.1,
 ) -> tuple[NDArray[np.float64], list[str | None], NDArray[np.float64], NDArray[np.float64]]:
     """A long simulated history of one user: ``(timestamps, truths, embeddings, motions)``.
 
     ``per_day`` performances of random known ADLs each day from ``start``
     (UTC epoch seconds, default 2026-01-01), plus stillness (truth None) on
     about ``still_per_day`` occasions a day. ``decline`` maps an ADL to
-    the displacement (in the user's typical distances) reached at the end,
-    growing linearly from 0: a gradual decline in that ADL, with its motion
-    shrinking by up to a third over the same period.
+    the shift (in the user's typical within-class distances) of their habit
+    reached at the end, along one direction drawn per ADL and growing
+    linearly from 0: a gradual decline in that ADL, with its motion
+    shrinking by up to ``motion_loss`` (a fraction) over the same period.
     """
     decline = decline or {}
     rng = world.rng
+    directions = {}
+    for label in decline:
+        direction = rng.normal(size=world.dim)
+        directions[label] = direction / np.linalg.norm(direction)
     stamps: list[float] = []
     truths: list[str | None] = []
     embeddings: list[NDArray[np.float64]] = []
@@ -199,14 +205,13 @@ def history(
         progress = day / max(days - 1, 1)
         for _ in range(per_day):
             label = world.labels[int(rng.integers(world.n_adls))]
-            displacement = decline.get(label, 0.0) * progress
-            shrink = 1.0 - (progress / 3 if label in decline else 0.0)
-            e, m = world.performances(
-                label,
-                1,
-                Style(style.offset, style.spread, style.motion * shrink),
-                displacement=displacement,
-            )
+            offset = style.offset
+            if label in decline:
+                typical = world.spreads[world.labels.index(label)] * style.spread
+                shift = decline[label] * progress * typical * np.sqrt(world.dim)
+                offset = offset + directions[label] * shift
+            shrink = 1.0 - (motion_loss * progress if label in decline else 0.0)
+            e, m = world.performances(label, 1, Style(offset, style.spread, style.motion * shrink))
             stamps.append(start + 86400.0 * (day + float(rng.random())))
             truths.append(label)
             embeddings.append(e[0])

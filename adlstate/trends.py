@@ -536,7 +536,8 @@ def detect_changes(
 
     The series is standardised by the mean and standard deviation of its
     baseline windows (``baseline``: a boolean mask, by default the first
-    quarter); with z_t the standardised value,
+    quarter), and the windows after the baseline are monitored; with z_t
+    the standardised value,
 
         S+_t = max(0, S+_{t-1} + z_t - k),   S-_t = max(0, S-_{t-1} - z_t - k),
 
@@ -573,6 +574,8 @@ def detect_changes(
     reference = series[mask & ~np.isnan(series)]
     if reference.shape[0] < 2:
         return []
+    # only what comes after the baseline is monitored against it
+    after = int(np.flatnonzero(mask)[-1]) + 1
     centre = float(reference.mean())
     spread = float(reference.std(ddof=1))
     if spread == 0.0:
@@ -584,7 +587,7 @@ def detect_changes(
     run: list[float] = []
     alarms = []
     for i, value in enumerate(series):
-        if np.isnan(value) or mask[i]:
+        if i < after or np.isnan(value):
             continue
         z = (value - centre) / spread
         upper = max(0.0, upper + z - k)

@@ -33,6 +33,7 @@ def generated(n=96, classes=3, seed=0):
 
 
 def tiny_pose(**overrides):
+    torch.manual_seed(0)  # the same initial weights whatever ran before
     return am.create_model(
         "povnet_plus_pose",
         gcn_hidden=16,
