@@ -55,6 +55,9 @@ METRICS = (
     "unseen_rate",
     "non_adl_rate",
     "s_mean",
+    "s_p10",
+    "s_p50",
+    "s_p90",
     "mean_motion",
     "drift",
 )
@@ -256,6 +259,7 @@ def trend(
     baseline_windows: int = 8,
     per_joint: bool = False,
     drift: bool = True,
+    percentiles: bool = True,
     detect: Sequence[str] = (),
     cusum_k: float = 0.75,
     cusum_h: float = 6.0,
@@ -283,6 +287,9 @@ def trend(
         Also each joint's mean motion per window (reads motion blobs).
     drift:
         Compute centroid drift when ``adl`` is given (reads embedding blobs).
+    percentiles:
+        The 10th, 50th and 90th percentiles of S per window (reads S of
+        every row in scope; pass False for large cohort aggregates).
     detect:
         Metrics to run :func:`detect_changes` on.
     """
@@ -302,6 +309,7 @@ def trend(
             baseline_windows=baseline_windows,
             per_joint=per_joint,
             drift=drift,
+            percentiles=percentiles,
             detect=detect,
             cusum_k=cusum_k,
             cusum_h=cusum_h,
@@ -322,11 +330,12 @@ def _trend(
     baseline_windows: int,
     per_joint: bool,
     drift: bool,
+    percentiles: bool,
     detect: Sequence[str],
     cusum_k: float,
     cusum_h: float,
 ) -> Trend:
-    reads_blobs = per_joint or (adl is not None and drift)
+    reads_blobs = per_joint or (adl is not None and drift) or percentiles
     scope: list[Any] = []
     if start is None or end is None or reads_blobs:  # expressions only where they are used
         if user_ids is not None:
@@ -383,6 +392,8 @@ def _trend(
     if reads_blobs:
         period = [observations.c.ts >= first.timestamp(), observations.c.ts < last.timestamp()]
         bucket = _bucket(store.backend, monthly).label("bucket")
+    if percentiles:
+        _s_percentiles(connection, scope, period, bucket, windows, params, series)
     joint_motion = None
     if per_joint:
         joint_motion = _per_joint(connection, scope, period, bucket, windows, params)
@@ -423,6 +434,35 @@ def _trend(
         baseline_mean_distance=baseline_distance,
         changes=tuple(changes),
     )
+
+
+def _s_percentiles(
+    connection: sa.Connection,
+    scope: list[Any],
+    period: list[Any],
+    bucket: Any,
+    windows: int,
+    params: dict[str, Any],
+    series: dict[str, NDArray[np.float64]],
+) -> None:
+    """Fill the s_p10, s_p50 and s_p90 series from the S of every row in scope."""
+    rows = connection.execute(
+        sa.select(bucket, observations.c.s)
+        .where(*scope, *period, observations.c.s.is_not(None))
+        .order_by(bucket, observations.c.s),
+        {k: v for k, v in params.items() if k in ("origin", "width", "first_year", "first_month")},
+    ).all()
+    if not rows:
+        return
+    table = np.array(rows, dtype=np.float64)
+    index = table[:, 0].astype(np.intp)
+    starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
+    for first, last in zip(starts, [*starts[1:], len(index)], strict=True):
+        window = int(index[first])
+        if 0 <= window < windows:
+            values = table[first:last, 1]
+            for q in (10, 50, 90):
+                series[f"s_p{q}"][window] = np.percentile(values, q)
 
 
 def _rows_with_blob(

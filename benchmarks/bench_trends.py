@@ -82,7 +82,14 @@ def main() -> None:
         hand = per_call(lambda: raw.execute(WEEKLY, args).fetchall(), min_time=0.5)
         ours = per_call(
             lambda: trends.trend(
-                store, "user_042", adl="adl_03", start=START, end=end, by="week", drift=False
+                store,
+                "user_042",
+                adl="adl_03",
+                start=START,
+                end=end,
+                by="week",
+                drift=False,
+                percentiles=False,
             ),
             min_time=0.5,
         )
@@ -95,7 +102,7 @@ def main() -> None:
         args = (START.timestamp(), START.timestamp(), end.timestamp())
         hand = per_call(lambda: raw.execute(DAILY, args).fetchall(), min_time=1.0, repeats=3)
         ours = per_call(
-            lambda: trends.trend(store, None, start=START, end=end, by="day"),
+            lambda: trends.trend(store, None, start=START, end=end, by="day", percentiles=False),
             min_time=1.0,
             repeats=3,
         )

@@ -62,3 +62,15 @@ def test_models_package_documents_every_public_name() -> None:
     assert adlstate_models.__all__ == sorted(adlstate_models.__all__)
     for name in adlstate_models.__all__:
         assert inspect.getdoc(getattr(adlstate_models, name)), f"adlstate_models.{name}"
+
+
+def test_the_api_reference_is_current() -> None:
+    import pytest
+
+    pytest.importorskip("torch")  # the reference covers adlstate_models too
+    from adlstate import _apidoc
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "api.md").read_text()
+    assert text == _apidoc.render(), (
+        "docs/api.md is stale: python -m adlstate._apidoc > docs/api.md"
+    )

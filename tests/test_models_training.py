@@ -176,3 +176,28 @@ def test_a_malicious_pickle_is_refused_without_running(tmp_path) -> None:
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(CheckpointError):
         am.load_checkpoint(tmp_path / "junk.pt")
+
+
+def test_etri_layout_loader_reads_generated_csvs(tmp_path) -> None:
+    # The ETRI-Activity3D skeleton layout: one CSV per clip, a header row,
+    # then frame, body, and per Kinect v2 joint x, y, z and further values.
+    rng = np.random.default_rng(0)
+    for action, person in ((1, 1), (1, 2), (5, 3)):
+        rows = [
+            "frameNum,bodyindexID,"
+            + ",".join(f"j{j}_{c}" for j in range(25) for c in ("x", "y", "z", "dx", "dy"))
+        ]
+        for frame in range(30):
+            for body in (0, 1):  # a second body in every frame is ignored
+                values = rng.normal(size=(25, 5)).ravel()
+                rows.append(f"{frame},{body}," + ",".join(f"{v:.5f}" for v in values))
+        folder = tmp_path / f"P{person:03d}"
+        folder.mkdir(exist_ok=True)
+        (folder / f"A{action:03d}_P{person:03d}_G001_C001.csv").write_text("\n".join(rows))
+    data = am.load_etri(tmp_path)
+    assert data.joints.shape == (3, 16, 19, 3)
+    assert sorted(data.labels.tolist()) == [0, 0, 4] and sorted(data.subjects.tolist()) == [1, 2, 3]
+    train, test = am.cross_subject_split(data, {1, 2})
+    assert len(train) == 2 and len(test) == 1
+    with pytest.raises(Exception, match="No ETRI"):
+        am.load_etri(tmp_path / "P001" / "missing")

@@ -50,6 +50,8 @@ def by_hand(tracker, name, adl, starts, ends):
                 "atypical_rate": np.mean([r.state == 3 for r in inside]) if inside else np.nan,
                 "seen_rate": np.mean([r.state == 1 for r in inside]) if inside else np.nan,
                 "s_mean": np.mean(s) if s else np.nan,
+                "s_p10": np.percentile(s, 10) if s else np.nan,
+                "s_p90": np.percentile(s, 90) if s else np.nan,
                 "mean_motion": np.mean([r.mean_motion for r in inside]) if inside else np.nan,
             }
         )
@@ -70,7 +72,8 @@ def test_sql_aggregates_equal_a_recomputation(populated, by) -> None:
     starts = list(got.starts)
     ends = [*starts[1:], START + timedelta(days=120)]
     expected = by_hand(tracker, "declining", "adl_01", starts, ends)
-    for metric in ("count", "atypical_rate", "seen_rate", "s_mean", "mean_motion"):
+    metrics = ("count", "atypical_rate", "seen_rate", "s_mean", "s_p10", "s_p90", "mean_motion")
+    for metric in metrics:
         np.testing.assert_allclose(
             got.values(metric),
             [e[metric] for e in expected],
