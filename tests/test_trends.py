@@ -218,3 +218,13 @@ def test_tracker_trend_is_the_same_call(populated) -> None:
     direct = trends.trend(tracker.store, "stable", adl="adl_00", by="month")
     through = tracker.trend("stable", adl="adl_00", by="month")
     np.testing.assert_array_equal(direct.to_numpy(), through.to_numpy())
+
+
+def test_trend_converts_to_a_dataframe(populated) -> None:
+    pd = pytest.importorskip("pandas")
+    tracker, _ = populated
+    result = tracker.trend("stable", adl="adl_00", by="month")
+    frame = result.to_dataframe()
+    assert isinstance(frame, pd.DataFrame)
+    assert list(frame.columns) == list(trends.METRICS) and len(frame) == len(result.starts)
+    np.testing.assert_array_equal(frame["count"].to_numpy(), result.values("count"))
