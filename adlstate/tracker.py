@@ -85,7 +85,6 @@ from adlstate.errors import (
     NotSeededError,
     ParameterError,
     ShapeError,
-    UnknownUserError,
 )
 from adlstate.motion import MotionGate
 from adlstate.space import EmbeddingSpace
@@ -542,9 +541,9 @@ class Tracker:
             space._put_class(label, shared)
         # The newest id first: anything committed while the rest is read makes
         # it stale, and the check under the write lock then reloads.
-        user = _User(user_id, name, space, {}, {}, set(), {}, self._last_id(user_id))
+        user = _User(user_id, name, space, {}, {}, set(), {}, self.store.last_id(user_id))
         snapshots = {row.label: row for row in self.store.class_stats(user_id)}
-        for label, count, last in self._entered_counts(user_id):
+        for label, count, last in self.store.class_counts(user_id):
             snapshot = snapshots.get(label)
             if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
                 own = ClassMembers.from_summary(
@@ -558,46 +557,9 @@ class Tracker:
             user.own[label] = own
             user.own_last[label] = last
             self._maybe_activate(user, label)
-        for label, score in self._labelled_scores(user_id):
+        for label, score in self.store.labelled_scores(user_id):
             user.calibration.setdefault(label, []).append(score)
         return user
-
-    def _entered_counts(self, user_id: int) -> list[tuple[str, int, int]]:
-        import sqlalchemy as sa
-
-        from adlstate.store.schema import observations as table
-
-        with self.store.engine.connect() as connection:
-            rows = connection.execute(
-                sa.select(table.c.entered, sa.func.count(), sa.func.max(table.c.id))
-                .where(table.c.user_id == user_id, table.c.entered.is_not(None))
-                .group_by(table.c.entered)
-            ).all()
-        return [(row[0], int(row[1]), int(row[2])) for row in rows]
-
-    def _labelled_scores(self, user_id: int) -> list[tuple[str, float]]:
-        import sqlalchemy as sa
-
-        from adlstate.store.schema import observations as table
-
-        with self.store.engine.connect() as connection:
-            rows = connection.execute(
-                sa.select(table.c.given_label, table.c.calibration_score)
-                .where(table.c.user_id == user_id, table.c.calibration_score.is_not(None))
-                .order_by(table.c.id)
-            ).all()
-        return [(row[0], float(row[1])) for row in rows]
-
-    def _last_id(self, user_id: int) -> int:
-        import sqlalchemy as sa
-
-        from adlstate.store.schema import observations as table
-
-        with self.store.engine.connect() as connection:
-            found = connection.execute(
-                sa.select(sa.func.max(table.c.id)).where(table.c.user_id == user_id)
-            ).scalar()
-        return 0 if found is None else int(found)
 
     def _load_members(self, user_id: int, label: str) -> ClassMembers:
         _, embeddings = self.store.members(user_id, label, self._require_population().dim)
@@ -1176,11 +1138,7 @@ class Tracker:
     def history(self, user: str) -> Observations:
         """``user``'s observations, oldest first (by timestamp, then id)."""
         with self._lock:
-            try:
-                user_id = self.store.user_id(user)
-            except UnknownUserError:
-                raise
-            rows = self.store.history(user_id)
+            rows = self.store.history(self.store.user_id(user))
             return Observations(user, [row.id for row in rows], [row._asdict() for row in rows])
 
     def trend(self, users: str | Sequence[str] | None = None, **options: Any) -> Any:

@@ -378,6 +378,37 @@ class Store:
         ids = np.array([row.id for row in rows], dtype=np.intp)
         return ids, decode(b"".join(row.embedding for row in rows), dim)
 
+    def class_counts(self, user_id: int) -> list[tuple[str, int, int]]:
+        """``(label, members, newest id)`` of each class a user's observations joined."""
+        with self.engine.connect() as connection:
+            rows = connection.execute(
+                sa.select(observations.c.entered, sa.func.count(), sa.func.max(observations.c.id))
+                .where(observations.c.user_id == user_id, observations.c.entered.is_not(None))
+                .group_by(observations.c.entered)
+            ).all()
+        return [(row[0], int(row[1]), int(row[2])) for row in rows]
+
+    def labelled_scores(self, user_id: int) -> list[tuple[str, float]]:
+        """``(label, score)`` of a user's labelled performances scored against their own class."""
+        with self.engine.connect() as connection:
+            rows = connection.execute(
+                sa.select(observations.c.given_label, observations.c.calibration_score)
+                .where(
+                    observations.c.user_id == user_id,
+                    observations.c.calibration_score.is_not(None),
+                )
+                .order_by(observations.c.id)
+            ).all()
+        return [(row[0], float(row[1])) for row in rows]
+
+    def last_id(self, user_id: int) -> int:
+        """The newest observation id of a user (0 when none)."""
+        with self.engine.connect() as connection:
+            found = connection.execute(
+                sa.select(sa.func.max(observations.c.id)).where(observations.c.user_id == user_id)
+            ).scalar()
+        return 0 if found is None else int(found)
+
     def unseen_pool(self, user_id: int, dim: int) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings of a user's unseen observations that joined no class."""
         with self.engine.connect() as connection:
