@@ -39,6 +39,7 @@ classes of :data:`LOO_FROM` members and more, by exact leave-one-out.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,14 +67,24 @@ def small_sample_factor(n: int) -> float:
     return math.sqrt((n - 1) / (n + 1))
 
 
-def normalised_ratio(distance: float, mean_distance: float, n: int) -> float:
+def normalised_ratio(distance: Any, mean_distance: Any, n: Any) -> Any:
     """The nonconformity score r of an embedding at ``distance`` from C_k.
 
-    0 on the centroid of a zero-spread class, +inf off it.
+    0 on the centroid of a zero-spread class, +inf off it. Takes floats
+    (returns a float) or arrays of one shape (returns an array), with the
+    same arithmetic, so a batch scores exactly as its rows one by one.
     """
-    if mean_distance > 0.0:
-        return distance / mean_distance * small_sample_factor(n)
-    return 0.0 if distance == 0.0 else math.inf
+    if np.ndim(distance) == 0 and np.ndim(mean_distance) == 0 and np.ndim(n) == 0:
+        if mean_distance > 0.0:
+            return distance / mean_distance * small_sample_factor(n)
+        return 0.0 if distance == 0.0 else math.inf
+    counts = np.asarray(n, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(
+            np.asarray(mean_distance) > 0.0,
+            distance / mean_distance * np.sqrt((counts - 1) / (counts + 1)),
+            np.where(np.asarray(distance) == 0.0, 0.0, np.inf),
+        )
 
 
 def size_bucket(n: int) -> int:
@@ -100,11 +111,12 @@ def conformal_thresholds(
     return order_statistic(alpha_unseen), order_statistic(alpha_atypical)
 
 
-def p_value(score: float, sorted_scores: NDArray[np.float64]) -> float:
-    """Conformal p-value: (1 + #{c >= score}) / (m + 1)."""
+def p_value(score: Any, sorted_scores: NDArray[np.float64]) -> Any:
+    """Conformal p-value: (1 + #{c >= score}) / (m + 1); a float, or an array for an array."""
     m = sorted_scores.shape[0]
-    at_least = m - int(np.searchsorted(sorted_scores, score, side="left"))
-    return float((1 + at_least) / (m + 1))
+    at_least = m - np.searchsorted(sorted_scores, score, side="left")
+    values = (1 + at_least) / (m + 1)
+    return float(values) if np.ndim(score) == 0 else values
 
 
 def leave_one_out_scores(members: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -620,7 +620,11 @@ class Tracker:
         )
         beyond_population = True
         if ratio > t_unseen and score.label in user.active:
-            beyond_population = self._beyond_population(score.label, score.d_min, score.n_k)
+            beyond_population = bool(
+                self._beyond_population(
+                    score.label, np.array([score.d_min]), np.array([score.n_k])
+                )[0]
+            )
         if ratio > t_unseen and beyond_population:
             state = State.NON_ADL if mean >= gate.m_max else State.UNSEEN
         elif ratio > t_atypical or mean >= gate.m_max:
@@ -654,13 +658,7 @@ class Tracker:
         if rows.shape[0] == 0:
             return decisions
         scores = user.space.score_many(vectors[rows])
-        n_k = scores.n_k.astype(np.float64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(
-                scores.d_k > 0,
-                scores.d_min / scores.d_k * np.sqrt((n_k - 1) / (n_k + 1)),
-                np.where(scores.d_min > 0, np.inf, 0.0),
-            )
+        ratio = calibration.normalised_ratio(scores.d_min, scores.d_k, scores.n_k)
         t_unseen = np.empty(rows.shape[0])
         t_atypical = np.empty(rows.shape[0])
         size = np.empty(rows.shape[0], dtype=np.int64)
@@ -673,20 +671,9 @@ class Tracker:
             n = int(scores.n_k[np.argmax(mask)])
             tu, ta, m, own, calibration_scores = self._thresholds(user, label, n)
             t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, m, own
-            at_least = m - np.searchsorted(calibration_scores, ratio[mask], side="left")
-            p_values[mask] = (1 + at_least) / (m + 1)
+            p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
             if label in user.active:
-                shared = self._require_population().classes.get(label)
-                if shared is not None:
-                    mean_distance, _ = shared.statistics()
-                    population_scores = self._population_scores(label, shared.count)
-                    pu, _ = calibration.conformal_thresholds(
-                        population_scores, self.alpha_unseen, self.alpha_atypical
-                    )
-                    factor = calibration.small_sample_factor(shared.count)
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        population_ratio = scores.d_min[mask] / mean_distance * factor
-                    beyond[mask] = population_ratio * np.sqrt(n_k[mask] / (n_k[mask] + 1)) > pu
+                beyond[mask] = self._beyond_population(label, scores.d_min[mask], scores.n_k[mask])
         high = means[rows] >= gate.m_max
         unseen = (ratio > t_unseen) & beyond
         states = np.where(
@@ -714,20 +701,29 @@ class Tracker:
             }
         return decisions
 
-    def _beyond_population(self, label: str, distance: float, n: int) -> bool:
-        """Whether a performance is beyond the population's range around the user's habit."""
+    def _beyond_population(
+        self, label: str, distances: NDArray[np.float64], counts: NDArray[np.int64]
+    ) -> NDArray[np.bool_]:
+        """Whether performances at ``distances`` from the user's class of ``counts``
+        members are beyond the population's range around the user's habit."""
         population = self._require_population()
         shared = population.classes.get(label)
         if shared is None:  # a class of this user alone: no population to compare with
-            return True
+            return np.ones(distances.shape[0], dtype=bool)
         mean_distance, _ = shared.statistics()
         scores = self._population_scores(label, shared.count)
         t_unseen, _ = calibration.conformal_thresholds(
             scores, self.alpha_unseen, self.alpha_atypical
         )
+        ratio = calibration.normalised_ratio(
+            distances,
+            np.full(distances.shape[0], mean_distance),
+            np.full(distances.shape[0], shared.count),
+        )
         # the user's centroid of n members adds (n + 1)/n to a new point's squared distance
-        ratio = calibration.normalised_ratio(distance, mean_distance, shared.count)
-        return ratio * math.sqrt(n / (n + 1)) > t_unseen
+        n = counts.astype(np.float64)
+        beyond: NDArray[np.bool_] = ratio * np.sqrt(n / (n + 1)) > t_unseen
+        return beyond
 
     def _destination(self, user: _User, decision: dict[str, Any], given: str | None) -> str | None:
         if given is not None:
@@ -749,7 +745,7 @@ class Tracker:
         own = user.own[given]
         mean_distance, _ = own.statistics()
         distance = float(np.linalg.norm(vector - own.centroid()))
-        return calibration.normalised_ratio(distance, mean_distance, own.count)
+        return float(calibration.normalised_ratio(distance, mean_distance, own.count))
 
     def _check_inputs(
         self, embedding: Any, motion: Any, name: str, motion_name: str, ndim: int

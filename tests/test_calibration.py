@@ -119,3 +119,21 @@ def test_false_alarms_over_many_worlds_and_the_default_policy() -> None:
     print(f"default policy, styled users: false unseen {unseen:.4f}, false atypical {atypical:.4f}")
     assert unseen <= 0.05 + slack
     assert atypical <= 0.05 + 0.02
+
+
+@given(
+    st.lists(
+        st.tuples(st.floats(0, 1e3), st.floats(0, 1e3), st.integers(2, 500)),
+        min_size=1,
+        max_size=20,
+    )
+)
+def test_batch_and_single_scores_are_the_same_numbers(rows) -> None:
+    distances, spreads, counts = (np.array(column) for column in zip(*rows, strict=True))
+    batch = calibration.normalised_ratio(distances, spreads, counts)
+    single = [calibration.normalised_ratio(float(d), float(s), int(n)) for d, s, n in rows]
+    np.testing.assert_array_equal(batch, single)
+    scores = np.sort(np.asarray(spreads))
+    np.testing.assert_array_equal(
+        calibration.p_value(batch, scores), [calibration.p_value(x, scores) for x in single]
+    )
