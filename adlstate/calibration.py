@@ -79,7 +79,7 @@ def normalised_ratio(distance: Any, mean_distance: Any, n: Any) -> Any:
             return distance / mean_distance * small_sample_factor(n)
         return 0.0 if distance == 0.0 else math.inf
     counts = np.asarray(n, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return np.where(
             np.asarray(mean_distance) > 0.0,
             distance / mean_distance * np.sqrt((counts - 1) / (counts + 1)),
