@@ -294,146 +294,110 @@ def trend(
         Metrics to run :func:`detect_changes` on.
     """
     names = [users_] if isinstance(users_, str) else (None if users_ is None else list(users_))
+    # one connection for every query: one round trip fewer, and one snapshot on SQLite
     with store.engine.connect() as connection:
         user_names, user_ids = _user_ids(store, names, connection)
-        return _trend(
-            store,
-            connection,
-            user_names,
-            user_ids,
-            adl=adl,
-            start=start,
-            end=end,
-            by=by,
-            baseline=baseline,
-            baseline_windows=baseline_windows,
-            per_joint=per_joint,
-            drift=drift,
-            percentiles=percentiles,
-            detect=detect,
-            cusum_k=cusum_k,
-            cusum_h=cusum_h,
-        )
-
-
-def _trend(
-    store: Store,
-    connection: sa.Connection,
-    user_names: tuple[str, ...],
-    user_ids: list[int] | None,
-    *,
-    adl: str | None,
-    start: Any,
-    end: Any,
-    by: str | timedelta,
-    baseline: tuple[Any, Any] | None,
-    baseline_windows: int,
-    per_joint: bool,
-    drift: bool,
-    percentiles: bool,
-    detect: Sequence[str],
-    cusum_k: float,
-    cusum_h: float,
-) -> Trend:
-    reads_blobs = per_joint or (adl is not None and drift) or percentiles
-    scope: list[Any] = []
-    if start is None or end is None or reads_blobs:  # expressions only where they are used
-        if user_ids is not None:
-            scope.append(observations.c.user_id.in_(user_ids))
-        if adl is not None:
-            scope.append(observations.c.label == adl)
-    low: Any = None
-    high: Any = None
-    if start is None or end is None:
-        low, high = connection.execute(
-            sa.select(sa.func.min(observations.c.ts), sa.func.max(observations.c.ts)).where(*scope)
-        ).one()
-    if low is None and (start is None or end is None):
-        raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
-    first = _as_datetime(low if start is None else start, "start")
-    last = _as_datetime(high + 1e-6 if end is None else end, "end")
-    if not first < last:
-        raise ParameterError(
-            f"The period must have start < end; got {first} and {last}.", (first, last)
-        )
-    starts = _window_starts(first, last, by)
-    monthly = by == "month"
-    params: dict[str, Any] = {"low": first.timestamp(), "high": last.timestamp()}
-    if monthly:
-        params.update(first_year=starts[0].year, first_month=starts[0].month)
-    else:
-        params.update(
-            origin=starts[0].timestamp(),
-            width=(_FIXED[by] if isinstance(by, str) else by).total_seconds(),
-        )
-    if user_ids is not None:
-        params["user_ids"] = user_ids
-    if adl is not None:
-        params["adl"] = adl
-    query = _aggregate(store.backend, monthly, user_ids is not None, adl is not None)
-    rows = connection.execute(query, params).all()
-    windows = len(starts)
-    series = {metric: np.full(windows, np.nan) for metric in METRICS}
-    series["count"] = np.zeros(windows)
-    if rows:
-        table = np.array(
-            [[np.nan if value is None else value for value in row] for row in rows],
-            dtype=np.float64,
-        )
-        index = table[:, 0].astype(np.intp)
-        inside = (index >= 0) & (index < windows)
-        table, index = table[inside], index[inside]
-        counts = table[:, 1]
-        series["count"][index] = counts
-        for offset, name in enumerate(_STATE_CODES, start=2):
-            series[f"{name}_rate"][index] = table[:, offset] / counts
-        series["s_mean"][index] = table[:, 6]
-        series["mean_motion"][index] = table[:, 7]
-    if reads_blobs:
-        period = [observations.c.ts >= first.timestamp(), observations.c.ts < last.timestamp()]
-        bucket = _bucket(store.backend, monthly).label("bucket")
-    if percentiles:
-        _s_percentiles(connection, scope, period, bucket, windows, params, series)
-    joint_motion = None
-    if per_joint:
-        joint_motion = _per_joint(connection, scope, period, bucket, windows, params)
-    window_starts = tuple(starts)
-    if baseline is None:
-        base = (
-            starts[0],
-            starts[min(baseline_windows, windows) - 1]
-            + ((starts[1] - starts[0]) if windows > 1 else timedelta(days=1)),
-        )
-    else:
-        base = (_as_datetime(baseline[0], "baseline"), _as_datetime(baseline[1], "baseline"))
-    baseline_distance = None
-    if adl is not None and drift:
-        series["drift"], baseline_distance = _drift(
-            connection, scope, period, bucket, windows, base, params
-        )
-    changes: list[Change] = []
-    if detect:
-        in_base = np.array([base[0] <= s < base[1] for s in starts])
-    for metric in detect:
-        values = series.get(metric)
-        if values is None:
-            raise UnknownLabelError(
-                f"Unknown metric {metric!r}; choose one of {', '.join(METRICS)}.", metric
+        reads_blobs = per_joint or (adl is not None and drift) or percentiles
+        scope: list[Any] = []
+        if start is None or end is None or reads_blobs:  # expressions only where they are used
+            if user_ids is not None:
+                scope.append(observations.c.user_id.in_(user_ids))
+            if adl is not None:
+                scope.append(observations.c.label == adl)
+        low: Any = None
+        high: Any = None
+        if start is None or end is None:
+            low, high = connection.execute(
+                sa.select(sa.func.min(observations.c.ts), sa.func.max(observations.c.ts)).where(
+                    *scope
+                )
+            ).one()
+        if low is None and (start is None or end is None):
+            raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
+        first = _as_datetime(low if start is None else start, "start")
+        last = _as_datetime(high + 1e-6 if end is None else end, "end")
+        if not first < last:
+            raise ParameterError(
+                f"The period must have start < end; got {first} and {last}.", (first, last)
             )
-        changes += detect_changes(
-            values, window_starts, metric=metric, baseline=in_base, k=cusum_k, h=cusum_h
+        starts = _window_starts(first, last, by)
+        monthly = by == "month"
+        params: dict[str, Any] = {"low": first.timestamp(), "high": last.timestamp()}
+        if monthly:
+            params.update(first_year=starts[0].year, first_month=starts[0].month)
+        else:
+            params.update(
+                origin=starts[0].timestamp(),
+                width=(_FIXED[by] if isinstance(by, str) else by).total_seconds(),
+            )
+        if user_ids is not None:
+            params["user_ids"] = user_ids
+        if adl is not None:
+            params["adl"] = adl
+        query = _aggregate(store.backend, monthly, user_ids is not None, adl is not None)
+        rows = connection.execute(query, params).all()
+        windows = len(starts)
+        series = {metric: np.full(windows, np.nan) for metric in METRICS}
+        series["count"] = np.zeros(windows)
+        if rows:
+            table = np.array(
+                [[np.nan if value is None else value for value in row] for row in rows],
+                dtype=np.float64,
+            )
+            index = table[:, 0].astype(np.intp)
+            inside = (index >= 0) & (index < windows)
+            table, index = table[inside], index[inside]
+            counts = table[:, 1]
+            series["count"][index] = counts
+            for offset, name in enumerate(_STATE_CODES, start=2):
+                series[f"{name}_rate"][index] = table[:, offset] / counts
+            series["s_mean"][index] = table[:, 6]
+            series["mean_motion"][index] = table[:, 7]
+        if reads_blobs:
+            period = [observations.c.ts >= first.timestamp(), observations.c.ts < last.timestamp()]
+            bucket = _bucket(store.backend, monthly).label("bucket")
+        if percentiles:
+            _s_percentiles(connection, scope, period, bucket, windows, params, series)
+        joint_motion = None
+        if per_joint:
+            joint_motion = _per_joint(connection, scope, period, bucket, windows, params)
+        window_starts = tuple(starts)
+        if baseline is None:
+            base = (
+                starts[0],
+                starts[min(baseline_windows, windows) - 1]
+                + ((starts[1] - starts[0]) if windows > 1 else timedelta(days=1)),
+            )
+        else:
+            base = (_as_datetime(baseline[0], "baseline"), _as_datetime(baseline[1], "baseline"))
+        baseline_distance = None
+        if adl is not None and drift:
+            series["drift"], baseline_distance = _drift(
+                connection, scope, period, bucket, windows, base, params
+            )
+        changes: list[Change] = []
+        if detect:
+            in_base = np.array([base[0] <= s < base[1] for s in starts])
+        for metric in detect:
+            values = series.get(metric)
+            if values is None:
+                raise UnknownLabelError(
+                    f"Unknown metric {metric!r}; choose one of {', '.join(METRICS)}.", metric
+                )
+            changes += detect_changes(
+                values, window_starts, metric=metric, baseline=in_base, k=cusum_k, h=cusum_h
+            )
+        return Trend(
+            users=user_names,
+            adl=adl,
+            by=by if isinstance(by, str) else str(by),
+            starts=window_starts,
+            series=series,
+            joint_motion=joint_motion,
+            baseline=base,
+            baseline_mean_distance=baseline_distance,
+            changes=tuple(changes),
         )
-    return Trend(
-        users=user_names,
-        adl=adl,
-        by=by if isinstance(by, str) else str(by),
-        starts=window_starts,
-        series=series,
-        joint_motion=joint_motion,
-        baseline=base,
-        baseline_mean_distance=baseline_distance,
-        changes=tuple(changes),
-    )
 
 
 def _s_percentiles(
@@ -450,7 +414,7 @@ def _s_percentiles(
         sa.select(bucket, observations.c.s)
         .where(*scope, *period, observations.c.s.is_not(None))
         .order_by(bucket, observations.c.s),
-        {k: v for k, v in params.items() if k in ("origin", "width", "first_year", "first_month")},
+        _bucket_params(params),
     ).all()
     if not rows:
         return
@@ -463,6 +427,22 @@ def _s_percentiles(
             values = table[first:last, 1]
             for q in (10, 50, 90):
                 series[f"s_p{q}"][window] = np.percentile(values, q)
+
+
+def _bucket_params(params: dict[str, Any]) -> dict[str, Any]:
+    """The bound values the window expression needs (not the aggregate's filters)."""
+    return {
+        k: v for k, v in params.items() if k in ("origin", "width", "first_year", "first_month")
+    }
+
+
+def _window_sums(
+    index: NDArray[np.intp], values: NDArray[np.float64], windows: int, keep: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Per-window sums (windows, D) and counts (windows,) of the kept rows of ``values``."""
+    sums = np.zeros((windows, values.shape[1]))
+    np.add.at(sums, index[keep], values[keep])
+    return sums, np.bincount(index[keep], minlength=windows)
 
 
 def _rows_with_blob(
@@ -478,11 +458,7 @@ def _rows_with_blob(
             sa.select(bucket, column, observations.c.state, observations.c.ts)
             .where(*scope, *period)
             .order_by(observations.c.ts, observations.c.id),
-            {
-                k: v
-                for k, v in params.items()
-                if k in ("origin", "width", "first_year", "first_month")
-            },
+            _bucket_params(params),
         )
     )
 
@@ -500,12 +476,9 @@ def _per_joint(
         return np.full((windows, 0), np.nan)
     index = np.array([row.bucket for row in rows], dtype=np.intp)
     motion = decode(b"".join(row.motion for row in rows)).reshape(len(rows), -1).astype(np.float64)
-    keep = (index >= 0) & (index < windows)
-    sums = np.zeros((windows, motion.shape[1]))
-    np.add.at(sums, index[keep], motion[keep])
-    counts = np.bincount(index[keep], minlength=windows)[:, None]
+    sums, counts = _window_sums(index, motion, windows, (index >= 0) & (index < windows))
     with np.errstate(invalid="ignore"):
-        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+        return np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], np.nan)
 
 
 def _drift(
@@ -542,15 +515,11 @@ def _drift(
         decode(b"".join(row.embedding for row in rows)).reshape(len(rows), -1).astype(np.float64)
     )
     keep = (index >= 0) & (index < windows)
-    sums = np.zeros((windows, embeddings.shape[1]))
-    np.add.at(sums, index[keep], embeddings[keep])
-    counts = np.bincount(index[keep], minlength=windows)
+    sums, counts = _window_sums(index, embeddings, windows, keep)
     # A baseline window is measured against the baseline without its own
     # performances, so that its drift carries the same noise as any other's.
     in_base = keep & (stamps >= base[0].timestamp()) & (stamps < base[1].timestamp())
-    base_sums = np.zeros((windows, embeddings.shape[1]))
-    np.add.at(base_sums, index[in_base], embeddings[in_base])
-    base_counts = np.bincount(index[in_base], minlength=windows)
+    base_sums, base_counts = _window_sums(index, embeddings, windows, in_base)
     total, n_total = reference.sum(axis=0), reference.shape[0]
     if mean_distance > 0:
         for w in np.flatnonzero(counts):
