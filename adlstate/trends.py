@@ -32,7 +32,7 @@ import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
 
-from adlstate.errors import ParameterError, UnknownLabelError, UnknownUserError
+from adlstate.errors import ParameterError, UnknownLabelError
 from adlstate.store import Store, decode
 from adlstate.store.schema import observations, users
 
@@ -238,13 +238,7 @@ def _user_ids(
 ) -> tuple[tuple[str, ...], list[int] | None]:
     if names is None:
         return tuple(sorted(store.users())), None
-    if connection is None or len(names) != 1:
-        return tuple(names), [store.user_id(name) for name in names]
-    # one user, on the caller's connection: the common case stays one round trip
-    found = connection.execute(sa.select(users.c.id).where(users.c.name == names[0])).scalar()
-    if found is None:
-        raise UnknownUserError(f"Unknown user {names[0]!r}.", names[0])
-    return tuple(names), [int(found)]
+    return tuple(names), [store.user_id(name, connection=connection) for name in names]
 
 
 def trend(

@@ -326,12 +326,20 @@ class Store:
 
     # -- users ---------------------------------------------------------------
 
-    def user_id(self, name: str, *, create: bool = False) -> int:
-        """The id of user ``name``; created when ``create``, else UnknownUserError."""
+    def user_id(
+        self, name: str, *, create: bool = False, connection: sa.Connection | None = None
+    ) -> int:
+        """The id of user ``name``; created when ``create``, else UnknownUserError.
+
+        With ``connection``, the look-up runs on it (inside the caller's reads).
+        """
         if not isinstance(name, str) or not name:
             raise ParameterError(f"A user must be a non-empty str; got {name!r} instead.", name)
-        with self.engine.connect() as connection:
+        if connection is not None:
             found = connection.execute(sa.select(users.c.id).where(users.c.name == name)).scalar()
+        else:
+            with self.engine.connect() as reader:
+                found = reader.execute(sa.select(users.c.id).where(users.c.name == name)).scalar()
         if found is not None:
             return int(found)
         if not create:
