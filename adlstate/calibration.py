@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "LOO_FROM",
+    "calibration_size",
     "conformal_thresholds",
     "leave_one_out_scores",
     "normalised_ratio",
@@ -175,13 +176,24 @@ def resampled_scores(
     return ratio * small_sample_factor(n)
 
 
+def calibration_size(total: int, n: int) -> int:
+    """How many scores :func:`population_scores` gives for a seed class of
+    ``total`` members calibrating a class of ``n``."""
+    return min(total, _LOO_MAX) if _leave_one_out(total, size_bucket(n)) else _DRAWS
+
+
+def _leave_one_out(total: int, bucket: int) -> bool:
+    # a large class, or one too small to draw bucket + 1 members from
+    return bucket >= LOO_FROM or bucket + 1 > total
+
+
 def population_scores(
     members: NDArray[np.float64], n: int, rng: np.random.Generator
 ) -> NDArray[np.float64]:
     """Sorted calibration scores for a class of ``n`` members like ``members``."""
     total = members.shape[0]
     bucket = size_bucket(n)
-    if bucket >= LOO_FROM or bucket + 1 > total:
+    if _leave_one_out(total, bucket):
         if total > _LOO_MAX:
             members = members[np.sort(rng.choice(total, _LOO_MAX, replace=False))]
         return np.sort(leave_one_out_scores(members))

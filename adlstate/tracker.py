@@ -59,6 +59,16 @@ there are ``own_calibration_min`` of them (the last
 ``calibration_window``), else the population seed's class k resampled at
 the size of the user's class (:mod:`adlstate.calibration` states the
 guarantee and its assumption).
+
+A seed class of m members gives m leave-one-out scores, and m scores give
+a finite threshold at level alpha only when ceil((1 - alpha)(m + 1)) <= m,
+that is m >= 19 at alpha = 0.05: a class of 12 (a real data set's two
+trials by six subjects) could never flag anything. ``calibration="auto"``
+(the default) then pools the scores of every seed class, resampled at the
+same size: r is scale-free, so the pooled scores are exchangeable with a
+new one to the extent the classes share a shape, an assumption the
+per-class calibration does not need. ``"class"`` never pools (such classes
+then flag nothing); ``"pooled"`` always does.
 """
 
 from __future__ import annotations
@@ -92,6 +102,7 @@ from adlstate.store import Store, decode, encode
 
 __all__ = ["Observation", "Observations", "State", "Tracker"]
 
+_CALIBRATIONS = ("auto", "class", "pooled")
 #: A class the seed does not know becomes scorable at this many members.
 NEW_CLASS_MIN = 3
 #: A user's class statistics are snapshotted every this many new members.
@@ -109,6 +120,17 @@ class State(StrEnum):
 
 _CODES = {State.NON_ADL: 0, State.SEEN: 1, State.UNSEEN: 2, State.ATYPICAL: 3}
 _STATES = list(_CODES)
+
+
+def _state_codes(ratio: Any, t_unseen: Any, t_atypical: Any, beyond: Any, high: Any) -> Any:
+    """Steps 3-5 of the rule (module docstring) as codes of ``_STATES``.
+
+    ``beyond``: beyond the population's range; ``high``: mean motion at
+    M_max or more. Scalars or arrays of one shape, one arithmetic for both.
+    """
+    unseen = np.logical_and(np.greater(ratio, t_unseen), beyond)
+    usual = np.logical_not(np.logical_or(np.greater(ratio, t_atypical), high))
+    return np.where(unseen, np.where(high, 0, 2), np.where(usual, 1, 3))
 
 
 @dataclass(frozen=True)
@@ -326,6 +348,11 @@ class Tracker:
         :class:`~adlstate.UnknownUserError` (see :meth:`register`).
     synchronous:
         SQLite durability, ``"normal"`` or ``"full"`` (see Store).
+    calibration:
+        ``"auto"`` (default): a seed class calibrates itself when its scores
+        can give finite thresholds at both alphas, else the scores of all
+        seed classes are pooled; ``"class"``: never pool; ``"pooled"``:
+        always pool (see the module docstring).
     """
 
     def __init__(
@@ -341,7 +368,15 @@ class Tracker:
         adapt: bool = True,
         register_users: bool = True,
         synchronous: str = "normal",
+        calibration: str = "auto",
     ) -> None:
+        if calibration not in _CALIBRATIONS:
+            raise ParameterError(
+                f"The 'calibration' parameter must be one of {list(_CALIBRATIONS)}; got "
+                f"{calibration!r} instead.",
+                calibration,
+            )
+        self.calibration = calibration
         self.alpha_unseen = check_probability(alpha_unseen, "alpha_unseen")
         self.alpha_atypical = check_probability(alpha_atypical, "alpha_atypical")
         if self.alpha_unseen + self.alpha_atypical >= 1.0:
@@ -499,7 +534,11 @@ class Tracker:
     def _population_scores(self, label: str | None, n: int) -> NDArray[np.float64]:
         population = self._require_population()
         bucket = calibration.size_bucket(n)
-        key = (label if label in population.members else None, bucket)
+        own_class = label in population.members and (
+            self.calibration == "class"
+            or (self.calibration == "auto" and self._calibrates_itself(label, bucket))
+        )
+        key = (label if own_class else None, bucket)
         cached = population.calibration.get(key)
         if cached is None:
             sources = [key[0]] if key[0] is not None else sorted(population.members)
@@ -511,6 +550,12 @@ class Tracker:
             cached = np.sort(np.concatenate(parts))
             population.calibration[key] = cached
         return cached
+
+    def _calibrates_itself(self, label: str, bucket: int) -> bool:
+        """Whether seed class ``label``'s own scores give finite thresholds."""
+        members = self._require_population().members[label]
+        m = calibration.calibration_size(members.shape[0], bucket)
+        return math.ceil((1.0 - min(self.alpha_unseen, self.alpha_atypical)) * (m + 1)) <= m
 
     # -- users --------------------------------------------------------------
 
@@ -625,12 +670,9 @@ class Tracker:
                     score.label, np.array([score.d_min]), np.array([score.n_k])
                 )[0]
             )
-        if ratio > t_unseen and beyond_population:
-            state = State.NON_ADL if mean >= gate.m_max else State.UNSEEN
-        elif ratio > t_atypical or mean >= gate.m_max:
-            state = State.ATYPICAL
-        else:
-            state = State.SEEN
+        state = _STATES[
+            int(_state_codes(ratio, t_unseen, t_atypical, beyond_population, mean >= gate.m_max))
+        ]
         return {
             "state": state,
             "label": None if state is State.NON_ADL else score.label,
@@ -674,13 +716,7 @@ class Tracker:
             p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
             if label in user.active:
                 beyond[mask] = self._beyond_population(label, scores.d_min[mask], scores.n_k[mask])
-        high = means[rows] >= gate.m_max
-        unseen = (ratio > t_unseen) & beyond
-        states = np.where(
-            unseen,
-            np.where(high, 0, 2),
-            np.where((ratio > t_atypical) | high, 3, 1),
-        )
+        states = _state_codes(ratio, t_unseen, t_atypical, beyond, means[rows] >= gate.m_max)
         for j, i in enumerate(rows.tolist()):
             state = _STATES[int(states[j])]
             s = float(scores.s[j])

@@ -137,3 +137,22 @@ def test_batch_and_single_scores_are_the_same_numbers(rows) -> None:
     np.testing.assert_array_equal(
         calibration.p_value(batch, scores), [calibration.p_value(x, scores) for x in single]
     )
+
+
+@given(st.integers(3, 80), st.integers(3, 100))
+def test_calibration_size_counts_the_population_scores(total, n) -> None:
+    members = np.random.default_rng(total).normal(size=(total, 4))
+    scores = calibration.population_scores(members, n, np.random.default_rng(0))
+    assert calibration.calibration_size(total, n) == scores.shape[0]
+
+
+def test_pooled_small_seeds_keep_false_alarms_within_alpha() -> None:
+    # Classes of one shape (the simulated worlds' isotropic classes): the
+    # setting in which pooling is exchangeable.
+    unseen, atypical, total, smallest = false_alarm_rates(
+        10, 12, styled=False, update_on=("seen", "atypical")
+    )
+    slack = 3 * math.sqrt(0.05 * 0.95 / total)
+    assert smallest >= 36  # pooled over at least three classes of 12
+    assert unseen <= 0.05 + slack
+    assert atypical <= 0.05 + 1 / (smallest + 1) + slack

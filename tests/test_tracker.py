@@ -12,6 +12,7 @@ from adlstate import (
     ParameterError,
     UnknownUserError,
 )
+from adlstate.calibration import calibration_size
 from adlstate.simulate import World
 from adlstate.tracker import State, Tracker
 
@@ -264,3 +265,29 @@ def test_naming_for_the_population_adds_a_seed_version(tracker, world) -> None:
     assert tracker.seed_version == version + 1 and "stretching" in tracker.labels
     probe = novel_e[:3].mean(axis=0)
     assert tracker.observe("bob", probe, novel_m[0]).label == "stretching"
+
+
+def test_small_seed_classes_pool_their_calibration(world) -> None:
+    # 12 members give 12 leave-one-out scores: no finite threshold at 0.05.
+    labels, embeddings, motions = world.seed_set(per_class=12)
+    novel_e, novel_m = world.novel(1)
+    by_class = Tracker(":memory:", calibration="class")
+    by_class.seed(labels, embeddings, motions)
+    alone = by_class.observe("ann", novel_e[0], novel_m[0])
+    assert alone.state is State.SEEN and alone.n_calibration == 12
+    assert alone.t_unseen == float("inf")
+    pooled = Tracker(":memory:")  # "auto" pools these classes
+    pooled.seed(labels, embeddings, motions)
+    made = pooled.observe("ann", novel_e[0], novel_m[0])
+    assert made.state is State.UNSEEN
+    assert made.n_calibration == 12 * world.n_adls and made.t_unseen < float("inf")
+    # classes large enough to calibrate themselves are not pooled under "auto"
+    large = Tracker(":memory:")
+    large.seed(*world.seed_set(per_class=40))
+    e, m = world.performances("adl_01", 1)
+    assert large.observe("ann", e[0], m[0]).n_calibration == calibration_size(40, 40)
+
+
+def test_calibration_mode_is_checked() -> None:
+    with pytest.raises(ParameterError, match=r"'calibration'.*'per-class'"):
+        Tracker(":memory:", calibration="per-class")
