@@ -20,7 +20,14 @@ from adlstate_models.normalize import normalize_skeleton
 from adlstate_models.povnet import POVNet
 from adlstate_models.registry import create_model, list_models, register_model
 from adlstate_models.sampler import MultimodalSampler, Window
-from adlstate_models.train import fine_tune, macro_scores, predict, skeleton_inputs, train
+from adlstate_models.train import (
+    balance_motion,
+    fine_tune,
+    macro_scores,
+    predict,
+    skeleton_inputs,
+    train,
+)
 
 __all__ = [
     "CheckpointError",
@@ -32,6 +39,7 @@ __all__ = [
     "SkeletonSet",
     "UltralyticsDetector",
     "Window",
+    "balance_motion",
     "centroids",
     "create_model",
     "cross_subject_split",

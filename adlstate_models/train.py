@@ -11,7 +11,7 @@ epoch.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from torch import nn
 from tqdm import tqdm
 
+from adlstate import motion_embedding
 from adlstate.errors import ParameterError, ShapeError
 from adlstate_models.checkpoint import load_checkpoint, save_checkpoint
 from adlstate_models.data import SkeletonSet
@@ -28,6 +29,7 @@ from adlstate_models.normalize import normalize_skeleton
 
 __all__ = [
     "TrainResult",
+    "balance_motion",
     "fine_tune",
     "macro_scores",
     "predict",
@@ -53,6 +55,32 @@ class TrainResult:
 def skeleton_inputs(data: SkeletonSet) -> Inputs:
     """Model inputs (normalised joints) of a pose-only data set."""
     return {"joints": torch.tensor(normalize_skeleton(data.joints), dtype=torch.float32)}
+
+
+def balance_motion(model: nn.Module, data: SkeletonSet) -> float:
+    """Make ``model.embed`` hand the core the paper's e_o = [w M_u, o_ADL].
+
+    M_u (per-joint path length, metres) and o_ADL (the fusion's output)
+    live on unrelated scales; w is chosen so that both parts have the same
+    mean Euclidean norm over ``data`` (the training clips), which lets each
+    weigh in the distances the core computes. Sets the model's config
+    (``include_motion``, ``motion_weight``), so a checkpoint keeps it;
+    the weights are unchanged. Returns w.
+    """
+    if len(data) == 0:
+        raise ParameterError("balance_motion needs at least one clip.", len(data))
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        features = model.forward_features(skeleton_inputs(data)).double().numpy()
+    model.train(was_training)
+    motion = np.stack([motion_embedding(window) for window in data.joints])
+    motion_norm = float(np.linalg.norm(motion, axis=1).mean())
+    if not motion_norm > 0:
+        raise ParameterError("balance_motion needs clips with some motion.", motion_norm)
+    weight = float(np.linalg.norm(features, axis=1).mean()) / motion_norm
+    model.config = replace(model.config, include_motion=True, motion_weight=weight)
+    return weight
 
 
 def macro_scores(truth: NDArray[np.int64], predicted: NDArray[np.int64]) -> dict[str, float]:

@@ -11,10 +11,18 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import adlstate_models as am  # noqa: E402
+from adlstate import ParameterError  # noqa: E402
 from adlstate_models.checkpoint import CheckpointError  # noqa: E402
 
 
 def generated(n=96, classes=3, seed=0):
+    """Model inputs and labels of :func:`generated_windows`."""
+    windows, labels = generated_windows(n, classes, seed)
+    inputs = {"joints": torch.tensor(am.normalize_skeleton(windows), dtype=torch.float32)}
+    return inputs, labels
+
+
+def generated_windows(n=96, classes=3, seed=0):
     """Skeleton windows whose class is a distinct arm motion, easy to learn."""
     rng = np.random.default_rng(seed)
     base = rng.normal(size=(19, 3)) * 0.3
@@ -28,8 +36,7 @@ def generated(n=96, classes=3, seed=0):
             np.sin(2 * np.pi * t[:, 0]) * 0.5
         )  # right hand moves on one axis
         windows[i] += rng.normal(size=(16, 19, 3)) * 0.02
-    inputs = {"joints": torch.tensor(am.normalize_skeleton(windows), dtype=torch.float32)}
-    return inputs, labels.astype(np.int64)
+    return windows, labels.astype(np.int64)
 
 
 def tiny_pose(**overrides):
@@ -127,6 +134,27 @@ def test_fine_tuning_trains_only_the_chosen_parts() -> None:
         if n.startswith("pose.")
     )
     assert torch.equal(running, model.video.stem[2].running_mean)  # frozen batch norm
+
+
+def test_balance_motion_gives_both_parts_of_e_o_the_same_mean_norm(tmp_path) -> None:
+    windows, labels = generated_windows(24)
+    clips = am.SkeletonSet(windows, labels, ("a", "b", "c"), np.ones(24, dtype=np.int64))
+    model = tiny_pose().eval()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    weight = am.balance_motion(model, clips)
+    assert model.config.include_motion and model.config.motion_weight == weight > 0
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+    encoder = am.POVNetEncoder(model)
+    assert encoder.embedding_dim == 19 + 16
+    embeddings = np.stack([encoder.encode(w) for w in windows]).astype(np.float64)
+    motion_norm = np.linalg.norm(embeddings[:, :19], axis=1).mean()
+    feature_norm = np.linalg.norm(embeddings[:, 19:], axis=1).mean()
+    assert motion_norm == pytest.approx(feature_norm, rel=1e-4)
+    path = tmp_path / "balanced.pt"
+    am.save_checkpoint(path, model)
+    assert am.load_model(path).config.motion_weight == weight
+    with pytest.raises(ParameterError, match="at least one clip"):
+        am.balance_motion(model, clips.subset(np.zeros(24, dtype=bool)))
 
 
 def test_macro_scores_by_hand() -> None:
