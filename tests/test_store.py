@@ -261,10 +261,13 @@ def test_acknowledged_observations_survive_kill_9(tmp_path) -> None:
     acknowledged: set[int] = set()
     for round_ in range(8):
         worker = _spawn("observe", str(path), str(round_), "100000", "ann", "bob")
-        time.sleep(0.6 + rng.random() * 0.8)  # start-up, then a random moment of the loop
+        assert worker.stdout is not None
+        first = worker.stdout.readline()  # start-up is over once one is acknowledged
+        assert first, worker.communicate()[1]
+        time.sleep(rng.random() * 0.8)  # then a random moment of the loop
         os.kill(worker.pid, signal.SIGKILL)
         out, _ = worker.communicate()
-        acknowledged |= {int(line) for line in out.split()}
+        acknowledged |= {int(line) for line in (first + out).split()}
     assert len(acknowledged) > 50
     store = Store(path)
     with store.engine.connect() as connection:
