@@ -122,6 +122,31 @@ _CODES = {State.NON_ADL: 0, State.SEEN: 1, State.UNSEEN: 2, State.ATYPICAL: 3}
 _STATES = list(_CODES)
 
 
+#: The values a decision adds to its stored row, in the order _decide_many lists them.
+_DECISION_KEYS = (
+    "state",
+    "label",
+    "s",
+    "d_min",
+    "d_k",
+    "var_k",
+    "n_k",
+    "score",
+    "p_value",
+    "t_unseen",
+    "t_atypical",
+    "n_calibration",
+    "personal",
+)
+
+
+def _blobs(rows: NDArray[np.float64]) -> list[bytes]:
+    """:func:`~adlstate.store.encode` of each row, from one conversion."""
+    blob = encode(rows)
+    width = len(blob) // max(rows.shape[0], 1)
+    return [blob[start : start + width] for start in range(0, len(blob), width)] if blob else []
+
+
 def _state_codes(ratio: Any, t_unseen: Any, t_atypical: Any, beyond: Any, high: Any) -> Any:
     """Steps 3-5 of the rule (module docstring) as codes of ``_STATES``.
 
@@ -301,6 +326,19 @@ class _User:
     thresholds: dict[str, tuple[Any, float, float, int, bool, NDArray[np.float64]]] = field(
         default_factory=dict
     )
+
+
+def _timestamps(values: Any, n: int) -> list[float]:
+    """:func:`_timestamp` of each of ``values`` (now for all n when None)."""
+    if values is None:
+        return [time.time()] * n
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iuf" and values.ndim == 1:
+        numbers = values.astype(np.float64)
+        bad = np.flatnonzero(~np.isfinite(numbers))
+        if bad.shape[0]:
+            _timestamp(values[bad[0]])  # raises, naming the value
+        return numbers.tolist()  # type: ignore[no-any-return]
+    return [_timestamp(value) for value in values]
 
 
 def _timestamp(value: Any) -> float:
@@ -692,13 +730,19 @@ class Tracker:
 
     def _decide_many(
         self, user: _User, vectors: NDArray[np.float64], means: NDArray[np.float64]
-    ) -> list[dict[str, Any]]:
-        """:meth:`_decide` for a batch, against the space as it stands."""
+    ) -> dict[str, list[Any]]:
+        """:meth:`_decide` for a batch, against the space as it stands.
+
+        Returns one list per key of ``_DECISION_KEYS`` (state as its code),
+        None where a gated row has no value.
+        """
         gate = self._require_population().gate
-        decisions: list[dict[str, Any]] = [{"state": State.NON_ADL, "label": None}] * len(means)
+        n = means.shape[0]
+        columns: dict[str, list[Any]] = {key: [None] * n for key in _DECISION_KEYS}
+        columns["state"] = [0] * n
         rows = np.flatnonzero(means > gate.m_min)
         if rows.shape[0] == 0:
-            return decisions
+            return columns
         scores = user.space.score_many(vectors[rows])
         ratio = calibration.normalised_ratio(scores.d_min, scores.d_k, scores.n_k)
         t_unseen = np.empty(rows.shape[0])
@@ -710,32 +754,39 @@ class Tracker:
         labels = scores.labels
         for label in dict.fromkeys(labels.tolist()):
             mask = labels == label
-            n = int(scores.n_k[np.argmax(mask)])
-            tu, ta, m, own, calibration_scores = self._thresholds(user, label, n)
+            k = int(scores.n_k[np.argmax(mask)])
+            tu, ta, m, own, calibration_scores = self._thresholds(user, label, k)
             t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, m, own
             p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
             if label in user.active:
                 beyond[mask] = self._beyond_population(label, scores.d_min[mask], scores.n_k[mask])
         states = _state_codes(ratio, t_unseen, t_atypical, beyond, means[rows] >= gate.m_max)
-        for j, i in enumerate(rows.tolist()):
-            state = _STATES[int(states[j])]
-            s = float(scores.s[j])
-            decisions[i] = {
-                "state": state,
-                "label": None if state is State.NON_ADL else str(labels[j]),
-                "s": None if math.isnan(s) else s,
-                "d_min": float(scores.d_min[j]),
-                "d_k": float(scores.d_k[j]),
-                "var_k": float(scores.var_k[j]),
-                "n_k": int(scores.n_k[j]),
-                "score": float(ratio[j]),
-                "p_value": float(p_values[j]),
-                "t_unseen": float(t_unseen[j]),
-                "t_atypical": float(t_atypical[j]),
-                "n_calibration": int(size[j]),
-                "personal": bool(personal[j]),
-            }
-        return decisions
+        label_list = labels.tolist()
+        values: dict[str, list[Any]] = {
+            "state": states.tolist(),
+            "label": [
+                None if c == 0 else str(x) for c, x in zip(states.tolist(), label_list, strict=True)
+            ],
+            "s": [None if math.isnan(x) else x for x in scores.s.tolist()],
+            "d_min": scores.d_min.tolist(),
+            "d_k": scores.d_k.tolist(),
+            "var_k": scores.var_k.tolist(),
+            "n_k": scores.n_k.tolist(),
+            "score": ratio.tolist(),
+            "p_value": p_values.tolist(),
+            "t_unseen": t_unseen.tolist(),
+            "t_atypical": t_atypical.tolist(),
+            "n_calibration": size.tolist(),
+            "personal": personal.tolist(),
+        }
+        if rows.shape[0] == n:
+            return values
+        positions = rows.tolist()
+        for key, column in values.items():
+            target = columns[key]
+            for i, value in zip(positions, column, strict=True):
+                target[i] = value
+        return columns
 
     def _beyond_population(
         self, label: str, distances: NDArray[np.float64], counts: NDArray[np.int64]
@@ -761,16 +812,18 @@ class Tracker:
         beyond: NDArray[np.bool_] = ratio * np.sqrt(n / (n + 1)) > t_unseen
         return beyond
 
-    def _destination(self, user: _User, decision: dict[str, Any], given: str | None) -> str | None:
+    def _destination(
+        self, user: _User, state_code: int, label: str | None, given: str | None
+    ) -> str | None:
         if given is not None:
             return given
-        state, label = decision["state"], decision["label"]
         if label is None:
             return None
+        state = _STATES[state_code]
         if label in user.active:
             return label if state in self.update_on else None
         if self.adapt and state in (State.SEEN, State.ATYPICAL):
-            return str(label)
+            return label
         return label if state in self.update_on else None
 
     def _calibration_score(
@@ -892,7 +945,7 @@ class Tracker:
             given: list[str | None] = (
                 [None] * n if labels is None else [self._check_label(x) for x in labels]
             )
-            whens = [time.time()] * n if timestamps is None else [_timestamp(t) for t in timestamps]
+            whens = _timestamps(timestamps, n)
             if not (len(names) == len(given) == len(whens) == n):
                 raise ShapeError(
                     "The 'user', 'labels' and 'timestamps' parameters must have one entry per "
@@ -941,38 +994,67 @@ class Tracker:
                         self._users[name] = user
                     user.checked_version = version
                 if len(whens) == 1:
-                    decisions = [self._decide(user, vectors[0], float(means[0]))]
+                    decision = self._decide(user, vectors[0], float(means[0]))
+                    columns = {key: [decision.get(key)] for key in _DECISION_KEYS}
+                    columns["state"] = [_CODES[decision["state"]]]
                 else:
-                    decisions = self._decide_many(user, vectors, means)
-                rows = []
-                for i, decision in enumerate(decisions):
-                    destination = self._destination(user, decision, given[i])
-                    rows.append(
-                        {
-                            "user_id": user.id,
-                            "seed_id": population.seed_id,
-                            "ts": whens[i],
-                            "embedding": encode(vectors[i]),
-                            "motion": encode(motions[i]),
-                            "mean_motion": float(means[i]),
-                            "state": _CODES[decision["state"]],
-                            "label": decision["label"],
-                            "given_label": given[i],
-                            "entered": destination,
-                            "s": decision.get("s"),
-                            "d_min": decision.get("d_min"),
-                            "d_k": decision.get("d_k"),
-                            "var_k": decision.get("var_k"),
-                            "n_k": decision.get("n_k"),
-                            "score": decision.get("score"),
-                            "p_value": decision.get("p_value"),
-                            "t_unseen": decision.get("t_unseen"),
-                            "t_atypical": decision.get("t_atypical"),
-                            "n_calibration": decision.get("n_calibration"),
-                            "personal": decision.get("personal"),
-                            "calibration_score": None,
-                        }
+                    columns = self._decide_many(user, vectors, means)
+                embeddings = _blobs(vectors)
+                motion_blobs = _blobs(motions)
+                rows = [
+                    {
+                        "user_id": user.id,
+                        "seed_id": population.seed_id,
+                        "ts": when,
+                        "embedding": embedding,
+                        "motion": motion_blob,
+                        "mean_motion": mean,
+                        "state": state,
+                        "label": label,
+                        "given_label": known,
+                        "entered": self._destination(user, state, label, known),
+                        "s": s,
+                        "d_min": d_min,
+                        "d_k": d_k,
+                        "var_k": var_k,
+                        "n_k": n_k,
+                        "score": score,
+                        "p_value": p_value,
+                        "t_unseen": t_unseen,
+                        "t_atypical": t_atypical,
+                        "n_calibration": n_calibration,
+                        "personal": personal,
+                        "calibration_score": None,
+                    }
+                    for (
+                        when,
+                        embedding,
+                        motion_blob,
+                        mean,
+                        known,
+                        state,
+                        label,
+                        s,
+                        d_min,
+                        d_k,
+                        var_k,
+                        n_k,
+                        score,
+                        p_value,
+                        t_unseen,
+                        t_atypical,
+                        n_calibration,
+                        personal,
+                    ) in zip(
+                        whens,
+                        embeddings,
+                        motion_blobs,
+                        means.tolist(),
+                        given,
+                        *(columns[key] for key in _DECISION_KEYS),
+                        strict=True,
                     )
+                ]
                 due: set[str] = set()
                 self._apply_many(user, vectors, rows, due)
                 ids = writer.insert(rows)

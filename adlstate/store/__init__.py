@@ -23,6 +23,7 @@ survives power loss too, at the cost of one fsync per transaction.
 from __future__ import annotations
 
 import json
+import operator
 import os
 import sqlite3
 import time
@@ -613,10 +614,15 @@ class Writer:
         self._postgres = store.backend == "postgresql"
         # Named parameters on both drivers: sqlite3 takes :name, psycopg %(name)s.
         dialect = store.engine.dialect if self._postgres else sqlite_dialect(paramstyle="named")
+        statements = _statements(self._postgres)
         self._sql = {
-            name: str(statement.compile(dialect=dialect))
-            for name, statement in _statements(self._postgres).items()
+            name: str(statement.compile(dialect=dialect)) for name, statement in statements.items()
         }
+        # sqlite3 binds a tuple faster than a dict of names: the bulk insert
+        # goes positional, its values taken in the compiled order.
+        positional = statements["insert"].compile(dialect=sqlite_dialect(paramstyle="qmark"))
+        self._insert_positional = str(positional)
+        self._insert_values = operator.itemgetter(*positional.positiontup)
 
     def begin(self, user_ids: Sequence[int]) -> None:
         if self._postgres:
@@ -662,11 +668,11 @@ class Writer:
                 ids.append(int(self._cursor.fetchone()[0]))
             return ids
         if len(rows) == 1:
-            self._cursor.execute(self._sql["insert"], rows[0])
+            self._cursor.execute(self._insert_positional, self._insert_values(rows[0]))
             return [int(self._cursor.lastrowid)]
         self._cursor.execute(self._sql["max_id"])
         start = int(self._cursor.fetchone()[0] or 0)
-        self._cursor.executemany(self._sql["insert"], rows)
+        self._cursor.executemany(self._insert_positional, map(self._insert_values, rows))
         # Under the write lock, autoincrement ids are consecutive.
         self._cursor.execute(self._sql["max_id"])
         stop = int(self._cursor.fetchone()[0])
