@@ -743,7 +743,8 @@ class Tracker:
         rows = np.flatnonzero(means > gate.m_min)
         if rows.shape[0] == 0:
             return columns
-        scores = user.space.score_many(vectors[rows])
+        everyone = rows.shape[0] == n
+        scores = user.space.score_many(vectors if everyone else vectors[rows])
         ratio = calibration.normalised_ratio(scores.d_min, scores.d_k, scores.n_k)
         t_unseen = np.empty(rows.shape[0])
         t_atypical = np.empty(rows.shape[0])
@@ -751,17 +752,19 @@ class Tracker:
         personal = np.empty(rows.shape[0], dtype=bool)
         p_values = np.empty(rows.shape[0])
         beyond = np.ones(rows.shape[0], dtype=bool)
-        labels = scores.labels
-        for label in dict.fromkeys(labels.tolist()):
-            mask = labels == label
+        label_list = scores.labels.tolist()
+        numbering: dict[str, int] = {}
+        codes = np.array([numbering.setdefault(x, len(numbering)) for x in label_list])
+        for label, code in numbering.items():
+            mask = codes == code
             k = int(scores.n_k[np.argmax(mask)])
             tu, ta, m, own, calibration_scores = self._thresholds(user, label, k)
             t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, m, own
             p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
             if label in user.active:
                 beyond[mask] = self._beyond_population(label, scores.d_min[mask], scores.n_k[mask])
-        states = _state_codes(ratio, t_unseen, t_atypical, beyond, means[rows] >= gate.m_max)
-        label_list = labels.tolist()
+        high = (means if everyone else means[rows]) >= gate.m_max
+        states = _state_codes(ratio, t_unseen, t_atypical, beyond, high)
         values: dict[str, list[Any]] = {
             "state": states.tolist(),
             "label": [
@@ -779,13 +782,17 @@ class Tracker:
             "n_calibration": size.tolist(),
             "personal": personal.tolist(),
         }
-        if rows.shape[0] == n:
+        if everyone:
             return values
-        positions = rows.tolist()
         for key, column in values.items():
-            target = columns[key]
-            for i, value in zip(positions, column, strict=True):
-                target[i] = value
+            if key == "state":  # gated rows are non-ADL, code 0
+                codes_all = np.zeros(n, dtype=np.int64)
+                codes_all[rows] = states
+                columns[key] = codes_all.tolist()
+                continue
+            scattered = np.full(n, None, dtype=object)
+            scattered[rows] = np.array(column, dtype=object)
+            columns[key] = scattered.tolist()
         return columns
 
     def _beyond_population(

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -173,18 +174,34 @@ def test_observe_many_decides_against_the_space_at_batch_start(store_url, world)
     # With no updates, deciding against the batch's starting space is deciding
     # one by one.
     seed = world.seed_set(per_class=40)
-    e, m = world.performances("adl_02", 12)
+    parts = [world.performances("adl_02", 8), world.stillness(2), world.novel(2)]
+    e = np.concatenate([part[0] for part in parts])
+    m = np.concatenate([part[1] for part in parts])
+    m[3] *= 50.0  # past M_max: atypical
+    order = np.random.default_rng(3).permutation(12)  # gated rows among the others
+    e, m = e[order], m[order]
     one = Tracker(":memory:", update_on=(), adapt=False)
     many = Tracker(store_url, update_on=(), adapt=False)
     one.seed(*seed)
     many.seed(*seed)
     one_by_one = [one.observe("ann", e[i], m[i], timestamp=1000.0 + i) for i in range(12)]
-    batch = many.observe_many("ann", e, m, timestamps=[1000.0 + i for i in range(12)])
+    batch = many.observe_many("ann", e, m, timestamps=1000.0 + np.arange(12))
     assert len(batch) == 12
+    assert {o.state for o in batch} == {State.SEEN, State.NON_ADL, State.UNSEEN, State.ATYPICAL}
+    # D_min comes from a GEMV one by one and a GEMM in a batch: the last bits may differ
+    rounded = ("s", "d_min", "score")
     for a, b in zip(one_by_one, batch, strict=True):
-        assert (a.state, a.label) == (b.state, b.label)
-        assert a.s == pytest.approx(b.s, rel=1e-12) and a.score == pytest.approx(b.score, rel=1e-12)
+        same = {name: getattr(a, name) for name in rounded}
+        assert a == dataclasses.replace(b, id=a.id, **same)
+        for name in rounded:
+            if getattr(a, name) is None:  # gated: no score at all, in both
+                assert getattr(b, name) is None
+            else:
+                assert getattr(b, name) == pytest.approx(getattr(a, name), rel=1e-12)
     assert list(batch.states) == [o.state.value for o in one_by_one]
+    with pytest.raises(ParameterError, match="nan"):
+        many.observe_many("ann", e[:2], m[:2], timestamps=np.array([1.0, np.nan]))
+    assert len(many.history("ann")) == 12
     one.close()
     many.close()
 
