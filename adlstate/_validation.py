@@ -50,6 +50,24 @@ def check_finite(array: NDArray[Any], name: str) -> None:
         )
 
 
+def as_stored(array: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    """``array`` rounded to float32, the storage format, and widened back.
+
+    Decisions are made on exactly what is stored. Raises
+    :class:`NonFiniteError` naming the first value float32 cannot hold.
+    """
+    with np.errstate(over="ignore"):
+        stored = array.astype(np.float32)
+    if not np.isfinite(stored.sum()) and not np.isfinite(stored).all():
+        bad = np.argwhere(~np.isfinite(stored))[0]
+        raise NonFiniteError(
+            f"The {name!r} parameter must fit float32 storage (|x| <= 3.4e38); got "
+            f"{array[tuple(bad)]} at index {tuple(int(i) for i in bad)}.",
+            tuple(int(i) for i in bad),
+        )
+    return stored.astype(np.float64)
+
+
 def check_positive_int(value: Any, name: str, *, minimum: int = 1) -> int:
     """Return ``value`` as an int ``>= minimum`` or raise :class:`ParameterError`."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:

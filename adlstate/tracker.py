@@ -88,7 +88,12 @@ from numpy.typing import NDArray
 
 from adlstate import calibration, discovery
 from adlstate._members import ClassMembers
-from adlstate._validation import as_float_array, check_positive_int, check_probability
+from adlstate._validation import (
+    as_float_array,
+    as_stored,
+    check_positive_int,
+    check_probability,
+)
 from adlstate.discovery import Candidate
 from adlstate.errors import (
     DimensionMismatchError,
@@ -526,6 +531,8 @@ class Tracker:
                     )
             array = as_float_array(embeddings, "embeddings", ndim=2)
             motion = as_float_array(motions, "motions", ndim=2)
+            as_stored(array, "embeddings")
+            as_stored(motion, "motions")
             if not (len(label_list) == array.shape[0] == motion.shape[0]) or not label_list:
                 raise ShapeError(
                     "The 'labels', 'embeddings' and 'motions' parameters must have the same "
@@ -866,11 +873,7 @@ class Tracker:
                 f"The {motion_name!r} parameter holds path lengths, which cannot be negative.",
                 motion_name,
             )
-        # Decide on exactly what is stored: float32 values, widened.
-        return (
-            vectors.astype(np.float32).astype(np.float64),
-            motions.astype(np.float32).astype(np.float64),
-        )
+        return as_stored(vectors, name), as_stored(motions, motion_name)
 
     def _check_label(self, label: Any) -> str | None:
         if label is None:
@@ -959,6 +962,9 @@ class Tracker:
                     f"embedding ({n}); got {len(names)}, {len(given)} and {len(whens)}.",
                     (len(names), len(given), len(whens)),
                 )
+            if isinstance(user, str):
+                ids, rows = self._observe_batch(user, vectors, motion_vectors, whens, given)
+                return Observations(user, ids, rows)
             order: dict[str, list[int]] = {}
             for i, name in enumerate(names):
                 order.setdefault(name, []).append(i)
@@ -1002,10 +1008,16 @@ class Tracker:
                     user.checked_version = version
                 if len(whens) == 1:
                     decision = self._decide(user, vectors[0], float(means[0]))
-                    columns = {key: [decision.get(key)] for key in _DECISION_KEYS}
+                    columns: dict[str, list[Any]] = {k: [decision.get(k)] for k in _DECISION_KEYS}
                     columns["state"] = [_CODES[decision["state"]]]
                 else:
                     columns = self._decide_many(user, vectors, means)
+                destinations = [
+                    self._destination(user, state, label, known)
+                    for state, label, known in zip(
+                        columns["state"], columns["label"], given, strict=True
+                    )
+                ]
                 embeddings = _blobs(vectors)
                 motion_blobs = _blobs(motions)
                 rows = [
@@ -1019,7 +1031,7 @@ class Tracker:
                         "state": state,
                         "label": label,
                         "given_label": known,
-                        "entered": self._destination(user, state, label, known),
+                        "entered": destination,
                         "s": s,
                         "d_min": d_min,
                         "d_k": d_k,
@@ -1039,6 +1051,7 @@ class Tracker:
                         motion_blob,
                         mean,
                         known,
+                        destination,
                         state,
                         label,
                         s,
@@ -1058,16 +1071,17 @@ class Tracker:
                         motion_blobs,
                         means.tolist(),
                         given,
+                        destinations,
                         *(columns[key] for key in _DECISION_KEYS),
                         strict=True,
                     )
                 ]
                 due: set[str] = set()
-                self._apply_many(user, vectors, rows, due)
+                self._apply_many(user, vectors, rows, destinations, given, due)
                 ids = writer.insert(rows)
-                for row_id, row in zip(ids, rows, strict=True):
-                    if row["entered"] is not None:
-                        user.own_last[row["entered"]] = row_id
+                for row_id, destination in zip(ids, destinations, strict=True):
+                    if destination is not None:
+                        user.own_last[destination] = row_id
                 writer.put_stats([self._snapshot_row(user, label) for label in sorted(due)])
         except BaseException:
             # The in-memory space may hold rolled-back changes: reload on next use.
@@ -1081,9 +1095,15 @@ class Tracker:
         user: _User,
         vectors: NDArray[np.float64],
         rows: list[dict[str, Any]],
+        destinations: list[str | None],
+        given: list[str | None],
         due: set[str],
     ) -> None:
-        """Apply decided rows in order; unlabelled runs of one class in one add."""
+        """Apply decided rows in order; unlabelled runs of one class in one add.
+
+        ``destinations`` and ``given`` are the rows' "entered" and
+        "given_label", as lists.
+        """
         waiting: dict[str, list[int]] = {}
 
         def flush(label: str) -> None:
@@ -1106,15 +1126,14 @@ class Tracker:
             if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY:
                 due.add(label)
 
-        for i, row in enumerate(rows):
-            destination = row["entered"]
+        for i, destination in enumerate(destinations):
             if destination is None:
                 continue
-            if row["given_label"] is None:
+            if given[i] is None:
                 waiting.setdefault(destination, []).append(i)
                 continue
             flush(destination)
-            self._apply(user, vectors[i], row, due)
+            self._apply(user, vectors[i], rows[i], due)
         for label in list(waiting):
             flush(label)
 

@@ -69,12 +69,21 @@ def test_observe_before_seed_and_bad_input_store_nothing(store_url, world) -> No
     tracker = Tracker(store_url)
     with pytest.raises(NotSeededError):
         tracker.observe("ann", np.zeros(DIM), np.ones(19))
-    tracker.seed(*world.seed_set(per_class=10))
+    labels, seed_embeddings, seed_motions = world.seed_set(per_class=10)
+    seed_motions[4, 2] = -1e39
+    with pytest.raises(NonFiniteError, match=r"'motions'.*float32"):
+        tracker.seed(labels, seed_embeddings, seed_motions)
+    assert tracker.seed_version is None
+    seed_motions[4, 2] = 0.5
+    tracker.seed(labels, seed_embeddings, seed_motions)
     e, m = world.performances("adl_00", 1)
+    huge = e[0].copy()
+    huge[3] = 1e39  # finite, but not in float32, the storage format
     bad = [
         (lambda: tracker.observe("ann", np.zeros(DIM + 1), m[0]), DimensionMismatchError, "17"),
         (lambda: tracker.observe("ann", e[0], np.ones(18)), DimensionMismatchError, "19 joints"),
         (lambda: tracker.observe("ann", np.full(DIM, np.nan), m[0]), NonFiniteError, "nan"),
+        (lambda: tracker.observe("ann", huge, m[0]), NonFiniteError, "got 1e+39 at index (3,)"),
         (lambda: tracker.observe("ann", e[0], -m[0]), ParameterError, "negative"),
         (lambda: tracker.observe("ann", e[0], m[0], label=7), ParameterError, "'label'"),
         (lambda: tracker.observe("ann", e[0], m[0], timestamp="noon"), ParameterError, "timestamp"),
