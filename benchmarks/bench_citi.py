@@ -1,6 +1,6 @@
 """The pose-only POVNet+ on the real CITI skeletons, cross-subject (issue 6).
 
-Run: python benchmarks/bench_citi.py   (a few minutes on 2 cores)
+Run: python benchmarks/bench_citi.py   (about 15 minutes on 2 cores)
 
 Subjects 1-6 train, 7-10 test, over the 15 CITI activities; the test split
 is only ever evaluated, never used to choose anything. Printed beside:
@@ -14,8 +14,15 @@ Training runs twice: with the paper's Table 1 settings (lr 2e-4, batch
 128, 20 epochs, 70/30 validation split), which are sized for 11,892
 samples, not 180; and with a schedule for a data set this small (lr 1e-3,
 batch 32, 300 epochs, random rotations about the vertical and rescaling),
-keeping the epoch with the best validation F1. Then, with two activities
-held out of training as unseen, the tracker's seen and unseen rates.
+keeping the epoch with the best validation F1, three times (seeds 0-2),
+reporting each model and the mean of their class probabilities. Both
+choices were made on the training subjects alone (1-4 training, 5-6
+evaluating: single models 0.853, 0.837, 0.686, their mean 0.912), since a
+single model's F1 varies that much with its seed on 180 clips. Then,
+with two activities held out of training as unseen, the tracker's seen
+and unseen rates at alpha 0.05 and 0.1, for o_ADL alone and for the
+paper's e_o = [w M_u, o_ADL] with w from ``balance_motion`` (chosen on
+the training subjects alone: see docs/models.md).
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from adlstate import Tracker, motion_embedding
 
 CITI = Path(__file__).resolve().parents[2] / "shared" / "data" / "citi"
 HELD_OUT = (13, 14)  # wave hand, clap (0-based labels)
+ENSEMBLE = 3
 
 
 def features(data: am.SkeletonSet) -> np.ndarray:
@@ -107,7 +115,8 @@ def main() -> None:
         f"CITI: {len(train)} training clips (subjects 1-6), {len(test)} test clips (7-10), "
         f"{len(data.label_names)} activities"
     )
-    baseline = am.macro_scores(test.labels, nearest_centroid(train, test))["f1"]
+    baseline_predicted = nearest_centroid(train, test)
+    baseline = am.macro_scores(test.labels, baseline_predicted)["f1"]
     print(f"nearest centroid on hand-made features: macro F1 {baseline:.3f}")
 
     table1 = am.create_model("povnet_plus_pose", classes=15)
@@ -118,44 +127,96 @@ def main() -> None:
         f"pose-only POVNet+, Table 1 settings: macro P {scores['precision']:.3f} "
         f"R {scores['recall']:.3f} F1 {scores['f1']:.3f}"
     )
-    model, validation_f1 = small_data_training(train, 15)
-    scores = am.macro_scores(test.labels, am.predict(model, am.skeleton_inputs(test)))
+    test_inputs = am.skeleton_inputs(test)
+    probabilities = []
+    for seed in range(ENSEMBLE):
+        model, validation_f1 = small_data_training(train, 15, seed=seed)
+        with torch.no_grad():
+            probabilities.append(torch.softmax(model(test_inputs), dim=1).numpy())
+        scores = am.macro_scores(test.labels, probabilities[-1].argmax(axis=1))
+        print(
+            f"pose-only POVNet+, small-data schedule, seed {seed} (validation F1 "
+            f"{validation_f1:.3f}): macro P {scores['precision']:.3f} R {scores['recall']:.3f} "
+            f"F1 {scores['f1']:.3f}"
+        )
+    predicted = np.mean(probabilities, axis=0).argmax(axis=1)
+    scores = am.macro_scores(test.labels, predicted)
+    low, high = paired_bootstrap(test.labels, predicted, baseline_predicted)
     print(
-        f"pose-only POVNet+, small-data schedule (validation F1 {validation_f1:.3f}): macro "
+        f"pose-only POVNet+, mean of the {ENSEMBLE} models' probabilities: macro "
         f"P {scores['precision']:.3f} R {scores['recall']:.3f} F1 {scores['f1']:.3f} "
-        f"(baseline {baseline:.3f}; paper on ETRI 0.865) "
-        f"{'BEATS' if scores['f1'] > baseline else 'DOES NOT BEAT'} the baseline"
+        f"(baseline {baseline:.3f}, issue's figure 0.73; paper on ETRI 0.865) "
+        f"{'BEATS' if scores['f1'] > baseline else 'DOES NOT BEAT'} the baseline by "
+        f"{scores['f1'] - baseline:+.3f}"
+    )
+    print(
+        f"  paired bootstrap over the test clips (2,000 resamples): the F1 difference's 95% "
+        f"interval is [{low:+.3f}, {high:+.3f}]"
     )
 
     known = ~np.isin(train.labels, HELD_OUT)
     seen_train = train.subset(known)
     encoder_model, _ = small_data_training(seen_train, 15)
-    encoder = am.POVNetEncoder(encoder_model)
-    embed = lambda s: np.stack([encoder.encode(w) for w in s.joints])  # noqa: E731
-    tracker = Tracker(":memory:", alpha_unseen=0.05, alpha_atypical=0.05)
+    names = ", ".join(data.label_names[i] for i in HELD_OUT)
+    print(f"tracker on the test subjects, {names} held out of training:")
+    plain = am.POVNetEncoder(encoder_model)
+    plain_train, plain_test = embed(plain, seen_train), embed(plain, test)
+    weight = am.balance_motion(encoder_model, seen_train)
+    balanced = am.POVNetEncoder(encoder_model)
+    balanced_train, balanced_test = embed(balanced, seen_train), embed(balanced, test)
+    for name, seed_embeddings, test_embeddings in (
+        ("o_ADL alone", plain_train, plain_test),
+        (f"[{weight:.1f} M_u, o_ADL]", balanced_train, balanced_test),
+    ):
+        for alpha in (0.05, 0.1):
+            seen, unseen = tracker_rates(
+                data, seen_train, seed_embeddings, test, test_embeddings, alpha
+            )
+            print(
+                f"  {name:<20} alpha {alpha:<4}: seen (right ADL) {np.mean(seen):6.1%} of "
+                f"{len(seen)}, unseen {np.mean(unseen):6.1%} of {len(unseen)}"
+            )
+
+
+def paired_bootstrap(truth, ours, theirs, resamples: int = 2000) -> tuple[float, float]:
+    """95% interval of macro F1(ours) - macro F1(theirs), clips resampled together."""
+    rng = np.random.default_rng(0)
+    differences = []
+    for _ in range(resamples):
+        rows = rng.integers(0, truth.shape[0], truth.shape[0])
+        differences.append(
+            am.macro_scores(truth[rows], ours[rows])["f1"]
+            - am.macro_scores(truth[rows], theirs[rows])["f1"]
+        )
+    low, high = np.quantile(differences, [0.025, 0.975])
+    return float(low), float(high)
+
+
+def embed(encoder: am.POVNetEncoder, clips: am.SkeletonSet) -> np.ndarray:
+    return np.stack([encoder.encode(window) for window in clips.joints])
+
+
+def tracker_rates(data, seed_set, seed_embeddings, test, test_embeddings, alpha):
+    """Per known test clip: seen with the right ADL; per held-out clip: unseen."""
+    tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
     tracker.seed(
-        [data.label_names[i] for i in seen_train.labels],
-        embed(seen_train),
-        np.stack([motion_embedding(w) for w in seen_train.joints]),
+        [data.label_names[i] for i in seed_set.labels],
+        seed_embeddings,
+        np.stack([motion_embedding(w) for w in seed_set.joints]),
     )
-    outcomes = {"seen": [], "unseen": []}
-    embeddings = embed(test)
+    seen, unseen = [], []
     for i in range(len(test)):
         made = tracker.observe(
-            f"subject_{test.subjects[i]}", embeddings[i], motion_embedding(test.joints[i])
+            f"subject_{test.subjects[i]}", test_embeddings[i], motion_embedding(test.joints[i])
         )
         if test.labels[i] in HELD_OUT:
-            outcomes["unseen"].append(made.state.value == "unseen")
+            unseen.append(made.state.value == "unseen")
         else:
-            outcomes["seen"].append(
+            seen.append(
                 made.state.value == "seen" and made.label == data.label_names[test.labels[i]]
             )
-    names = ", ".join(data.label_names[i] for i in HELD_OUT)
-    print(
-        f"tracker on test subjects, {names} held out of training: seen (right ADL) "
-        f"{np.mean(outcomes['seen']):.1%} of {len(outcomes['seen'])}, unseen "
-        f"{np.mean(outcomes['unseen']):.1%} of {len(outcomes['unseen'])}"
-    )
+    tracker.close()
+    return seen, unseen
 
 
 if __name__ == "__main__":

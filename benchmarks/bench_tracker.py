@@ -17,11 +17,14 @@ observe_many against score_many, measured in the same run.
 from __future__ import annotations
 
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_store
 from _timing import per_call
 
 from adlstate import EmbeddingSpace, Tracker
@@ -144,8 +147,6 @@ def speed() -> None:
     batch_space.add_many(labels, embeddings)
     many = Tracker(":memory:")
     many.seed(labels, embeddings, motions)
-    import time
-
     start = time.perf_counter()
     many.observe_many("bob", batch, batch_motion, timestamps=np.arange(100_000) + 1e9)
     observe_many_time = time.perf_counter() - start
@@ -155,6 +156,15 @@ def speed() -> None:
         f"observe_many 100,000: {100_000 / observe_many_time:,.0f}/s; score_many "
         f"{100_000 / score_many_time:,.0f}/s; throughput ratio {ratio:.2f} (target >= 0.5) "
         f"{'OK' if ratio >= 0.5 else 'MISSED'}"
+    )
+    # What storing alone costs: raw sqlite3 inserting the same rows, no deciding at all.
+    with tempfile.TemporaryDirectory() as folder:
+        raw = bench_store.raw_many(
+            Path(folder) / "raw.db", bench_store.raw_rows(batch, batch_motion, world.labels)
+        )
+    print(
+        f"  raw sqlite3 executemany of the same 100,000 rows: {raw:,.0f}/s, so any observe_many "
+        f"that stores each row is at most {raw * score_many_time / 100_000:.2f}x score_many"
     )
 
 
