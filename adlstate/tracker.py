@@ -775,7 +775,7 @@ class Tracker:
         values: dict[str, list[Any]] = {
             "state": states.tolist(),
             "label": [
-                None if c == 0 else str(x) for c, x in zip(states.tolist(), label_list, strict=True)
+                None if c == 0 else x for c, x in zip(states.tolist(), label_list, strict=True)
             ],
             "s": [None if math.isnan(x) else x for x in scores.s.tolist()],
             "d_min": scores.d_min.tolist(),
