@@ -22,17 +22,30 @@ __all__ = ["POVNetEncoder"]
 class POVNetEncoder:
     """Runs a POVNet+ model in eval mode on single windows.
 
+    With ``channels_last`` (default) the video backbone is put in the
+    channels_last_3d memory format (in place) and so is each clip; the
+    embedding is the same up to float rounding.
+
     ``embedding_dim`` is the model config's ``output_dim``. Joints are
     normalised here (:func:`~adlstate_models.normalize.normalize_skeleton`);
     M_u, when the config hands it to the core, is the core's
     :func:`adlstate.motion_embedding` of the raw joints.
     """
 
-    def __init__(self, model: POVNet, *, detector: Detector | None = None) -> None:
+    def __init__(
+        self, model: POVNet, *, detector: Detector | None = None, channels_last: bool = True
+    ) -> None:
         self.model = model.eval()
         self.config = model.config
         self.detector = detector
         self.embedding_dim = self.config.output_dim
+        # channels_last_3d ran the video backbone about twice as fast on x86
+        # CPUs (benchmarks/bench_models.py); it changes the model in place.
+        self.channels_last = channels_last and model.video is not None
+        if self.channels_last:
+            assert model.video is not None
+            # Module.to takes memory_format; torch's stubs do not say so
+            model.video.to(memory_format=torch.channels_last_3d)  # type: ignore[call-overload]
 
     def inputs(
         self,
@@ -54,7 +67,10 @@ class POVNetEncoder:
         if self.config.video:
             if video is None:
                 raise ShapeError("This model needs the window's video (3, frames, S, S).", None)
-            tensors["video"] = torch.as_tensor(np.asarray(video, np.float32)[None])
+            clip = torch.as_tensor(np.asarray(video, np.float32)[None])
+            if self.channels_last:
+                clip = clip.to(memory_format=torch.channels_last_3d)
+            tensors["video"] = clip
         if self.config.use_objects:
             if detections is None and self.detector is not None and image is not None:
                 detections = self.detector.detect(image)

@@ -26,6 +26,7 @@ from adlstate.errors import ParameterError, ShapeError
 from adlstate_models.checkpoint import load_checkpoint, save_checkpoint
 from adlstate_models.data import SkeletonSet
 from adlstate_models.normalize import normalize_skeleton
+from adlstate_models.povnet import POVNet
 
 __all__ = [
     "TrainResult",
@@ -57,7 +58,7 @@ def skeleton_inputs(data: SkeletonSet) -> Inputs:
     return {"joints": torch.tensor(normalize_skeleton(data.joints), dtype=torch.float32)}
 
 
-def balance_motion(model: nn.Module, data: SkeletonSet) -> float:
+def balance_motion(model: POVNet, data: SkeletonSet) -> float:
     """Make ``model.embed`` hand the core the paper's e_o = [w M_u, o_ADL].
 
     M_u (per-joint path length, metres) and o_ADL (the fusion's output)

@@ -6,7 +6,9 @@ Beside the paper's Table 2 (POVNet+ 28.16 MB, 0.623 s per window on an
 RTX 3090), measured in the same run: the full model on one window (16
 frames of 3x256x256 video, 16x19x3 joints, 38 object centroids), the X3D-M
 backbone alone, the pose-only variant, and the full model in
-channels_last_3d memory format; --compile also tries torch.compile.
+channels_last_3d memory format, and POVNetEncoder.encode (what an
+application calls, channels_last_3d by default); --compile also tries
+torch.compile.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 import torch
 
 import adlstate_models as am
@@ -67,6 +70,15 @@ def main() -> None:
     print(
         f"channels_last_3d (video backbone), full model: "
         f"{seconds(lambda: model.embed(channels_last)):.3f} s"
+    )
+    # What an application calls: POVNetEncoder, channels_last_3d by default.
+    encoder = am.POVNetEncoder(am.create_model("povnet_plus"))
+    window = {"video": inputs["video"][0].numpy(), "detections": [("cup", 0.4, 0.6)]}
+    joints = np.random.default_rng(0).normal(size=(16, 19, 3))
+    encoded = seconds(lambda: encoder.encode(joints, **window))
+    print(
+        f"POVNetEncoder.encode, one window from numpy arrays: {encoded:.3f} s "
+        f"(target <= {PAPER_SECONDS} s) {'OK' if encoded <= PAPER_SECONDS else 'SLOWER'}"
     )
     if "--compile" in sys.argv:
         compiled = torch.compile(am.create_model("povnet_plus").eval().embed)

@@ -41,6 +41,25 @@ def test_full_encoder_with_video_objects_and_motion() -> None:
         encoder.encode(joints)
 
 
+def test_channels_last_gives_the_same_embedding() -> None:
+    torch.manual_seed(0)
+    model = am.create_model("povnet_plus_tiny")
+    reference = am.create_model("povnet_plus_tiny")
+    reference.load_state_dict(model.state_dict())
+    fast = am.POVNetEncoder(model)
+    plain = am.POVNetEncoder(reference, channels_last=False)
+    assert fast.channels_last and not plain.channels_last
+    conv = next(m for m in model.video.modules() if isinstance(m, torch.nn.Conv3d))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last_3d)
+    joints = np.random.default_rng(1).normal(size=(16, 19, 3))
+    video = np.random.default_rng(2).random((3, 16, 64, 64), dtype=np.float32)
+    np.testing.assert_allclose(
+        fast.encode(joints, video=video), plain.encode(joints, video=video), rtol=1e-4, atol=1e-5
+    )
+    # the pose-only variant has no video backbone to lay out
+    assert not am.POVNetEncoder(am.create_model("povnet_plus_pose")).channels_last
+
+
 def test_sampler_keeps_every_sixth_frame_and_rolls() -> None:
     sampler = am.MultimodalSampler(video_size=32, image_size=48, hop=4)
     windows = []
