@@ -9,6 +9,9 @@ from numpy.typing import NDArray
 
 from adlstate.errors import NonFiniteError, ParameterError, ShapeError
 
+# Finite float64 values above this round to inf in float32.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 def as_float_array(
     value: Any, name: str, *, ndim: int, dtype: type = np.float64, finite: bool = True
@@ -56,16 +59,16 @@ def as_stored(array: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     Decisions are made on exactly what is stored. Raises
     :class:`NonFiniteError` naming the first value float32 cannot hold.
     """
-    with np.errstate(over="ignore"):
-        stored = array.astype(np.float32)
-    if not np.isfinite(stored.sum()) and not np.isfinite(stored).all():
-        bad = np.argwhere(~np.isfinite(stored))[0]
+    # Two reductions instead of an errstate block around the cast: a
+    # context manager costs a single observation more than the cast itself.
+    if array.size and (array.max() > _FLOAT32_MAX or array.min() < -_FLOAT32_MAX):
+        bad = np.argwhere(np.abs(array) > _FLOAT32_MAX)[0]
         raise NonFiniteError(
             f"The {name!r} parameter must fit float32 storage (|x| <= 3.4e38); got "
             f"{array[tuple(bad)]} at index {tuple(int(i) for i in bad)}.",
             tuple(int(i) for i in bad),
         )
-    return stored.astype(np.float64)
+    return array.astype(np.float32).astype(np.float64)
 
 
 def check_positive_int(value: Any, name: str, *, minimum: int = 1) -> int:

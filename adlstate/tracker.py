@@ -147,6 +147,8 @@ _DECISION_KEYS = (
 
 def _blobs(rows: NDArray[np.float64]) -> list[bytes]:
     """:func:`~adlstate.store.encode` of each row, from one conversion."""
+    if rows.shape[0] == 1:
+        return [encode(rows[0])]
     blob = encode(rows)
     width = len(blob) // max(rows.shape[0], 1)
     return [blob[start : start + width] for start in range(0, len(blob), width)] if blob else []
@@ -158,9 +160,12 @@ def _state_codes(ratio: Any, t_unseen: Any, t_atypical: Any, beyond: Any, high: 
     ``beyond``: beyond the population's range; ``high``: mean motion at
     M_max or more. Scalars or arrays of one shape, one arithmetic for both.
     """
-    unseen = np.logical_and(np.greater(ratio, t_unseen), beyond)
-    usual = np.logical_not(np.logical_or(np.greater(ratio, t_atypical), high))
-    return np.where(unseen, np.where(high, 0, 2), np.where(usual, 1, 3))
+    # Operators that mean the same on Python bools and numpy bool arrays
+    # (x ^ True is "not x" for both); a numpy call would cost a single
+    # observation more than the rest of its decision.
+    unseen = (ratio > t_unseen) & beyond
+    flagged = (ratio > t_atypical) | high
+    return 2 * (unseen & (high ^ True)) + (unseen ^ True) * (1 + 2 * flagged)
 
 
 @dataclass(frozen=True)
