@@ -175,5 +175,11 @@ class ClassMembers:
         """``(D_k, var_k)``: mean distance (eq. 8) and mean squared distance."""
         if self._stats is None:
             squared = self._distances_squared()
-            self._stats = (float(np.sqrt(squared).mean()), float(squared.mean()))
+            # np.mean's own arithmetic (one add.reduce, one division), without
+            # its per-call overhead: the same bits
+            count = squared.shape[0]
+            self._stats = (
+                float(np.add.reduce(np.sqrt(squared))) / count,
+                float(np.add.reduce(squared)) / count,
+            )
         return self._stats

@@ -75,7 +75,7 @@ def normalised_ratio(distance: Any, mean_distance: Any, n: Any) -> Any:
     (returns a float) or arrays of one shape (returns an array), with the
     same arithmetic, so a batch scores exactly as its rows one by one.
     """
-    if np.ndim(distance) == 0 and np.ndim(mean_distance) == 0 and np.ndim(n) == 0:
+    if not isinstance(distance, np.ndarray) and not isinstance(mean_distance, np.ndarray):
         if mean_distance > 0.0:
             return distance / mean_distance * small_sample_factor(n)
         return 0.0 if distance == 0.0 else math.inf
@@ -117,7 +117,7 @@ def p_value(score: Any, sorted_scores: NDArray[np.float64]) -> Any:
     m = sorted_scores.shape[0]
     at_least = m - np.searchsorted(sorted_scores, score, side="left")
     values = (1 + at_least) / (m + 1)
-    return float(values) if np.ndim(score) == 0 else values
+    return values if isinstance(score, np.ndarray) else float(values)
 
 
 def leave_one_out_scores(members: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1001,7 +1001,8 @@ class Tracker:
         """Decide and store one user's batch; returns the ids and stored rows."""
         population = self._require_population()
         user = self._user(name, create=True)
-        means = motions.mean(axis=1)
+        # motions.mean(axis=1)'s arithmetic (the same bits) without its overhead
+        means = np.add.reduce(motions, axis=1) / motions.shape[1]
         try:
             with self.store.writing([user.id]) as writer:
                 version = writer.data_version()

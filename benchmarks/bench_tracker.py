@@ -111,6 +111,18 @@ def household() -> None:
     )
 
 
+def interleaved(first, second, *, calls: int, rounds: int) -> tuple[float, float]:
+    """Best seconds per call of each, over rounds of ``calls`` calls taken in turn."""
+    best = [float("inf"), float("inf")]
+    for _ in range(rounds):
+        for index, function in enumerate((first, second)):
+            start = time.perf_counter()
+            for _ in range(calls):
+                function()
+            best[index] = min(best[index], (time.perf_counter() - start) / calls)
+    return best[0], best[1]
+
+
 def speed() -> None:
     world = World(dim=128, n_adls=11, seed=5)
     labels, embeddings, motions = world.seed_set(per_class=200)
@@ -136,9 +148,13 @@ def speed() -> None:
 
     for _ in range(300):  # the user's own class exists, as in a running tracker
         observe()
-    ours, base = per_call(observe, min_time=1.0), per_call(score_and_add, min_time=1.0)
+        score_and_add()
+    # Both grow their class with every call and a class's D_k costs more as it
+    # grows: the same number of calls each, interleaved, keeps them comparable.
+    ours, base = interleaved(observe, score_and_add, calls=400, rounds=5)
     print(
-        f"\nobserve (in-memory store): {ours * 1e6:.1f} us; score + add: {base * 1e6:.1f} us; "
+        f"\nobserve (in-memory store): {ours * 1e6:.1f} us; score + add: {base * 1e6:.1f} us "
+        "(the same 2,000 calls each, interleaved); "
         f"ratio {ours / base:.2f} (target <= 3) {'OK' if ours / base <= 3 else 'MISSED'}"
     )
 

@@ -120,6 +120,8 @@ class Store:
                 synchronous,
             )
         self.url, in_memory = _normalise_url(url)
+        #: An in-process database no other connection can reach.
+        self.in_memory = in_memory
         self.synchronous = synchronous
         self._busy_timeout = float(busy_timeout)
         self.backend = "sqlite" if self.url.startswith("sqlite") else "postgresql"
@@ -650,6 +652,8 @@ class Writer:
         """
         if self._postgres:
             return None
+        if self._store.in_memory:  # no other connection exists to commit
+            return 0
         self._cursor.execute("PRAGMA data_version")
         return int(self._cursor.fetchone()[0])
 
