@@ -750,11 +750,9 @@ class Tracker:
         """
         gate = self._require_population().gate
         n = means.shape[0]
-        columns: dict[str, list[Any]] = {key: [None] * n for key in _DECISION_KEYS}
-        columns["state"] = [0] * n
         rows = np.flatnonzero(means > gate.m_min)
-        if rows.shape[0] == 0:
-            return columns
+        if rows.shape[0] == 0:  # all gated: non-ADL, code 0, no values
+            return {key: [0] * n if key == "state" else [None] * n for key in _DECISION_KEYS}
         everyone = rows.shape[0] == n
         scores = user.space.score_many(vectors if everyone else vectors[rows])
         ratio = calibration.normalised_ratio(scores.d_min, scores.d_k, scores.n_k)
@@ -796,6 +794,7 @@ class Tracker:
         }
         if everyone:
             return values
+        columns: dict[str, list[Any]] = {}
         for key, column in values.items():
             if key == "state":  # gated rows are non-ADL, code 0
                 codes_all = np.zeros(n, dtype=np.int64)

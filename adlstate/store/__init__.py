@@ -617,12 +617,12 @@ class Writer:
         # Named parameters on both drivers: sqlite3 takes :name, psycopg %(name)s.
         dialect = store.engine.dialect if self._postgres else sqlite_dialect(paramstyle="named")
         statements = _statements(self._postgres)
+        # sqlite3 binds a tuple faster than a dict of names: the insert goes
+        # positional, its values taken in the compiled order.
+        positional = statements.pop("insert").compile(dialect=sqlite_dialect(paramstyle="qmark"))
         self._sql = {
             name: str(statement.compile(dialect=dialect)) for name, statement in statements.items()
         }
-        # sqlite3 binds a tuple faster than a dict of names: the bulk insert
-        # goes positional, its values taken in the compiled order.
-        positional = statements["insert"].compile(dialect=sqlite_dialect(paramstyle="qmark"))
         self._insert_positional = str(positional)
         self._insert_values = operator.itemgetter(*positional.positiontup)
 
