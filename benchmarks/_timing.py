@@ -1,4 +1,4 @@
-"""Shared timing helper for the benchmark scripts."""
+"""Shared timing helpers for the benchmark scripts."""
 
 from __future__ import annotations
 
@@ -25,3 +25,15 @@ def per_call(function: Callable[[], object], *, min_time: float = 0.3, repeats: 
             function()
         best = min(best, (time.perf_counter() - start) / calls)
     return best
+
+
+def interleaved(first, second, *, calls: int, rounds: int) -> tuple[float, float]:
+    """Best seconds per call of each, over rounds of ``calls`` calls taken in turn."""
+    best = [float("inf"), float("inf")]
+    for _ in range(rounds):
+        for index, function in enumerate((first, second)):
+            start = time.perf_counter()
+            for _ in range(calls):
+                function()
+            best[index] = min(best[index], (time.perf_counter() - start) / calls)
+    return best[0], best[1]

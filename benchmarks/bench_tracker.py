@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_store
-from _timing import per_call
+from _timing import interleaved, per_call
 
 from adlstate import EmbeddingSpace, Tracker
 from adlstate.simulate import World
@@ -109,18 +109,6 @@ def household() -> None:
         "goals (seen >= 95%, unseen >= 90%, atypical >= 90%):",
         "met" if all(goals) else f"MISSED {goals}",
     )
-
-
-def interleaved(first, second, *, calls: int, rounds: int) -> tuple[float, float]:
-    """Best seconds per call of each, over rounds of ``calls`` calls taken in turn."""
-    best = [float("inf"), float("inf")]
-    for _ in range(rounds):
-        for index, function in enumerate((first, second)):
-            start = time.perf_counter()
-            for _ in range(calls):
-                function()
-            best[index] = min(best[index], (time.perf_counter() - start) / calls)
-    return best[0], best[1]
 
 
 def speed() -> None:

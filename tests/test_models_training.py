@@ -64,38 +64,13 @@ def test_training_makes_the_loss_fall_and_learns() -> None:
 def test_training_resumes_from_its_checkpoint(tmp_path) -> None:
     inputs, labels = generated()
     path = tmp_path / "run.pt"
-    straight = am.train(
-        tiny_pose(),
-        inputs,
-        labels,
-        epochs=4,
-        lr=3e-3,
-        batch_size=32,
-        progress=False,
-        checkpoint=path,
-    )
+    options = {"lr": 3e-3, "batch_size": 32, "progress": False}
+    straight = am.train(tiny_pose(), inputs, labels, epochs=4, checkpoint=path, **options)
     torch.manual_seed(0)
     model = tiny_pose()
-    am.train(
-        model,
-        inputs,
-        labels,
-        epochs=2,
-        lr=3e-3,
-        batch_size=32,
-        progress=False,
-        checkpoint=tmp_path / "half.pt",
-    )
+    am.train(model, inputs, labels, epochs=2, checkpoint=tmp_path / "half.pt", **options)
     resumed = am.train(
-        model,
-        inputs,
-        labels,
-        epochs=4,
-        lr=3e-3,
-        batch_size=32,
-        progress=False,
-        checkpoint=tmp_path / "half.pt",
-        resume=True,
+        model, inputs, labels, epochs=4, checkpoint=tmp_path / "half.pt", resume=True, **options
     )
     assert [h["epoch"] for h in resumed.history] == [1.0, 2.0, 3.0, 4.0]
     assert am.load_checkpoint(path)["epoch"] == 4
