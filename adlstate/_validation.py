@@ -11,6 +11,8 @@ from adlstate.errors import NonFiniteError, ParameterError, ShapeError
 
 # Finite float64 values above this round to inf in float32.
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+# A sum of squares at most this proves every |x| <= 1e38 < _FLOAT32_MAX.
+_SQUARED_BOUND = 1e76
 
 
 def as_float_array(
@@ -57,17 +59,24 @@ def as_stored(array: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     """``array`` rounded to float32, the storage format, and widened back.
 
     Decisions are made on exactly what is stored. Raises
-    :class:`NonFiniteError` naming the first value float32 cannot hold.
+    :class:`NonFiniteError` naming the first NaN, infinity or value float32
+    cannot hold, so the array needs no separate finiteness check.
     """
-    # Two reductions instead of an errstate block around the cast: a
-    # context manager costs a single observation more than the cast itself.
-    if array.size and (array.max() > _FLOAT32_MAX or array.min() < -_FLOAT32_MAX):
-        bad = np.argwhere(np.abs(array) > _FLOAT32_MAX)[0]
-        raise NonFiniteError(
-            f"The {name!r} parameter must fit float32 storage (|x| <= 3.4e38); got "
-            f"{array[tuple(bad)]} at index {tuple(int(i) for i in bad)}.",
-            tuple(int(i) for i in bad),
-        )
+    # One dot product proves every |x| <= 1e38 (each x^2 is at most the sum,
+    # and NaN or inf makes the sum fail the test): a single observation pays
+    # one call, not the four of two finiteness and two range reductions.
+    # vdot, unlike @, flattens and raises no overflow warning.
+    if not float(np.vdot(array, array)) <= _SQUARED_BOUND:
+        bad_mask = ~(np.abs(array) <= _FLOAT32_MAX)  # NaN fails <= too
+        if bad_mask.any():
+            bad = np.argwhere(bad_mask)[0]
+            value = array[tuple(bad)]
+            need = "be finite" if not np.isfinite(value) else "fit float32 storage (|x| <= 3.4e38)"
+            raise NonFiniteError(
+                f"The {name!r} parameter must {need}; got {value} at index "
+                f"{tuple(int(i) for i in bad)}.",
+                tuple(int(i) for i in bad),
+            )
     return array.astype(np.float32).astype(np.float64)
 
 

@@ -115,9 +115,10 @@ def conformal_thresholds(
 def p_value(score: Any, sorted_scores: NDArray[np.float64]) -> Any:
     """Conformal p-value: (1 + #{c >= score}) / (m + 1); a float, or an array for an array."""
     m = sorted_scores.shape[0]
-    at_least = m - np.searchsorted(sorted_scores, score, side="left")
-    values = (1 + at_least) / (m + 1)
-    return values if isinstance(score, np.ndarray) else float(values)
+    if isinstance(score, np.ndarray):
+        return (1 + m - np.searchsorted(sorted_scores, score, side="left")) / (m + 1)
+    # Python ints for one score: numpy scalar arithmetic costs more than the search
+    return (1 + m - int(sorted_scores.searchsorted(score, side="left"))) / (m + 1)
 
 
 def leave_one_out_scores(members: NDArray[np.float64]) -> NDArray[np.float64]:
