@@ -77,11 +77,11 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,7 +103,8 @@ from adlstate.errors import (
 )
 from adlstate.motion import MotionGate
 from adlstate.space import EmbeddingSpace
-from adlstate.store import Store, decode, encode
+from adlstate.store import Store, Writer, decode, encode
+from adlstate.store.schema import observations as observations_table
 
 __all__ = ["Observation", "Observations", "State", "Tracker"]
 
@@ -143,6 +144,13 @@ _DECISION_KEYS = (
     "n_calibration",
     "personal",
 )
+
+
+#: What a write transaction hands back besides ids: a row, or columns.
+_Stored = TypeVar("_Stored")
+
+#: A gated (non-ADL) decision: no values.
+_GATED = dict.fromkeys(_DECISION_KEYS)
 
 
 def _blobs(rows: NDArray[np.float64]) -> list[bytes]:
@@ -233,23 +241,25 @@ class Observation:
 class Observations(Sequence[Observation]):
     """A batch of observations (from ``observe_many`` or ``history``).
 
-    Holds the stored rows; an :class:`Observation` is made when one is
-    asked for, so large batches cost no objects they do not need.
+    Holds the stored values, one sequence per column; an :class:`Observation`
+    is made when one is asked for, so large batches cost no objects they do
+    not need.
     """
 
     def __init__(
-        self, user: str | list[str], ids: Sequence[int], rows: list[dict[str, Any]]
+        self, user: str | list[str], ids: Sequence[int], columns: Mapping[str, Sequence[Any]]
     ) -> None:
         self._users = user
         self._ids = list(ids)
-        self._rows = rows
+        self._columns = columns
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._ids)
 
     def _make(self, index: int) -> Observation:
         user = self._users if isinstance(self._users, str) else self._users[index]
-        return _observation(user, self._ids[index], self._rows[index])
+        row = {key: values[index] for key, values in self._columns.items()}
+        return _observation(user, self._ids[index], row)
 
     def __getitem__(self, index: Any) -> Any:
         if isinstance(index, slice):
@@ -271,18 +281,18 @@ class Observations(Sequence[Observation]):
     @property
     def states(self) -> NDArray[np.str_]:
         """State values, (N,) str."""
-        return np.array([_STATES[row["state"]].value for row in self._rows], dtype=str)
+        return np.array([_STATES[code].value for code in self._columns["state"]], dtype=str)
 
     @property
     def labels(self) -> list[str | None]:
         """Nearest labels."""
-        return [row["label"] for row in self._rows]
+        return list(self._columns["label"])
 
     def column(self, name: str) -> NDArray[np.float64]:
         """One numeric attribute as a float64 array, NaN where None."""
         key = "ts" if name == "timestamp" else name
         return np.array(
-            [np.nan if row[key] is None else row[key] for row in self._rows], dtype=np.float64
+            [np.nan if value is None else value for value in self._columns[key]], dtype=np.float64
         )
 
 
@@ -707,7 +717,7 @@ class Tracker:
     def _decide(self, user: _User, vector: NDArray[np.float64], mean: float) -> dict[str, Any]:
         gate = self._require_population().gate
         if mean <= gate.m_min:
-            return {"state": State.NON_ADL, "label": None}
+            return {**_GATED, "state": State.NON_ADL}
         score = user.space.score(vector)
         ratio = calibration.normalised_ratio(score.d_min, score.d_k, score.n_k)
         t_unseen, t_atypical, size, personal, scores = self._thresholds(
@@ -726,7 +736,6 @@ class Tracker:
         return {
             "state": state,
             "label": None if state is State.NON_ADL else score.label,
-            "nearest": score.label,
             "s": None if math.isnan(score.s) else score.s,
             "d_min": score.d_min,
             "d_k": score.d_k,
@@ -858,26 +867,28 @@ class Tracker:
         self, embedding: Any, motion: Any, name: str, motion_name: str, ndim: int
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         population = self._require_population()
-        vectors = as_float_array(embedding, name, ndim=ndim)
+        # as_stored proves finiteness, and more cheaply than as_float_array would
+        vectors = as_float_array(embedding, name, ndim=ndim, finite=False)
         if vectors.shape[-1] != population.dim:
             raise DimensionMismatchError(
                 f"The {name!r} parameter must have dimension {population.dim} (the seed's); got "
                 f"shape {vectors.shape} instead.",
                 vectors.shape,
             )
-        motions = as_float_array(motion, motion_name, ndim=ndim)
+        motions = as_float_array(motion, motion_name, ndim=ndim, finite=False)
         if motions.shape[-1] != population.n_joints:
             raise DimensionMismatchError(
                 f"The {motion_name!r} parameter must have {population.n_joints} joints (the "
                 f"seed's); got shape {motions.shape} instead.",
                 motions.shape,
             )
-        if (motions < 0).any():
+        stored, stored_motions = as_stored(vectors, name), as_stored(motions, motion_name)
+        if stored_motions.size and stored_motions.min() < 0:
             raise ParameterError(
                 f"The {motion_name!r} parameter holds path lengths, which cannot be negative.",
                 motion_name,
             )
-        return as_stored(vectors, name), as_stored(motions, motion_name)
+        return stored, stored_motions
 
     def _check_label(self, label: Any) -> str | None:
         if label is None:
@@ -923,10 +934,10 @@ class Tracker:
             vector, motion_vector = self._check_inputs(embedding, motion, "embedding", "motion", 1)
             given = self._check_label(label)
             when = _timestamp(timestamp)
-            ids, rows = self._observe_batch(
-                user, vector[None], motion_vector[None], [when], [given]
+            ids, row = self._transact(
+                user, lambda u, w: self._insert_one(u, w, vector, motion_vector, when, given)
             )
-            return _observation(user, ids[0], rows[0])
+            return _observation(user, ids[0], row)
 
     def observe_many(
         self,
@@ -966,28 +977,37 @@ class Tracker:
                     f"embedding ({n}); got {len(names)}, {len(given)} and {len(whens)}.",
                     (len(names), len(given), len(whens)),
                 )
-            if isinstance(user, str):
-                ids, rows = self._observe_batch(user, vectors, motion_vectors, whens, given)
-                return Observations(user, ids, rows)
+            if n == 0:  # nothing to decide or store
+                return Observations(
+                    names, [], {column.name: [] for column in observations_table.columns}
+                )
             order: dict[str, list[int]] = {}
-            for i, name in enumerate(names):
-                order.setdefault(name, []).append(i)
+            if isinstance(user, str):
+                order[user] = []
+            else:
+                for i, name in enumerate(names):
+                    order.setdefault(name, []).append(i)
             if len(order) == 1:
-                ids, rows = self._observe_batch(names[0], vectors, motion_vectors, whens, given)
-                return Observations(names[0], ids, rows)
+                name = next(iter(order))
+                ids, columns = self._observe_batch(name, vectors, motion_vectors, whens, given)
+                return Observations(name, ids, columns)
             all_ids: list[int] = [0] * n
-            all_rows: list[dict[str, Any]] = [{}] * n
+            all_columns: dict[str, list[Any]] = {}
             for name, indices in order.items():
-                ids, rows = self._observe_batch(
+                ids, columns = self._observe_batch(
                     name,
                     vectors[indices],
                     motion_vectors[indices],
                     [whens[i] for i in indices],
                     [given[i] for i in indices],
                 )
-                for i, row_id, row in zip(indices, ids, rows, strict=True):
-                    all_ids[i], all_rows[i] = row_id, row
-            return Observations(names, all_ids, all_rows)
+                for i, row_id in zip(indices, ids, strict=True):
+                    all_ids[i] = row_id
+                for key, values in columns.items():
+                    scattered = all_columns.setdefault(key, [None] * n)
+                    for i, value in zip(indices, values, strict=True):
+                        scattered[i] = value
+            return Observations(names, all_ids, all_columns)
 
     def _observe_batch(
         self,
@@ -996,12 +1016,22 @@ class Tracker:
         motions: NDArray[np.float64],
         whens: list[float],
         given: list[str | None],
-    ) -> tuple[list[int], list[dict[str, Any]]]:
-        """Decide and store one user's batch; returns the ids and stored rows."""
-        population = self._require_population()
+    ) -> tuple[list[int], dict[str, list[Any]]]:
+        """Decide and store one user's batch; returns the ids and the stored columns."""
+        return self._transact(
+            name,
+            lambda user, writer: self._insert_many(user, writer, vectors, motions, whens, given),
+        )
+
+    def _transact(
+        self, name: str, insert: Callable[[_User, Writer], tuple[list[int], _Stored]]
+    ) -> tuple[list[int], _Stored]:
+        """``insert(user, writer)`` in one write transaction for user ``name``.
+
+        The user's space is checked against the log first (another process
+        may have written for them), and dropped if the transaction fails.
+        """
         user = self._user(name, create=True)
-        # motions.mean(axis=1)'s arithmetic (the same bits) without its overhead
-        means = np.add.reduce(motions, axis=1) / motions.shape[1]
         try:
             with self.store.writing([user.id]) as writer:
                 version = writer.data_version()
@@ -1011,104 +1041,103 @@ class Tracker:
                         user = self._load_user(user.id, name)
                         self._users[name] = user
                     user.checked_version = version
-                if len(whens) == 1:
-                    decision = self._decide(user, vectors[0], float(means[0]))
-                    columns: dict[str, list[Any]] = {k: [decision.get(k)] for k in _DECISION_KEYS}
-                    columns["state"] = [_CODES[decision["state"]]]
-                else:
-                    columns = self._decide_many(user, vectors, means)
-                destinations = [
-                    self._destination(user, state, label, known)
-                    for state, label, known in zip(
-                        columns["state"], columns["label"], given, strict=True
-                    )
-                ]
-                embeddings = _blobs(vectors)
-                motion_blobs = _blobs(motions)
-                rows = [
-                    {
-                        "user_id": user.id,
-                        "seed_id": population.seed_id,
-                        "ts": when,
-                        "embedding": embedding,
-                        "motion": motion_blob,
-                        "mean_motion": mean,
-                        "state": state,
-                        "label": label,
-                        "given_label": known,
-                        "entered": destination,
-                        "s": s,
-                        "d_min": d_min,
-                        "d_k": d_k,
-                        "var_k": var_k,
-                        "n_k": n_k,
-                        "score": score,
-                        "p_value": p_value,
-                        "t_unseen": t_unseen,
-                        "t_atypical": t_atypical,
-                        "n_calibration": n_calibration,
-                        "personal": personal,
-                        "calibration_score": None,
-                    }
-                    for (
-                        when,
-                        embedding,
-                        motion_blob,
-                        mean,
-                        known,
-                        destination,
-                        state,
-                        label,
-                        s,
-                        d_min,
-                        d_k,
-                        var_k,
-                        n_k,
-                        score,
-                        p_value,
-                        t_unseen,
-                        t_atypical,
-                        n_calibration,
-                        personal,
-                    ) in zip(
-                        whens,
-                        embeddings,
-                        motion_blobs,
-                        means.tolist(),
-                        given,
-                        destinations,
-                        *(columns[key] for key in _DECISION_KEYS),
-                        strict=True,
-                    )
-                ]
-                due: set[str] = set()
-                self._apply_many(user, vectors, rows, destinations, given, due)
-                ids = writer.insert(rows)
-                for row_id, destination in zip(ids, destinations, strict=True):
-                    if destination is not None:
-                        user.own_last[destination] = row_id
-                writer.put_stats([self._snapshot_row(user, label) for label in sorted(due)])
+                ids, stored = insert(user, writer)
         except BaseException:
             # The in-memory space may hold rolled-back changes: reload on next use.
             self._users.pop(name, None)
             raise
         user.last_id = ids[-1]
-        return ids, rows
+        return ids, stored
+
+    def _insert_one(
+        self,
+        user: _User,
+        writer: Writer,
+        vector: NDArray[np.float64],
+        motion: NDArray[np.float64],
+        when: float,
+        known: str | None,
+    ) -> tuple[list[int], dict[str, Any]]:
+        """:meth:`_insert_many` for one row (returned as a dict), without the
+        columns and runs a batch needs."""
+        # motions.mean(axis=1)'s arithmetic (the same bits) without its overhead
+        mean = float(np.add.reduce(motion)) / motion.shape[0]
+        row = self._decide(user, vector, mean)
+        row["state"] = _CODES[row["state"]]
+        destination = self._destination(user, row["state"], row["label"], known)
+        row.update(
+            user_id=user.id,
+            seed_id=self._require_population().seed_id,
+            ts=when,
+            embedding=encode(vector),
+            motion=encode(motion),
+            mean_motion=mean,
+            given_label=known,
+            entered=destination,
+        )
+        due: set[str] = set()
+        row["calibration_score"] = self._apply(user, vector, destination, known, due)
+        row_id = writer.insert(row)
+        if destination is not None:
+            user.own_last[destination] = row_id
+        writer.put_stats([self._snapshot_row(user, label) for label in due])
+        return [row_id], row
+
+    def _insert_many(
+        self,
+        user: _User,
+        writer: Writer,
+        vectors: NDArray[np.float64],
+        motions: NDArray[np.float64],
+        whens: list[float],
+        given: list[str | None],
+    ) -> tuple[list[int], dict[str, list[Any]]]:
+        """Decide, apply and insert a batch of one user's rows, in a write transaction.
+
+        Returns the ids and the stored values, one list per column.
+        """
+        n = vectors.shape[0]
+        # motions.mean(axis=1)'s arithmetic (the same bits) without its overhead
+        means = np.add.reduce(motions, axis=1) / motions.shape[1]
+        columns = self._decide_many(user, vectors, means)
+        destinations = [
+            self._destination(user, state, label, known)
+            for state, label, known in zip(columns["state"], columns["label"], given, strict=True)
+        ]
+        due: set[str] = set()
+        # Columns, not a dict per row: the insert binds them zipped, in C.
+        columns.update(
+            user_id=[user.id] * n,
+            seed_id=[self._require_population().seed_id] * n,
+            ts=whens,
+            embedding=_blobs(vectors),
+            motion=_blobs(motions),
+            mean_motion=means.tolist(),
+            given_label=given,
+            entered=destinations,
+            calibration_score=self._apply_many(user, vectors, destinations, given, due),
+        )
+        ids = writer.insert_columns(columns, n)
+        for row_id, destination in zip(ids, destinations, strict=True):
+            if destination is not None:
+                user.own_last[destination] = row_id
+        writer.put_stats([self._snapshot_row(user, label) for label in sorted(due)])
+        return ids, columns
 
     def _apply_many(
         self,
         user: _User,
         vectors: NDArray[np.float64],
-        rows: list[dict[str, Any]],
         destinations: list[str | None],
         given: list[str | None],
         due: set[str],
-    ) -> None:
+    ) -> list[float | None]:
         """Apply decided rows in order; unlabelled runs of one class in one add.
 
         ``destinations`` and ``given`` are the rows' "entered" and
-        "given_label", as lists.
+        "given_label". Returns the rows' calibration scores (see :meth:`_apply`).
         """
+        calibration_scores: list[float | None] = [None] * len(destinations)
         waiting: dict[str, list[int]] = {}
 
         def flush(label: str) -> None:
@@ -1125,9 +1154,9 @@ class Tracker:
                 split = max(0, needed - before)
                 for part in (indices[:split], indices[split:]):
                     if part:
-                        self._add_run(user, label, vectors[part])
+                        self._add_run(user, label, vectors, part)
             else:
-                self._add_run(user, label, vectors[indices])
+                self._add_run(user, label, vectors, indices)
             if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY:
                 due.add(label)
 
@@ -1138,36 +1167,49 @@ class Tracker:
                 waiting.setdefault(destination, []).append(i)
                 continue
             flush(destination)
-            self._apply(user, vectors[i], rows[i], due)
+            calibration_scores[i] = self._apply(user, vectors[i], destination, given[i], due)
         for label in list(waiting):
             flush(label)
+        return calibration_scores
 
-    def _add_run(self, user: _User, label: str, vectors: NDArray[np.float64]) -> None:
+    def _add_run(
+        self, user: _User, label: str, vectors: NDArray[np.float64], indices: list[int]
+    ) -> None:
+        """Add rows ``indices`` of ``vectors`` to class ``label``, in order."""
         own = user.own[label]
-        if label in user.active:
-            if vectors.shape[0] == 1:
-                user.space._add_trusted(label, vectors[0])
+        active = label in user.active
+        if len(indices) == 1:
+            if active:
+                user.space._add_trusted(label, vectors[indices[0]])
             else:
-                user.space._add_many_trusted(label, vectors)
+                own.add(vectors[indices[0]])
+        elif active:
+            user.space._add_many_trusted(label, vectors[indices])
         else:
-            if vectors.shape[0] == 1:
-                own.add(vectors[0])
-            else:
-                own.add_many(vectors)
+            own.add_many(vectors[indices])
+        if not active:
             self._maybe_activate(user, label)
 
     def _apply(
-        self, user: _User, vector: NDArray[np.float64], row: dict[str, Any], due: set[str]
-    ) -> None:
-        """Apply one decided row to the user's space; note classes due a snapshot."""
-        destination = row["entered"]
+        self,
+        user: _User,
+        vector: NDArray[np.float64],
+        destination: str | None,
+        given: str | None,
+        due: set[str],
+    ) -> float | None:
+        """Add one decided row to class ``destination``; note classes due a snapshot.
+
+        Returns the row's calibration score: for a labelled row, its score
+        against its class before joining it (None otherwise).
+        """
         if destination is None:
-            return
-        given = row["given_label"]
+            return None
+        score = None
         if given is not None:
-            row["calibration_score"] = self._calibration_score(user, vector, given)
-            if row["calibration_score"] is not None:
-                user.calibration.setdefault(given, []).append(row["calibration_score"])
+            score = self._calibration_score(user, vector, given)
+            if score is not None:
+                user.calibration.setdefault(given, []).append(score)
         own = self._ensure_loaded(user, destination)
         if destination in user.active:
             user.space._add_trusted(destination, vector)
@@ -1176,6 +1218,7 @@ class Tracker:
             self._maybe_activate(user, destination)
         if own.count % SNAPSHOT_EVERY == 0:
             due.add(destination)
+        return score
 
     def _snapshot_row(self, user: _User, label: str) -> dict[str, Any]:
         own = user.own[label]
@@ -1284,7 +1327,10 @@ class Tracker:
         """``user``'s observations, oldest first (by timestamp, then id)."""
         with self._lock:
             rows = self.store.history(self.store.user_id(user))
-            return Observations(user, [row.id for row in rows], [row._asdict() for row in rows])
+            keys = observations_table.columns.keys()  # the order of the rows' values
+            values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
+            columns = {key: list(column) for key, column in zip(keys, values, strict=True)}
+            return Observations(user, columns["id"], columns)
 
     def trend(self, users: str | Sequence[str] | None = None, **options: Any) -> Any:
         """:func:`adlstate.trends.trend` over this tracker's store."""

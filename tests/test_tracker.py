@@ -179,6 +179,17 @@ def test_a_high_motion_known_performance_is_atypical(tracker, world) -> None:
     assert result.state is State.ATYPICAL and result.label == "adl_00"
 
 
+def test_an_empty_batch_stores_nothing_and_comes_back_empty(tracker, world) -> None:
+    e, m = world.performances("adl_00", 1)
+    tracker.observe("ann", e[0], m[0])
+    for user in ("ann", []):
+        empty = tracker.observe_many(user, np.empty((0, DIM)), np.empty((0, 19)))
+        assert len(empty) == 0 and list(empty) == [] and empty.states.shape == (0,)
+        assert empty.column("d_k").shape == (0,) and empty.labels == []
+    assert len(tracker.history("ann")) == 1
+    assert tracker.store.count() == 1
+
+
 def test_observe_many_decides_against_the_space_at_batch_start(store_url, world) -> None:
     # With no updates, deciding against the batch's starting space is deciding
     # one by one.

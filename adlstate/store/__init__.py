@@ -27,7 +27,7 @@ import operator
 import os
 import sqlite3
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -624,7 +624,8 @@ class Writer:
             name: str(statement.compile(dialect=dialect)) for name, statement in statements.items()
         }
         self._insert_positional = str(positional)
-        self._insert_values = operator.itemgetter(*positional.positiontup)
+        self._insert_names = tuple(positional.positiontup or ())
+        self._insert_values = operator.itemgetter(*self._insert_names)
 
     def begin(self, user_ids: Sequence[int]) -> None:
         if self._postgres:
@@ -663,26 +664,37 @@ class Writer:
         found = self._cursor.fetchone()[0]
         return 0 if found is None else int(found)
 
-    def insert(self, rows: list[dict[str, Any]]) -> list[int]:
-        """Insert observation rows; returns their ids, in order."""
+    def insert(self, row: dict[str, Any]) -> int:
+        """Insert one observation row (a dict by column name); returns its id."""
         if self._postgres:
-            ids = []
-            for row in rows:
-                self._cursor.execute(self._sql["insert_returning"], row)
-                ids.append(int(self._cursor.fetchone()[0]))
-            return ids
-        if len(rows) == 1:
-            self._cursor.execute(self._insert_positional, self._insert_values(rows[0]))
-            return [int(self._cursor.lastrowid)]
+            self._cursor.execute(self._sql["insert_returning"], row)
+            return int(self._cursor.fetchone()[0])
+        self._cursor.execute(self._insert_positional, self._insert_values(row))
+        return int(self._cursor.lastrowid)
+
+    def insert_columns(self, columns: Mapping[str, Sequence[Any]], n: int) -> list[int]:
+        """Insert ``n`` observation rows given as one sequence per column; returns their ids."""
+        if self._postgres:
+            names = list(columns)
+            return [
+                self.insert(dict(zip(names, values, strict=True)))
+                for values in zip(*columns.values(), strict=True)
+            ]
         self._cursor.execute(self._sql["max_id"])
         start = int(self._cursor.fetchone()[0] or 0)
-        self._cursor.executemany(self._insert_positional, map(self._insert_values, rows))
+        # The rows as tuples in the statement's order, zipped in C as they are bound.
+        self._cursor.executemany(
+            self._insert_positional,
+            zip(*(columns[name] for name in self._insert_names), strict=True),
+        )
         # Under the write lock, autoincrement ids are consecutive.
         self._cursor.execute(self._sql["max_id"])
-        stop = int(self._cursor.fetchone()[0])
-        if stop - start != len(rows):
+        stop = int(self._cursor.fetchone()[0] or 0)
+        if stop - start != n:
             raise StoreError(
-                "observation ids were not consecutive; the insert was rolled back.", stop
+                f"{stop - start} observations were inserted where {n} were given, or their ids "
+                "were not consecutive; the transaction was rolled back.",
+                stop,
             )
         return list(range(start + 1, stop + 1))
 
