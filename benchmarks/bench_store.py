@@ -20,11 +20,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import sqlalchemy as sa
 
 from adlstate import Tracker
 from adlstate.simulate import World
 from adlstate.store import Store, encode
-from adlstate.store.schema import observations
+from adlstate.store.schema import metadata, observations
 
 COLUMNS = [c.name for c in observations.columns if c.name != "id"]
 N_SINGLE = 3000
@@ -117,8 +118,22 @@ def raw_single(path: Path, rows, synchronous: str) -> float:
     return rate
 
 
-def raw_many(path: Path, rows) -> float:
-    connection = raw_connection(path, "normal")
+def raw_memory_connection() -> sqlite3.Connection:
+    """An in-memory raw connection with the store's tables and indexes."""
+    connection = sqlite3.connect(":memory:", isolation_level=None)
+    engine = sa.create_engine("sqlite://", creator=lambda: connection, poolclass=sa.pool.StaticPool)
+    metadata.create_all(engine)
+    connection.execute(
+        "INSERT INTO seeds (created_at, dim, n_joints, m_min, m_max, note) "
+        "VALUES (0, 128, 19, 0.1, 1.0, '')"
+    )
+    connection.execute("INSERT INTO users (name, created_at) VALUES ('ann', 0)")
+    return connection
+
+
+def raw_many(path: Path | None, rows) -> float:
+    """Rows per second of one executemany transaction (``path`` None: in memory)."""
+    connection = raw_memory_connection() if path is None else raw_connection(path, "normal")
     start = time.perf_counter()
     connection.execute("BEGIN")
     connection.executemany(SQL, rows)

@@ -161,15 +161,17 @@ def speed() -> None:
         f"{100_000 / score_many_time:,.0f}/s; throughput ratio {ratio:.2f} (target >= 0.5) "
         f"{'OK' if ratio >= 0.5 else 'MISSED'}"
     )
-    # What storing alone costs: raw sqlite3 inserting the same rows, no deciding at all.
+    # What storing alone costs: raw sqlite3 inserting the same rows (same schema,
+    # same indexes), no deciding at all, in memory like this tracker and in a file.
+    rows = bench_store.raw_rows(batch, batch_motion, world.labels)
     with tempfile.TemporaryDirectory() as folder:
-        raw = bench_store.raw_many(
-            Path(folder) / "raw.db", bench_store.raw_rows(batch, batch_motion, world.labels)
-        )
-    print(
-        f"  raw sqlite3 executemany of the same 100,000 rows: {raw:,.0f}/s, so any observe_many "
-        f"that stores each row is at most {raw * score_many_time / 100_000:.2f}x score_many"
-    )
+        for where, path in (("in memory", None), ("in a WAL file", Path(folder) / "raw.db")):
+            raw = bench_store.raw_many(path, rows)
+            print(
+                f"  raw sqlite3 executemany of the same 100,000 rows {where}: {raw:,.0f}/s, so "
+                f"any observe_many that stores each row there is at most "
+                f"{raw * score_many_time / 100_000:.2f}x score_many"
+            )
 
 
 if __name__ == "__main__":
