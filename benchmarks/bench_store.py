@@ -1,6 +1,6 @@
 """The store's speed against raw sqlite3 doing the same inserts (issue 4).
 
-Run: python benchmarks/bench_store.py  [--million]   (a minute; --million adds
+Run: python benchmarks/bench_store.py  [--million]   (two minutes; --million adds
 the 1,000,000-observation open test, several minutes more)
 
 Raw sqlite3 inserts the same rows (same columns, same float32 blobs) into
@@ -30,6 +30,8 @@ from adlstate.store.schema import metadata, observations
 COLUMNS = [c.name for c in observations.columns if c.name != "id"]
 N_SINGLE = 3000
 N_BATCH = 100_000
+N_FULL = 1000
+PAIRS = 3
 
 
 def world_and_tracker(path: Path, synchronous: str = "normal"):
@@ -143,18 +145,22 @@ def raw_many(path: Path | None, rows) -> float:
     return rate
 
 
-def ours_single(tracker: Tracker, embeddings, motions) -> float:
-    start = time.perf_counter()
+def ours_single(tracker: Tracker, embeddings, motions, start: float = 2e9) -> float:
+    began = time.perf_counter()
     for i in range(embeddings.shape[0]):
-        tracker.observe("ann", embeddings[i], motions[i], timestamp=2e9 + i)
-    return embeddings.shape[0] / (time.perf_counter() - start)
+        tracker.observe("ann", embeddings[i], motions[i], timestamp=start + i)
+    return embeddings.shape[0] / (time.perf_counter() - began)
 
 
-def report(name: str, ours: float, raw: float, target: float) -> None:
-    ratio = ours / raw
+def report(name: str, pairs: list[tuple[float, float]], target: float) -> None:
+    """Print each (ours, raw) pair's rates and ratio; the target is judged on the median."""
+    ratios = [ours / raw for ours, raw in pairs]
+    median = float(np.median(ratios))
     print(
-        f"{name:<48} ours {ours:9,.0f}/s  raw sqlite3 {raw:9,.0f}/s  ratio {ratio:5.2f}  "
-        f"target >= {target}  {'OK' if ratio >= target else 'MISSED'}"
+        f"{name:<40} ours {' '.join(f'{o:7,.0f}' for o, _ in pairs)} /s;  raw sqlite3 "
+        f"{' '.join(f'{r:7,.0f}' for _, r in pairs)} /s;  ratios "
+        f"{' '.join(f'{x:.2f}' for x in ratios)}, median {median:.2f}  target >= {target}  "
+        f"{'OK' if median >= target else 'MISSED'}"
     )
 
 
@@ -196,29 +202,43 @@ def million(folder: Path) -> None:
 
 
 def main() -> None:
+    print(
+        f"{PAIRS} interleaved pairs of runs each (raw first, then ours); the first of a process "
+        "pays for fresh memory pages that later ones reuse, so every pair is printed"
+    )
     with tempfile.TemporaryDirectory() as folder_name:
         folder = Path(folder_name)
         world, tracker = world_and_tracker(folder / "ours.db")
         embeddings, motions = stream(world, N_SINGLE)
         rows = raw_rows(embeddings, motions, world.labels)
-        raw = raw_single(folder / "raw.db", rows, "normal")
-        ours = ours_single(tracker, embeddings, motions)
-        report("durable observe, one transaction each", ours, raw, 0.5)
+        pairs = []
+        for k in range(PAIRS):
+            raw = raw_single(folder / f"raw_{k}.db", rows, "normal")
+            pairs.append((ours_single(tracker, embeddings, motions, start=2e9 + k * N_SINGLE), raw))
+        report("durable observe, one transaction each", pairs, 0.5)
         tracker.close()
 
         batch_e, batch_m = stream(world, N_BATCH)
-        raw = raw_many(folder / "raw_many.db", raw_rows(batch_e, batch_m, world.labels))
-        _, many_tracker = world_and_tracker(folder / "ours_many.db")
-        start = time.perf_counter()
-        many_tracker.observe_many("ann", batch_e, batch_m, timestamps=np.arange(N_BATCH) + 2e9)
-        ours = N_BATCH / (time.perf_counter() - start)
-        report("observe_many 100,000 in one transaction", ours, raw, 0.5)
-        many_tracker.close()
+        batch_rows = raw_rows(batch_e, batch_m, world.labels)
+        pairs = []
+        for k in range(PAIRS):
+            raw = raw_many(folder / f"raw_many_{k}.db", batch_rows)
+            _, many_tracker = world_and_tracker(folder / f"ours_many_{k}.db")
+            start = time.perf_counter()
+            many_tracker.observe_many("ann", batch_e, batch_m, timestamps=np.arange(N_BATCH) + 2e9)
+            pairs.append((N_BATCH / (time.perf_counter() - start), raw))
+            many_tracker.close()
+        report("observe_many 100,000 in one transaction", pairs, 0.5)
 
         _, full_tracker = world_and_tracker(folder / "ours_full.db", "full")
-        raw = raw_single(folder / "raw_full.db", rows[:1000], "full")
-        ours = ours_single(full_tracker, embeddings[:1000], motions[:1000])
-        report("durable observe, synchronous FULL", ours, raw, 0.8)
+        pairs = []
+        for k in range(PAIRS):
+            raw = raw_single(folder / f"raw_full_{k}.db", rows[:N_FULL], "full")
+            ours = ours_single(
+                full_tracker, embeddings[:N_FULL], motions[:N_FULL], start=2e9 + k * N_FULL
+            )
+            pairs.append((ours, raw))
+        report("durable observe, synchronous FULL", pairs, 0.8)
         full_tracker.close()
         if "--million" in sys.argv:
             million(folder)
