@@ -154,12 +154,10 @@ _GATED = dict.fromkeys(_DECISION_KEYS)
 
 
 def _blobs(rows: NDArray[np.float64]) -> list[bytes]:
-    """:func:`~adlstate.store.encode` of each row, from one conversion."""
-    if rows.shape[0] == 1:
-        return [encode(rows[0])]
+    """:func:`~adlstate.store.encode` of each row (n, dim), from one conversion."""
     blob = encode(rows)
-    width = len(blob) // max(rows.shape[0], 1)
-    return [blob[start : start + width] for start in range(0, len(blob), width)] if blob else []
+    width = 4 * rows.shape[1]  # float32 bytes per row
+    return [blob[start : start + width] for start in range(0, len(blob), width)]
 
 
 def _state_codes(ratio: Any, t_unseen: Any, t_atypical: Any, beyond: Any, high: Any) -> Any:
@@ -981,16 +979,15 @@ class Tracker:
                 return Observations(
                     names, [], {column.name: [] for column in observations_table.columns}
                 )
-            order: dict[str, list[int]] = {}
             if isinstance(user, str):
-                order[user] = []
-            else:
-                for i, name in enumerate(names):
-                    order.setdefault(name, []).append(i)
+                ids, columns = self._observe_batch(user, vectors, motion_vectors, whens, given)
+                return Observations(user, ids, columns)
+            order: dict[str, list[int]] = {}
+            for i, name in enumerate(names):
+                order.setdefault(name, []).append(i)
             if len(order) == 1:
-                name = next(iter(order))
-                ids, columns = self._observe_batch(name, vectors, motion_vectors, whens, given)
-                return Observations(name, ids, columns)
+                ids, columns = self._observe_batch(names[0], vectors, motion_vectors, whens, given)
+                return Observations(names[0], ids, columns)
             all_ids: list[int] = [0] * n
             all_columns: dict[str, list[Any]] = {}
             for name, indices in order.items():
@@ -1117,7 +1114,7 @@ class Tracker:
             entered=destinations,
             calibration_score=self._apply_many(user, vectors, destinations, given, due),
         )
-        ids = writer.insert_columns(columns, n)
+        ids = writer.insert_columns(columns)
         for row_id, destination in zip(ids, destinations, strict=True):
             if destination is not None:
                 user.own_last[destination] = row_id

@@ -97,6 +97,11 @@ def raw_connection(path: Path, synchronous: str) -> sqlite3.Connection:
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA journal_mode=WAL")
     connection.execute(f"PRAGMA synchronous={synchronous.upper()}")
+    return add_seed_and_user(connection)
+
+
+def add_seed_and_user(connection: sqlite3.Connection) -> sqlite3.Connection:
+    """The seed and user (both id 1) that raw_rows refer to."""
     connection.execute(
         "INSERT INTO seeds (created_at, dim, n_joints, m_min, m_max, note) "
         "VALUES (0, 128, 19, 0.1, 1.0, '')"
@@ -125,12 +130,7 @@ def raw_memory_connection() -> sqlite3.Connection:
     connection = sqlite3.connect(":memory:", isolation_level=None)
     engine = sa.create_engine("sqlite://", creator=lambda: connection, poolclass=sa.pool.StaticPool)
     metadata.create_all(engine)
-    connection.execute(
-        "INSERT INTO seeds (created_at, dim, n_joints, m_min, m_max, note) "
-        "VALUES (0, 128, 19, 0.1, 1.0, '')"
-    )
-    connection.execute("INSERT INTO users (name, created_at) VALUES ('ann', 0)")
-    return connection
+    return add_seed_and_user(connection)
 
 
 def raw_many(path: Path | None, rows) -> float:

@@ -672,8 +672,9 @@ class Writer:
         self._cursor.execute(self._insert_positional, self._insert_values(row))
         return int(self._cursor.lastrowid)
 
-    def insert_columns(self, columns: Mapping[str, Sequence[Any]], n: int) -> list[int]:
-        """Insert ``n`` observation rows given as one sequence per column; returns their ids."""
+    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+        """Insert observation rows given as one sequence per column; returns their ids."""
+        n = len(columns["ts"])
         if self._postgres:
             names = list(columns)
             return [
