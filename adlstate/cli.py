@@ -27,7 +27,6 @@ import math
 import os
 import re
 import sys
-from collections import Counter
 from collections.abc import Callable, Sequence
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -43,9 +42,10 @@ from adlstate.errors import (
     UnknownLabelError,
     UnknownUserError,
 )
-from adlstate.store import Store, _migrate
+from adlstate.state import State
+from adlstate.store import Store
 from adlstate.store.integrity import rebuild, verify
-from adlstate.tracker import NEW_CLASS_MIN, Observation, Tracker
+from adlstate.tracker import Observation, Tracker
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -513,26 +513,7 @@ def adls(user: str | None, url: str, as_json: bool, as_csv: bool) -> None:
     ("population" until the user has enough of their own, then "own").
     """
     with _open_tracker(url) as tracker:
-        seed_version = tracker.seed_version
-        population = (
-            Counter(tracker.store.seed_data(seed_version)[0]) if seed_version is not None else {}
-        )
-        own: dict[str, int] = {}
-        if user is not None:
-            user_id = tracker.store.user_id(user)
-            own = {label: count for label, count, _ in tracker.store.class_counts(user_id)}
-        names = sorted(set(population) | set(own))
-        rows: list[dict[str, Any]] = []
-        for name in names:
-            row: dict[str, Any] = {"adl": name, "population": population.get(name, 0)}
-            if user is not None:
-                needed = tracker.personal_min if name in population else NEW_CLASS_MIN
-                row.update(
-                    user=user,
-                    own=own.get(name, 0),
-                    space="own" if own.get(name, 0) >= needed else "population",
-                )
-            rows.append(row)
+        rows = tracker.activity_table(user)
     columns = ("adl", "population", "own", "space") if user is not None else ("adl", "population")
     _emit_rows(
         rows,
@@ -849,8 +830,8 @@ def db_current(url: str, as_json: bool) -> None:
         revision = store.revision()
     _emit(
         as_json,
-        {"revision": revision, "head": _migrate.head()},
-        f"{revision} (newest known: {_migrate.head()})",
+        {"revision": revision, "head": Store.newest_revision()},
+        f"{revision} (newest known: {Store.newest_revision()})",
     )
 
 
@@ -903,7 +884,8 @@ def delete_user(user: str, yes: bool, url: str, as_json: bool) -> None:
     _emit(as_json, {"user": user, "deleted": count}, f"erased {user!r}: {count} observations")
 
 
-STATES = ("seen", "atypical", "unseen", "non_adl")
+#: The states' columns of ``adlstate users``, most common first.
+STATES = (State.SEEN, State.ATYPICAL, State.UNSEEN, State.NON_ADL)
 
 
 @main.command()
@@ -912,17 +894,15 @@ STATES = ("seen", "atypical", "unseen", "non_adl")
 @_guarded
 def users(url: str, as_json: bool, as_csv: bool) -> None:
     """The users in the store and how their observations were decided."""
-    with _open_tracker(url) as tracker:
-        rows = []
-        for name in tracker.users:
-            counts = Counter(tracker.history(name).states.tolist())
-            rows.append(
-                {"user": name, "observations": sum(counts.values())}
-                | {state: counts.get(state, 0) for state in STATES}
-            )
-    _emit_rows(
-        rows, ("user", "observations", *STATES), as_json=as_json, as_csv=as_csv, empty="no users"
-    )
+    with _open_store(url) as store:
+        counts = store.state_counts()
+    rows = [
+        {"user": name, "observations": sum(found.values())}
+        | {state.value: found[state] for state in STATES}
+        for name, found in sorted(counts.items())
+    ]
+    columns = ("user", "observations", *(state.value for state in STATES))
+    _emit_rows(rows, columns, as_json=as_json, as_csv=as_csv, empty="no users")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate import skeleton
-from adlstate._validation import as_float_array, check_finite_number
 from adlstate.errors import ParameterError, ShapeError
+from adlstate.validation import as_float_array, check_finite_number
 
 __all__ = ["GateExplanation", "MotionGate", "mean_motion", "motion_embedding"]
 

@@ -36,8 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate._members import ClassMembers
-from adlstate._validation import check_finite_number
 from adlstate.errors import ParameterError
+from adlstate.validation import check_finite_number
 
 __all__ = [
     "ClassStatistics",

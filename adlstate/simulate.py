@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from adlstate._validation import check_positive_int
 from adlstate.errors import ParameterError, UnknownLabelError
+from adlstate.validation import check_positive_int
 
 __all__ = ["SHAPES", "Style", "World", "covariance_root", "history"]
 

@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from adlstate._validation import as_float_array
 from adlstate.errors import ParameterError, ShapeError, UnknownLabelError
+from adlstate.validation import as_float_array
 
 __all__ = [
     "BONES",

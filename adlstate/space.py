@@ -28,7 +28,6 @@ from numpy.typing import NDArray
 
 from adlstate import _index
 from adlstate._members import ClassMembers
-from adlstate._validation import as_float_array, check_finite, check_positive_int
 from adlstate.errors import (
     DimensionMismatchError,
     EmptySpaceError,
@@ -37,6 +36,7 @@ from adlstate.errors import (
     UnknownLabelError,
 )
 from adlstate.scoring import ClassStatistics, ClassTable, PaperScore, ScoringRule
+from adlstate.validation import as_float_array, check_finite, check_positive_int
 
 __all__ = ["FAISS_MIN_BATCH", "FAISS_MIN_CLASSES", "EmbeddingSpace", "Score", "Scores"]
 
@@ -278,8 +278,13 @@ class EmbeddingSpace:
         if self._faiss is not None:
             self._faiss.invalidate()
 
-    def _put_class(self, label: str, members: ClassMembers) -> None:
-        """Make ``members`` (shared or owned) the class ``label``, new or replaced."""
+    def put_class(self, label: str, members: ClassMembers) -> None:
+        """Make ``members`` (shared or owned) the class ``label``, new or replaced.
+
+        The space holds ``members`` itself, not a copy: a tracker shares one
+        population class among every user's space (frozen) and hands a
+        user's own class over as it grows.
+        """
         if self._anchor is None:
             self._anchor = members.centroid().copy()
         index = self._class_index(label)
@@ -287,16 +292,11 @@ class EmbeddingSpace:
         self._views[index] = ClassStatistics(label, members)
         self._refresh_centroid(index)
 
-    def _add_trusted(self, label: str, vector: NDArray[np.float64]) -> None:
-        """:meth:`add` for a validated float64 vector of an existing class."""
+    def add_trusted(self, label: str, rows: NDArray[np.float64]) -> None:
+        """:meth:`add_many` of rows (n, dim) of one existing class, already validated
+        (float64, finite, of the space's dimension): the caller has checked them."""
         index = self._index_of[label]
-        self._classes[index].add(vector)
-        self._refresh_centroid(index)
-
-    def _add_many_trusted(self, label: str, vectors: NDArray[np.float64]) -> None:
-        """:meth:`add_many` for validated float64 rows of one existing class."""
-        index = self._index_of[label]
-        self._classes[index].add_many(vectors)
+        self._classes[index].update(rows)
         self._refresh_centroid(index)
 
     def add(self, label: str, embedding: Any) -> None:

@@ -21,7 +21,7 @@ Example
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,8 +46,6 @@ __all__ = [
     "motion_vectors",
     "skeleton_windows",
 ]
-
-T = TypeVar("T")
 
 
 def _strategy(value: Any, name: str, kind: type) -> st.SearchStrategy[Any]:

@@ -10,8 +10,8 @@ import torch
 from numpy.typing import NDArray
 
 from adlstate import motion_embedding, skeleton
-from adlstate._validation import as_float_array
 from adlstate.errors import ShapeError
+from adlstate.validation import as_float_array
 from adlstate_models.config import POVNetConfig
 from adlstate_models.detect import Detection, Detector, centroids
 from adlstate_models.ensemble import Ensemble

@@ -20,8 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate import skeleton
-from adlstate._validation import as_float_array, check_finite_number, check_positive_int
 from adlstate.errors import ParameterError, ShapeError
+from adlstate.validation import as_float_array, check_finite_number, check_positive_int
 
 __all__ = [
     "MultimodalSampler",

@@ -164,7 +164,7 @@ def test_multi_user_observe_many_rolls_back_every_user_on_a_store_error(durable_
     fill(tracker, "b")
     before = dump(tracker.store)
     e, m = performances(4)
-    original = tracker._insert_many
+    original = tracker._insert
     calls = []
 
     def failing(user, *args):
@@ -173,10 +173,10 @@ def test_multi_user_observe_many_rolls_back_every_user_on_a_store_error(durable_
             raise StoreError("injected failure of the second user's insert")
         return original(user, *args)
 
-    tracker._insert_many = failing  # type: ignore[method-assign]
+    tracker._insert = failing  # type: ignore[method-assign]
     with pytest.raises(StoreError, match="injected"):
         tracker.observe_many(["a", "b", "a", "b"], e, m, timestamps=1e9 + np.arange(4.0))
-    tracker._insert_many = original  # type: ignore[method-assign]
+    tracker._insert = original  # type: ignore[method-assign]
     assert calls == ["a", "b"]
     assert dump(tracker.store) == before
     # and the tracker decides on the log as it is (spaces were dropped)
@@ -780,7 +780,7 @@ def test_the_name_rule_is_exactly_what_both_backends_store(both_backends) -> Non
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from adlstate._validation import check_name
+    from adlstate.validation import check_name
 
     @settings(max_examples=80, deadline=None)
     @given(st.text(max_size=210) | st.sampled_from(["\x00", "a\ud800", "é" * 200, "x" * 201]))

@@ -288,7 +288,9 @@ def test_discovery_and_naming_a_new_activity(tracker, world) -> None:
     fresh = best.centroid + np.random.default_rng(0).normal(size=DIM) * world.spreads.mean() * 0.8
     result = tracker.observe("ann", fresh, novel_m[0])
     assert result.label == "arm exercises" and result.state is State.SEEN
-    assert tracker.discover("ann") == [] or all(c.size < best.size for c in tracker.discover("ann"))
+    # The named performances left the unseen pool: no later candidate holds one of them.
+    remaining = {i for c in tracker.discover("ann") for i in c.observation_ids}
+    assert not remaining & set(best.observation_ids)
     with pytest.raises(ParameterError, match="discover"):
         tracker.name_activity("ann", best, "again")
     del more_e, more_m

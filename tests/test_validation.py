@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from adlstate import NonFiniteError
-from adlstate._validation import as_stored
+from adlstate.validation import as_stored
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 

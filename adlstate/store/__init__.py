@@ -16,7 +16,7 @@ the whole file once), or one written by a newer adlstate, is refused with
 known to be an adlstate store.
 
 Names and labels follow one rule on both backends
-(:func:`adlstate._validation.check_name`: 1 to 200 characters, no control
+(:func:`adlstate.validation.check_name`: 1 to 200 characters, no control
 characters, valid UTF-8), and timestamps lie in [0, 253370764800) UTC
 epoch seconds (1970-01-01 to 9999-01-01); anything else is refused before
 it is written.
@@ -48,8 +48,8 @@ from numpy.typing import NDArray
 from sqlalchemy.dialects.sqlite import dialect as sqlite_dialect
 from sqlalchemy.pool import StaticPool
 
-from adlstate._validation import check_choice, check_name, check_path, check_text
 from adlstate.errors import ParameterError, SchemaError, StoreError, UnknownUserError
+from adlstate.state import STATES, State
 from adlstate.store import _export, _migrate
 from adlstate.store.schema import (
     class_stats,
@@ -60,10 +60,11 @@ from adlstate.store.schema import (
     seeds,
     users,
 )
+from adlstate.validation import check_choice, check_name, check_path, check_text
 
 __all__ = ["SeedRecord", "Store", "decode", "encode"]
 
-_SYNCHRONOUS = {"off": "OFF", "normal": "NORMAL", "full": "FULL"}
+_SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
@@ -379,6 +380,11 @@ class Store:
         with self._reading() as connection:
             return _migrate.current(connection)
 
+    @staticmethod
+    def newest_revision() -> str:
+        """The newest schema revision this adlstate knows (what :meth:`upgrade` reaches)."""
+        return _migrate.head()
+
     def upgrade(self) -> None:
         """Apply every shipped migration the store lacks (done on open)."""
         if self.revision() == _migrate.head():
@@ -646,6 +652,34 @@ class Store:
                     .order_by(observations.c.ts, observations.c.id)
                 )
             )
+
+    def history_columns(self, user_id: int) -> dict[str, list[Any]]:
+        """A user's observations as one list per column, by column name, oldest
+        first (by timestamp, then id)."""
+        with self._reading() as connection:
+            result = connection.execute(
+                sa.select(observations)
+                .where(observations.c.user_id == user_id)
+                .order_by(observations.c.ts, observations.c.id)
+            )
+            keys, rows = list(result.keys()), result.all()
+        values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
+        return {key: list(column) for key, column in zip(keys, values, strict=True)}
+
+    def state_counts(self) -> dict[str, dict[State, int]]:
+        """Each user's observations counted by decision, every state present (0 if none)."""
+        with self._reading() as connection:
+            rows = connection.execute(
+                sa.select(users.c.name, observations.c.state, sa.func.count(observations.c.id))
+                .select_from(users.outerjoin(observations, observations.c.user_id == users.c.id))
+                .group_by(users.c.name, observations.c.state)
+            ).all()
+        counts: dict[str, dict[State, int]] = {}
+        for name, code, count in rows:
+            found = counts.setdefault(name, dict.fromkeys(STATES, 0))
+            if code is not None:
+                found[STATES[code]] = int(count)
+        return counts
 
     def count(self) -> int:
         """Number of observations over all users."""

@@ -21,9 +21,10 @@ from typing import Any, TextIO
 import numpy as np
 import sqlalchemy as sa
 
-from adlstate._validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name, check_path
 from adlstate.errors import AdlStateError, StoreError
+from adlstate.state import STATES
 from adlstate.store.schema import observations
+from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name, check_path
 
 FORMAT = "adlstate-user-export"
 VERSION = 1
@@ -32,8 +33,6 @@ ASSIGNED = ("id", "user_id", "seed_id")
 #: Exported columns, in table order.
 COLUMNS = tuple(c.name for c in observations.columns if c.name not in ASSIGNED)
 _REQUIRED = frozenset(c.name for c in observations.columns if c.name in COLUMNS and not c.nullable)
-#: Number of states (adlstate.tracker.State codes 0..3).
-_STATES = 4
 #: Integer columns fit PostgreSQL's INTEGER.
 _INT_MAX = 2**31 - 1
 #: Bytes of a line beyond its two blobs' hex (the other fields, with room).
@@ -108,7 +107,7 @@ def _value(column: sa.Column[Any], value: Any, dim: int, n_joints: int) -> Any:
     if isinstance(kind, sa.Integer):  # SmallInteger too
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"{name!r} must be an integer; got {value!r}")
-        top = _STATES - 1 if name == "state" else _INT_MAX
+        top = len(STATES) - 1 if name == "state" else _INT_MAX
         if not 0 <= value <= top:
             raise ValueError(f"{name!r} must be in [0, {top}]; got {value!r}")
         return value

@@ -87,7 +87,7 @@ observations = sa.Table(
     sa.Column("embedding", sa.LargeBinary, nullable=False),
     sa.Column("motion", sa.LargeBinary, nullable=False),
     sa.Column("mean_motion", sa.Float, nullable=False),
-    # 0 non_adl, 1 seen, 2 unseen, 3 atypical (adlstate.tracker.State order)
+    # the codes of adlstate.state (0 non_adl, 1 seen, 2 unseen, 3 atypical)
     sa.Column("state", sa.SmallInteger, nullable=False),
     sa.Column("label", sa.String(200)),  # the nearest known ADL
     sa.Column("given_label", sa.String(200)),  # enrolment / confirmation

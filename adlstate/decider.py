@@ -1,0 +1,197 @@
+"""Deciding a batch of one user's performances against their profile.
+
+The rule is that of :mod:`adlstate.decision` (stated with its guarantee in
+``docs/decisions.md``): r against the thresholds of the nearest class's
+calibration, then, beyond t_unseen only, the off-span ratio b. A
+:class:`Decider` holds what the rule needs of one population seed under one
+:class:`~adlstate.policy.Policy` (each class's t_shape and range), computed
+when the seed is loaded; a single observation is a batch of one.
+
+Calibration of class k: the user's own labelled performances of k once
+there are ``own_calibration_min`` of them (the last ``calibration_window``),
+else the population seed's class k resampled at the size of the user's
+class (:mod:`adlstate.calibration` states the guarantee and its
+assumption). A seed class of m members gives finite thresholds at level
+alpha only when ceil((1 - alpha)(m + 1)) <= m (m >= 19 at alpha = 0.05):
+``calibration="auto"`` then pools the scores of every seed class, resampled
+at the same size (r is scale-free, so pooled scores are exchangeable with a
+new one to the extent the classes share a shape); ``"class"`` never pools,
+``"pooled"`` always does.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate import calibration
+from adlstate.decision import state_codes, unlike_known
+from adlstate.observation import DECISION_COLUMNS
+from adlstate.policy import Policy
+from adlstate.population import Population, needs_pool, off_span_ratio, random_offset_ratio
+from adlstate.profile import UserProfile
+
+__all__ = ["Decider"]
+
+#: (t_unseen, t_atypical, the calibration's size, whether it is the user's own, its scores)
+Thresholds = tuple[float, float, int, bool, NDArray[np.float64]]
+
+
+class Decider:
+    """The decision rule for one population seed and one policy."""
+
+    def __init__(self, population: Population, policy: Policy) -> None:
+        self.population = population
+        self.policy = policy
+        alpha = min(policy.alpha_unseen, policy.alpha_atypical)
+        population.calibrates_itself = lambda m: (
+            policy.calibration == "class"
+            or (policy.calibration == "auto" and not needs_pool(m, alpha))
+        )
+        #: Per population class, the threshold of b above which a performance is off its span.
+        self.t_shape: dict[str, float] = {}
+        # Per population class: (shapeless, D_k, the population's t_unseen).
+        self._range: dict[str, tuple[bool, float, float]] = {}
+
+    def prepare(self) -> None:
+        """Derive each class's t_shape and range from the population's calibration
+        (call once the population is calibrated)."""
+        alpha = self.policy.alpha_unseen
+        for label, shared in self.population.classes.items():
+            t_shape = calibration.conformal_thresholds(
+                self.population.b_scores(label), alpha, alpha
+            )[0]
+            self.t_shape[label] = t_shape
+            t_population = calibration.conformal_thresholds(
+                self.population.r_scores(label, calibration.size_bucket(shared.count)),
+                alpha,
+                alpha,
+            )[0]
+            shapeless = random_offset_ratio(self.population.shapes[label]) <= t_shape
+            self._range[label] = (shapeless, shared.statistics()[0], t_population)
+
+    def thresholds(self, profile: UserProfile, label: str, size: int) -> Thresholds:
+        """The thresholds of class ``label`` of ``profile`` at calibration key ``size``
+        (see :meth:`UserProfile.calibration_key`), cached in the profile."""
+        policy = self.policy
+        own = profile.calibration.get(label, [])
+        personal = len(own) >= policy.own_calibration_min
+        key: Any = ("own", len(own)) if personal else ("population", size)
+        cached = profile.thresholds.get(label)
+        if cached is not None and cached[0] == key:
+            return cached[1:]
+        if personal:
+            scores = np.sort(np.asarray(own[-policy.calibration_window :], dtype=np.float64))
+        else:
+            scores = self.population.r_scores(label, size)
+        t_unseen, t_atypical = calibration.conformal_thresholds(
+            scores, policy.alpha_unseen, policy.alpha_atypical
+        )
+        found: Thresholds = (t_unseen, t_atypical, scores.shape[0], personal, scores)
+        profile.thresholds[label] = (key, *found)
+        return found
+
+    def _unlike(
+        self,
+        profile: UserProfile,
+        label: str,
+        vectors: NDArray[np.float64],
+        distances: NDArray[np.float64],
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+        """Whether ``vectors`` (N, dim), at ``distances`` from the user's centre of
+        ``label``, are unlike that ADL; with their b and t_shape (step 2 of
+        :mod:`adlstate.decision`). A class of this user alone is unlike everything."""
+        shape = self.population.shapes.get(label)
+        off_span = off_span_ratio(vectors - profile.space.centroid(label), shape)
+        if label not in self._range:
+            return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf
+        shapeless, mean_distance, t_population = self._range[label]
+        own = profile.own.get(label)
+        n = own.count if own is not None and own.count else self.population.classes[label].count
+        population_ratio = calibration.few_shot_ratio(
+            distances, np.full(distances.shape[0], mean_distance), np.full(distances.shape[0], n)
+        )
+        unlike = unlike_known(
+            off_span, self.t_shape[label], shapeless, population_ratio, t_population
+        )
+        return unlike, off_span, self.t_shape[label]
+
+    def decide(
+        self, profile: UserProfile, vectors: NDArray[np.float64], means: NDArray[np.float64]
+    ) -> dict[str, list[Any]]:
+        """Decide rows ``vectors`` (N, dim) of mean motion ``means`` (N,) against the
+        profile's space as it stands.
+
+        Returns one list per column of :data:`~adlstate.observation.DECISION_COLUMNS`
+        (state as its code), None where a gated row has no value.
+        """
+        gate = self.population.gate
+        n = means.shape[0]
+        rows = np.flatnonzero(means > gate.m_min)
+        if rows.shape[0] == 0:  # all gated: non-ADL, code 0, no values
+            return {key: [0] * n if key == "state" else [None] * n for key in DECISION_COLUMNS}
+        everyone = rows.shape[0] == n
+        kept = vectors if everyone else vectors[rows]
+        scores = profile.space.score_many(kept)
+        m = rows.shape[0]
+        ratio, t_unseen, t_atypical, p_values = (np.empty(m) for _ in range(4))
+        size = np.empty(m, dtype=np.int64)
+        personal = np.empty(m, dtype=bool)
+        off_span, t_shape = np.zeros(m), np.zeros(m)
+        unlike = np.zeros(m, dtype=bool)
+        read = np.zeros(m, dtype=bool)  # rows whose b was computed
+        label_list = scores.labels.tolist()
+        numbering: dict[str, int] = {}
+        codes = np.array([numbering.setdefault(x, len(numbering)) for x in label_list])
+        for label, code in numbering.items():
+            mask = codes == code
+            size_key = profile.calibration_key(label, int(scores.n_k[np.argmax(mask)]))
+            ratio[mask] = (
+                calibration.normalised_ratio(scores.d_min[mask], scores.d_k[mask], scores.n_k[mask])
+                if size_key > 0
+                else calibration.few_shot_ratio(
+                    scores.d_min[mask], scores.d_k[mask], np.full(int(mask.sum()), -size_key)
+                )
+            )
+            tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
+            t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, used, own
+            p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
+            far = mask & (ratio > tu)
+            if far.any():  # the second number is only read beyond t_unseen
+                unlike[far], off_span[far], t_shape[far] = self._unlike(
+                    profile, label, kept[far], scores.d_min[far]
+                )
+                read |= far
+        high = (means if everyone else means[rows]) >= gate.m_max
+        states = state_codes(ratio, t_unseen, t_atypical, unlike, high)
+        values: dict[str, list[Any]] = {
+            "state": states.tolist(),
+            "label": [
+                None if c == 0 else x for c, x in zip(states.tolist(), label_list, strict=True)
+            ],
+            "s": [None if math.isnan(x) else x for x in scores.s.tolist()],
+            "d_min": scores.d_min.tolist(),
+            "d_k": scores.d_k.tolist(),
+            "var_k": scores.var_k.tolist(),
+            "n_k": scores.n_k.tolist(),
+            "score": ratio.tolist(),
+            "p_value": p_values.tolist(),
+            "t_unseen": t_unseen.tolist(),
+            "t_atypical": t_atypical.tolist(),
+            "n_calibration": size.tolist(),
+            "personal": personal.tolist(),
+            "off_span": [x if r else None for x, r in zip(off_span.tolist(), read, strict=True)],
+            "t_shape": [x if r else None for x, r in zip(t_shape.tolist(), read, strict=True)],
+        }
+        if everyone:
+            return values
+        columns: dict[str, list[Any]] = {}
+        for key, column in values.items():
+            scattered: list[Any] = [0 if key == "state" else None] * n  # gated: non-ADL, code 0
+            for row, value in zip(rows.tolist(), column, strict=True):
+                scattered[row] = value
+            columns[key] = scattered
+        return columns

@@ -1,0 +1,99 @@
+"""The tracker's parameters: how it calibrates, and what a decision does to a user's space.
+
+One frozen record, checked once when a :class:`~adlstate.Tracker` is made;
+the decider (:mod:`adlstate.decider`) reads the calibration half, the
+user's profile (:mod:`adlstate.profile`) the membership half.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from adlstate.errors import ParameterError
+from adlstate.state import State
+from adlstate.validation import (
+    check_choice,
+    check_positive_int,
+    check_probability,
+    check_sequence,
+)
+
+__all__ = ["CALIBRATIONS", "NEW_CLASS_MIN", "SNAPSHOT_EVERY", "Policy"]
+
+#: The calibration choices (see :class:`~adlstate.Tracker`).
+CALIBRATIONS = ("auto", "class", "pooled")
+#: A class the seed does not know becomes scorable at this many members.
+NEW_CLASS_MIN = 3
+#: A user's class statistics are snapshotted each time their count crosses a multiple of this.
+SNAPSHOT_EVERY = 64
+
+_UPDATABLE = (State.SEEN.value, State.ATYPICAL.value, State.UNSEEN.value)
+
+
+@dataclass(frozen=True)
+class Policy:
+    """The tracker's decision and membership parameters (see :class:`~adlstate.Tracker`).
+
+    Raises
+    ------
+    ParameterError
+        A parameter out of its range, naming it and the value given.
+    """
+
+    alpha_unseen: float = 0.05
+    alpha_atypical: float = 0.05
+    personal_min: int = 5
+    own_calibration_min: int = 20
+    calibration_window: int = 200
+    update_on: frozenset[State] = frozenset({State.SEEN})
+    adapt: bool = True
+    calibration: str = "auto"
+
+    @classmethod
+    def checked(
+        cls,
+        *,
+        alpha_unseen: float,
+        alpha_atypical: float,
+        personal_min: int,
+        own_calibration_min: int,
+        calibration_window: int,
+        update_on: Sequence[str],
+        adapt: bool,
+        calibration: str,
+    ) -> Policy:
+        """The policy of the Tracker parameters of the same names, validated."""
+        choice = check_choice(calibration, "calibration", CALIBRATIONS)
+        unseen = check_probability(alpha_unseen, "alpha_unseen")
+        atypical = check_probability(alpha_atypical, "alpha_atypical")
+        if unseen + atypical >= 1.0:
+            raise ParameterError(
+                "The 'alpha_unseen' and 'alpha_atypical' parameters must sum to less than 1; "
+                f"got {alpha_unseen!r} + {alpha_atypical!r}.",
+                (alpha_unseen, alpha_atypical),
+            )
+        if isinstance(update_on, str) or not all(
+            isinstance(value, str) and value in _UPDATABLE
+            for value in check_sequence(update_on, "update_on")
+        ):
+            raise ParameterError(
+                f"The 'update_on' parameter must be a sequence of {sorted(_UPDATABLE)}; got "
+                f"{update_on!r} instead.",
+                update_on,
+            )
+        return cls(
+            alpha_unseen=unseen,
+            alpha_atypical=atypical,
+            personal_min=check_positive_int(personal_min, "personal_min", minimum=NEW_CLASS_MIN),
+            own_calibration_min=check_positive_int(own_calibration_min, "own_calibration_min"),
+            calibration_window=check_positive_int(calibration_window, "calibration_window"),
+            update_on=frozenset(State(value) for value in update_on),
+            adapt=bool(adapt),
+            calibration=choice,
+        )
+
+    def class_min(self, known: bool) -> int:
+        """Own members after which a user's class replaces the population's
+        (``known``: the seed has the class) or, for a new ADL, becomes scorable."""
+        return self.personal_min if known else NEW_CLASS_MIN

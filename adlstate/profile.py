@@ -1,0 +1,267 @@
+"""A user's profile: their embedding space, which of its classes are their own, and how
+a decided performance changes it.
+
+A user's space starts as the population seed (the paper's "E is initialized
+using ADL embeddings from the training dataset") and changes only with the
+user's own performances:
+
+* a labelled performance (enrolment, a caregiver's confirmation) joins its
+  class whatever its score;
+* while the user has no class of their own for k, seen performances nearest
+  to k (and the very first one, even if atypical) build it: from its first
+  member it is the centre of k in their space (few-shot) with the
+  population's spread and shape; at ``personal_min`` members (5, as in the
+  paper's protocol where each user's first five trials per ADL build their
+  space) it replaces the population's class k;
+* once the class is their own, performances in ``update_on`` states join it;
+  non-ADL never enters a space.
+
+The profile is rebuilt from the store's log exactly as it was written (a
+reopened store decides bit for bit as the writer did); class statistics are
+snapshotted each time a class's count crosses a multiple of
+:data:`~adlstate.policy.SNAPSHOT_EVERY`, so reloading does not replay every
+member.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate import calibration
+from adlstate._members import ClassMembers
+from adlstate.policy import SNAPSHOT_EVERY, Policy
+from adlstate.population import Population
+from adlstate.space import EmbeddingSpace
+from adlstate.state import STATES, State
+from adlstate.store import Store
+
+__all__ = ["UserProfile"]
+
+
+@dataclass
+class UserProfile:
+    """One user's space and what the decisions need of their history.
+
+    Attributes
+    ----------
+    own:
+        The user's classes (performances that joined each label), loaded
+        lazily: a class may be a summary until its members are needed.
+    active:
+        Labels where the user's class has replaced the population's.
+    calibration:
+        Per label, the scores of the user's labelled performances against
+        their own class, oldest first.
+    last_id:
+        The newest observation id of the user this profile has seen.
+    """
+
+    id: int
+    name: str
+    population: Population
+    policy: Policy
+    store: Store
+    space: EmbeddingSpace
+    last_id: int
+    own: dict[str, ClassMembers] = field(default_factory=dict)
+    own_last: dict[str, int] = field(default_factory=dict)
+    active: set[str] = field(default_factory=set)
+    calibration: dict[str, list[float]] = field(default_factory=dict)
+    #: The store's data_version when last_id was last checked against the log.
+    checked_version: int | None = None
+    #: Per label: the calibration key and what the decider derived from it.
+    thresholds: dict[str, tuple[Any, ...]] = field(default_factory=dict)
+    #: Each class's count when its statistics were last snapshotted (or loaded).
+    snapped: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def load(
+        cls, store: Store, population: Population, policy: Policy, user_id: int, name: str
+    ) -> UserProfile:
+        """The profile of user ``user_id`` as its log stands (id 0: a user with no log)."""
+        space = EmbeddingSpace(population.dim)
+        for label, shared in population.classes.items():
+            space.put_class(label, shared)
+        # The newest id first: anything committed while the rest is read makes
+        # it stale, and the check under the write lock then reloads.
+        profile = cls(user_id, name, population, policy, store, space, store.last_id(user_id))
+        snapshots = {row.label: row for row in store.class_stats(user_id)}
+        for label, count, last in store.class_counts(user_id):
+            snapshot = snapshots.get(label)
+            if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
+                own = ClassMembers.from_summary(
+                    count,
+                    np.frombuffer(snapshot.centroid, dtype="<f8").copy(),
+                    snapshot.mean_distance,
+                    snapshot.variance,
+                )
+                profile.snapped[label] = count
+            else:
+                own = profile._read_members(label)
+            profile.own[label] = own
+            profile.own_last[label] = last
+            profile._maybe_activate(label)
+        for label, score in store.labelled_scores(user_id):
+            profile.calibration.setdefault(label, []).append(score)
+        return profile
+
+    def _read_members(self, label: str) -> ClassMembers:
+        _, embeddings = self.store.members(self.id, label, self.population.dim)
+        own = ClassMembers(self.population.dim)
+        own.add_many(embeddings.astype(np.float64))
+        return own
+
+    def _members(self, label: str) -> ClassMembers:
+        """The user's class ``label`` with its members in memory (new if empty)."""
+        own = self.own.get(label)
+        if own is None:
+            own = self.own[label] = ClassMembers(self.population.dim)
+        elif not own.loaded:
+            own = self.own[label] = self._read_members(label)
+            if label in self.active:
+                self.space.put_class(label, own)
+        return own
+
+    def _maybe_activate(self, label: str) -> None:
+        if label in self.active:
+            return
+        own = self.own[label]
+        shared = self.population.classes.get(label)
+        if own.count >= self.policy.class_min(shared is not None):
+            self.active.add(label)
+            self.space.put_class(label, own)
+            self.thresholds.pop(label, None)
+        elif own.count and shared is not None:
+            # Few-shot: the user's first performances place the centre, the
+            # population's class still gives the spread and the shape.
+            self.space.put_class(
+                label, ClassMembers.from_summary(shared.count, own.centroid(), *shared.statistics())
+            )
+
+    def calibration_key(self, label: str, n_k: int) -> int:
+        """Which calibration serves class ``label`` of the space (of n_k members): the
+        size bucket, or -n for a few-shot centre of n own performances."""
+        if label not in self.active:
+            own = self.own.get(label)
+            if own is not None and own.count:
+                return -own.count
+        return calibration.size_bucket(n_k)
+
+    def destination(self, state_code: int, label: str | None, given: str | None) -> str | None:
+        """The class a decided performance joins (None: it joins none).
+
+        ``label`` is its nearest ADL, ``given`` the label it came with.
+        """
+        if given is not None:
+            return given
+        if label is None:
+            return None
+        state = STATES[state_code]
+        policy = self.policy
+        if label in self.active:
+            return label if state in policy.update_on else None
+        own = self.own.get(label)
+        if policy.adapt and state is State.SEEN:
+            return label
+        if policy.adapt and state is State.ATYPICAL and (own is None or own.count == 0):
+            # The first performance places a style far from the population; after
+            # it, an unusual one must not drag the few-shot centre.
+            return label
+        return label if state in policy.update_on else None
+
+    def apply(
+        self,
+        vectors: NDArray[np.float64],
+        destinations: list[str | None],
+        given: list[str | None],
+    ) -> tuple[list[float | None], list[str]]:
+        """Add decided rows (N, dim) to the classes they enter, in order.
+
+        ``destinations`` and ``given`` are the rows' "entered" and
+        "given_label". Runs of unlabelled rows of one class are added in one
+        step. Returns each row's calibration score (a labelled row's score
+        against its class before it joined; None otherwise) and the labels
+        whose snapshot is due once the rows are stored (:meth:`stored`).
+        """
+        scores: list[float | None] = [None] * len(destinations)
+        due: set[str] = set()
+        waiting: dict[str, list[int]] = {}
+
+        def add(label: str, indices: list[int]) -> None:
+            own = self._members(label)
+            before = own.count
+            needed = self.policy.class_min(label in self.population.classes)
+            if label not in self.active and before < needed < before + len(indices):
+                # Activation happens part-way: add up to it, then the rest.
+                split = needed - before
+                self._add(label, vectors[indices[:split]])
+                self._add(label, vectors[indices[split:]])
+            else:
+                self._add(label, vectors[indices])
+            if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY:
+                due.add(label)
+
+        for i, destination in enumerate(destinations):
+            if destination is None:
+                continue
+            if given[i] is None:
+                waiting.setdefault(destination, []).append(i)
+                continue
+            if destination in waiting:
+                add(destination, waiting.pop(destination))
+            scores[i] = self._calibration_score(vectors[i], destination)
+            if scores[i] is not None:
+                self.calibration.setdefault(destination, []).append(scores[i])  # type: ignore[arg-type]
+            add(destination, [i])
+        for label, indices in waiting.items():
+            add(label, indices)
+        return scores, sorted(due)
+
+    def stored(self, ids: list[int], destinations: list[str | None]) -> None:
+        """Note the ids the applied rows were stored under (the newest member of each class)."""
+        for row_id, destination in zip(ids, destinations, strict=True):
+            if destination is not None:
+                self.own_last[destination] = row_id
+        self.last_id = ids[-1]
+
+    def _add(self, label: str, rows: NDArray[np.float64]) -> None:
+        if label in self.active:
+            self.space.add_trusted(label, rows)
+        else:
+            self.own[label].update(rows)
+            self._maybe_activate(label)
+
+    def _calibration_score(self, vector: NDArray[np.float64], label: str) -> float | None:
+        if label not in self.active:
+            return None
+        own = self.own[label]
+        mean_distance, _ = own.statistics()
+        distance = float(np.linalg.norm(vector - own.centroid()))
+        return float(calibration.normalised_ratio(distance, mean_distance, own.count))
+
+    def stale(self) -> list[str]:
+        """Labels whose statistics changed since their last snapshot."""
+        return [
+            label
+            for label, own in self.own.items()
+            if own.loaded and self.snapped.get(label) != own.count
+        ]
+
+    def snapshot(self, label: str) -> dict[str, Any]:
+        """The class_stats record of class ``label`` as it stands (and mark it snapped)."""
+        own = self.own[label]
+        mean_distance, variance = own.statistics()
+        self.snapped[label] = own.count
+        return {
+            "user_id": self.id,
+            "label": label,
+            "n": own.count,
+            "centroid": np.ascontiguousarray(own.centroid(), dtype="<f8").tobytes(),
+            "mean_distance": mean_distance,
+            "variance": variance,
+            "last_observation": self.own_last[label],
+        }

@@ -1,0 +1,75 @@
+"""adlstate.decider: a single observation is a batch of one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from adlstate import Tracker
+from adlstate.observation import DECISION_COLUMNS
+from adlstate.profile import UserProfile
+from adlstate.simulate import World
+
+WORLD = World(dim=12, n_adls=4, seed=21)
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    tracker = Tracker()
+    tracker.seed(*WORLD.seed_set(per_class=30))
+    labels = [label for label in WORLD.labels for _ in range(3)]
+    e, m = WORLD.performances(WORLD.labels[0], len(labels))
+    tracker.observe_many("ann", e, m, labels=labels)
+    yield tracker
+    tracker.close()
+
+
+def profile_of(tracker: Tracker, name: str) -> UserProfile:
+    # The tracker's own profile of the user, as observe decides against it.
+    return tracker._user(name, create=False)
+
+
+def batch(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    parts = [WORLD.performances(WORLD.labels[i % 4], 1) for i in range(n)]
+    e = np.concatenate([p[0] for p in parts]) + rng.normal(0, 1.0, (n, WORLD.dim)) * (
+        rng.random((n, 1)) < 0.3
+    )
+    m = np.concatenate([p[1] for p in parts]) * rng.uniform(0.0, 3.0, (n, 1))
+    return e, m
+
+
+@settings(max_examples=25)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 12))
+def test_a_batch_decides_each_row_as_a_batch_of_one_would(tracker, seed, n) -> None:
+    decider = tracker._require_decider()
+    profile = profile_of(tracker, "ann")
+    e, m = batch(seed, n)
+    means = m.mean(axis=1)
+    together = decider.decide(profile, e, means)
+    assert set(together) == set(DECISION_COLUMNS)
+    for i in range(n):
+        alone = decider.decide(profile, e[i : i + 1], means[i : i + 1])
+        assert alone["state"] == [together["state"][i]]
+        assert alone["label"] == [together["label"][i]]
+        for key in ("d_min", "d_k", "score", "p_value", "t_unseen", "off_span"):
+            a, b = alone[key][0], together[key][i]
+            assert (a is None) == (b is None), key
+            if a is not None:
+                assert a == pytest.approx(b, rel=1e-12, abs=1e-12), key
+
+
+def test_gated_rows_are_non_adl_with_no_values_and_the_rest_decided(tracker) -> None:
+    decider = tracker._require_decider()
+    profile = profile_of(tracker, "ann")
+    e, m = batch(3, 4)
+    means = m.mean(axis=1)
+    means[[0, 2]] = tracker.gate.m_min  # at M_min: gated (eq. 3)
+    columns = decider.decide(profile, e, means)
+    assert [columns["state"][i] for i in (0, 2)] == [0, 0]
+    assert all(columns[key][i] is None for key in DECISION_COLUMNS[1:] for i in (0, 2))
+    assert all(columns["score"][i] is not None for i in (1, 3))
+    everything = decider.decide(profile, e, np.full(4, tracker.gate.m_min))
+    assert everything["state"] == [0] * 4 and everything["d_min"] == [None] * 4
