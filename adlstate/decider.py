@@ -137,36 +137,43 @@ class Decider:
         kept = vectors if everyone else vectors[rows]
         scores = profile.space.score_many(kept)
         m = rows.shape[0]
-        ratio, t_unseen, t_atypical, p_values = (np.empty(m) for _ in range(4))
-        size = np.empty(m, dtype=np.int64)
-        personal = np.empty(m, dtype=bool)
-        off_span, t_shape = np.zeros(m), np.zeros(m)
-        unlike = np.zeros(m, dtype=bool)
-        read = np.zeros(m, dtype=bool)  # rows whose b was computed
+        ratio, t_unseen, t_atypical, p_values, size, off_span, t_shape = np.zeros((7, m))
+        personal, unlike, read = np.zeros((3, m), dtype=bool)  # read: rows whose b was computed
         label_list = scores.labels.tolist()
         numbering: dict[str, int] = {}
-        codes = np.array([numbering.setdefault(x, len(numbering)) for x in label_list])
+        codes = [numbering.setdefault(x, len(numbering)) for x in label_list]
+        single = len(numbering) == 1
         for label, code in numbering.items():
-            mask = codes == code
-            size_key = profile.calibration_key(label, int(scores.n_k[np.argmax(mask)]))
+            # One label (a batch of one, a run of one ADL) needs no mask; one row is
+            # passed as floats, the calibration functions' scalar path (same arithmetic).
+            mask: Any = slice(None) if single else np.equal(codes, code)
+
+            def part(values: NDArray[Any], mask: Any = mask) -> Any:
+                return values.item(0) if m == 1 else values[mask]
+
+            size_key = profile.calibration_key(label, int(scores.n_k[codes.index(code)]))
             ratio[mask] = (
-                calibration.normalised_ratio(scores.d_min[mask], scores.d_k[mask], scores.n_k[mask])
+                calibration.normalised_ratio(part(scores.d_min), part(scores.d_k), part(scores.n_k))
                 if size_key > 0
-                else calibration.few_shot_ratio(
-                    scores.d_min[mask], scores.d_k[mask], np.full(int(mask.sum()), -size_key)
-                )
+                else calibration.few_shot_ratio(part(scores.d_min), part(scores.d_k), -size_key)
             )
             tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
             t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, used, own
-            p_values[mask] = calibration.p_value(ratio[mask], calibration_scores)
-            far = mask & (ratio > tu)
+            p_values[mask] = calibration.p_value(part(ratio), calibration_scores)
+            far = ratio > tu
+            if not single:
+                far &= mask
             if far.any():  # the second number is only read beyond t_unseen
                 unlike[far], off_span[far], t_shape[far] = self._unlike(
                     profile, label, kept[far], scores.d_min[far]
                 )
                 read |= far
         high = (means if everyone else means[rows]) >= gate.m_max
-        states = state_codes(ratio, t_unseen, t_atypical, unlike, high)
+        states = (
+            np.array([state_codes(ratio.item(0), tu, ta, unlike.item(0), high.item(0))])
+            if m == 1
+            else state_codes(ratio, t_unseen, t_atypical, unlike, high)
+        )
         values: dict[str, list[Any]] = {
             "state": states.tolist(),
             "label": [
@@ -181,7 +188,7 @@ class Decider:
             "p_value": p_values.tolist(),
             "t_unseen": t_unseen.tolist(),
             "t_atypical": t_atypical.tolist(),
-            "n_calibration": size.tolist(),
+            "n_calibration": size.astype(np.int64).tolist(),
             "personal": personal.tolist(),
             "off_span": [x if r else None for x, r in zip(off_span.tolist(), read, strict=True)],
             "t_shape": [x if r else None for x, r in zip(t_shape.tolist(), read, strict=True)],

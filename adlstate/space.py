@@ -402,6 +402,17 @@ class EmbeddingSpace:
         if n == 0:
             empty = np.empty(0)
             return Scores(np.empty(0, object), empty, empty, empty, np.empty(0, np.int64), empty)
+        if n == 1 and not self._use_faiss(1):
+            # A batch of one costs what score() does: the scalar search path.
+            one = self.score(array[0])
+            return Scores(
+                np.array([one.label], dtype=object),
+                np.array([one.d_min]),
+                np.array([one.d_k]),
+                np.array([one.var_k]),
+                np.array([one.n_k], dtype=np.int64),
+                np.array([one.s]),
+            )
         with np.errstate(invalid="ignore", over="ignore"):
             winner, squared = self._nearest(array)
         if not np.isfinite(squared).all():

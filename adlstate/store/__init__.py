@@ -998,6 +998,8 @@ class Writer:
     def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
         """Insert observation rows given as one sequence per column; returns their ids."""
         n = len(columns["ts"])
+        if n == 1:
+            return [self.insert({name: values[0] for name, values in columns.items()})]
         if self._postgres:
             names = list(columns)
             return [
