@@ -108,7 +108,9 @@ class Tracker:
     Each user's space starts as the population seed and changes only with
     that user's own performances (:mod:`adlstate.profile`); each
     performance is decided against it (:mod:`adlstate.decider`) and stored
-    with everything it was decided against.
+    with everything it was decided against. The decision and membership
+    parameters are kept, validated, as :attr:`policy`
+    (:class:`~adlstate.policy.Policy`).
 
     Parameters
     ----------
@@ -148,9 +150,6 @@ class Tracker:
         How many users stay in memory (default 1000; None: every user
         touched). The least recently used beyond it are dropped and reloaded
         from the store when next used, deciding exactly as before.
-
-    The parameters are kept, validated, as :attr:`policy`
-    (:class:`~adlstate.policy.Policy`).
     """
 
     def __init__(

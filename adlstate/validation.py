@@ -1,4 +1,9 @@
-"""Checks made once, at the public boundary. Inner code trusts its input."""
+"""Checks made once, at the public boundary. Inner code trusts its input.
+
+Public so that code built on the core (an encoder, an app's own boundary)
+refuses bad input with the same errors and messages: each names the
+parameter, what was expected and what came in.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +18,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import NonFiniteError, ParameterError, ShapeError
+
+__all__ = [
+    "INT_MAX",
+    "NAME_MAX",
+    "TIMESTAMP_MAX",
+    "TIMESTAMP_MIN",
+    "as_float_array",
+    "as_stored",
+    "check_choice",
+    "check_finite",
+    "check_finite_number",
+    "check_name",
+    "check_path",
+    "check_positive_int",
+    "check_probability",
+    "check_sequence",
+    "check_text",
+    "check_timestamp",
+    "check_timestamps",
+]
 
 # Finite float64 values above this round to inf in float32.
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -72,7 +97,7 @@ def as_float_array(
 
 def check_finite(array: NDArray[Any], name: str) -> None:
     """Raise :class:`NonFiniteError` naming the first NaN, infinity or value
-    float32 cannot hold (|x| > 3.4e38): every array adlstate takes is stored,
+    float32 cannot hold (``|x| > 3.4e38``): every array adlstate takes is stored,
     or compared with what is stored, as float32, and such values would give
     infinite distances."""
     with np.errstate(over="ignore", invalid="ignore"):

@@ -1,0 +1,52 @@
+"""adlstate.observation: the one mapping of a stored row to an Observation, and batches."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from adlstate import Observation, State, Tracker
+from adlstate.observation import DECISION_COLUMNS
+from adlstate.simulate import World
+from adlstate.store.schema import observations
+
+WORLD = World(dim=6, n_adls=2, seed=3)
+
+
+@pytest.fixture
+def tracker(tmp_path):
+    tracker = Tracker(tmp_path / "o.db")
+    tracker.seed(*WORLD.seed_set(per_class=20))
+    yield tracker
+    tracker.close()
+
+
+def test_every_decision_column_and_field_is_a_stored_column() -> None:
+    stored = set(observations.columns.keys())
+    assert set(DECISION_COLUMNS) <= stored
+    renamed = {"user": "user_id", "timestamp": "ts"}
+    fields = {renamed.get(f.name, f.name) for f in dataclasses.fields(Observation)}
+    assert fields <= stored
+
+
+def test_what_observe_returns_is_what_history_reads_back(tracker) -> None:
+    e, m = WORLD.performances("adl_00", 6)
+    still_e, still_m = WORLD.stillness(1)
+    made = [tracker.observe("ann", e[i], m[i], timestamp=1e9 + i) for i in range(6)]
+    made.append(tracker.observe("ann", still_e[0], still_m[0], timestamp=2e9))
+    batch = tracker.observe_many("ann", e, m, timestamps=[3e9 + i for i in range(6)])
+    history = tracker.history("ann")
+    assert list(history) == [*made, *batch]
+    assert made[-1].state is State.NON_ADL and made[-1].score is None
+    assert history.states.tolist() == [o.state.value for o in history]
+
+
+def test_a_batch_indexes_like_a_sequence(tracker) -> None:
+    e, m = WORLD.performances("adl_01", 4)
+    batch = tracker.observe_many("bob", e, m)
+    assert batch[-1] == batch[3] and batch[1:3] == [batch[1], batch[2]]
+    with pytest.raises(IndexError):
+        batch[4]
+    assert batch.ids.tolist() == [o.id for o in batch]
+    assert batch.column("score").tolist() == [o.score for o in batch]

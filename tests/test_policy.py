@@ -1,0 +1,61 @@
+"""adlstate.policy: the tracker's parameters, checked once."""
+
+from __future__ import annotations
+
+import inspect
+
+import pytest
+
+from adlstate import ParameterError, State, Tracker
+from adlstate.policy import NEW_CLASS_MIN, Policy
+
+GOOD = {
+    "alpha_unseen": 0.05,
+    "alpha_atypical": 0.05,
+    "personal_min": 5,
+    "own_calibration_min": 20,
+    "calibration_window": 200,
+    "update_on": ("seen",),
+    "adapt": True,
+    "calibration": "auto",
+}
+
+
+def test_the_defaults_are_the_trackers() -> None:
+    defaults = {
+        name: parameter.default
+        for name, parameter in inspect.signature(Tracker).parameters.items()
+        if name in GOOD
+    }
+    assert defaults == GOOD
+    assert Policy.checked(**GOOD) == Policy()
+
+
+@pytest.mark.parametrize(
+    ("name", "bad", "match"),
+    [
+        ("alpha_unseen", 1.5, "alpha_unseen"),
+        ("alpha_atypical", -0.1, "alpha_atypical"),
+        ("alpha_unseen", 0.6, "sum to less than 1"),
+        ("personal_min", NEW_CLASS_MIN - 1, "personal_min"),
+        ("own_calibration_min", 0, "own_calibration_min"),
+        ("calibration_window", 2.5, "calibration_window"),
+        ("update_on", "seen", "update_on"),
+        ("update_on", ("seen", "non_adl"), "update_on"),
+        ("calibration", "median", "calibration"),
+    ],
+)
+def test_a_bad_parameter_is_named_with_its_value(name, bad, match) -> None:
+    options = dict(GOOD, **{name: bad})
+    if match == "sum to less than 1":
+        options["alpha_atypical"] = 0.5
+    with pytest.raises(ParameterError, match=match):
+        Policy.checked(**options)
+    with pytest.raises(ParameterError, match=match):
+        Tracker(**options)
+
+
+def test_class_min_is_personal_min_for_a_seed_class_and_three_for_a_new_one() -> None:
+    policy = Policy.checked(**dict(GOOD, personal_min=7, update_on=("seen", "atypical")))
+    assert (policy.class_min(True), policy.class_min(False)) == (7, NEW_CLASS_MIN)
+    assert policy.update_on == frozenset({State.SEEN, State.ATYPICAL})
