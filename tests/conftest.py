@@ -19,6 +19,27 @@ CITI_DIR = Path(os.environ.get("ADLSTATE_CITI_DIR", REPO.parent / "shared" / "da
 
 
 @pytest.fixture
+def make_tracker():
+    """Seeded trackers, each closed at teardown: ``make_tracker(url, world=..., per_class=20,
+    **tracker_options)`` (the world defaults to 4 ADLs in 16 dimensions). Closing a
+    tracker the test closed already is harmless."""
+    from adlstate import Tracker
+    from adlstate.simulate import World
+
+    made = []
+
+    def make(url=":memory:", *, world=None, per_class=20, **options):
+        tracker = Tracker(url, **options)
+        made.append(tracker)
+        tracker.seed(*(world or World(dim=16, n_adls=4, seed=5)).seed_set(per_class=per_class))
+        return tracker
+
+    yield make
+    for tracker in made:
+        tracker.close()
+
+
+@pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 

@@ -36,12 +36,6 @@ DIM = 16
 WORLD = World(dim=DIM, n_adls=4, seed=5)
 
 
-def seeded(url: str | os.PathLike[str]) -> Tracker:
-    tracker = Tracker(url)
-    tracker.seed(*WORLD.seed_set(per_class=20))
-    return tracker
-
-
 def performances(n: int, label: str = "adl_00") -> tuple[np.ndarray, np.ndarray]:
     return WORLD.performances(label, n)
 
@@ -70,8 +64,8 @@ def dump(store: Store) -> dict[str, list[tuple[object, ...]]]:
 
 
 @pytest.fixture
-def tracker(store_url):
-    tracker = seeded(store_url)
+def tracker(make_tracker, store_url):
+    tracker = make_tracker(store_url, world=WORLD)
     fill(tracker)
     yield tracker
     tracker.close()
@@ -158,8 +152,10 @@ def test_multi_user_observe_many_is_atomic(tracker) -> None:
     assert len(tracker.history("a")) == 2 and len(tracker.history("b")) == 1
 
 
-def test_multi_user_observe_many_rolls_back_every_user_on_a_store_error(durable_url) -> None:
-    tracker = seeded(durable_url)
+def test_multi_user_observe_many_rolls_back_every_user_on_a_store_error(
+    make_tracker, durable_url
+) -> None:
+    tracker = make_tracker(durable_url, world=WORLD)
     fill(tracker, "a")
     fill(tracker, "b")
     before = dump(tracker.store)
@@ -315,9 +311,9 @@ def test_a_foreign_sqlite_file_is_never_written_or_adopted(tmp_path, statements,
     assert not Path(f"{path}-wal").exists() and not Path(f"{path}-shm").exists()
 
 
-def test_a_store_without_its_revision_table_is_refused(durable_url) -> None:
+def test_a_store_without_its_revision_table_is_refused(make_tracker, durable_url) -> None:
     # was: opening leaked OperationalError (the migrations ran again)
-    seeded(durable_url).close()
+    make_tracker(durable_url, world=WORLD).close()
     url = durable_url if "://" in durable_url else f"sqlite:///{durable_url}"
     engine = sa.create_engine(url)
     with engine.begin() as connection:
@@ -327,10 +323,10 @@ def test_a_store_without_its_revision_table_is_refused(durable_url) -> None:
         Store(durable_url)
 
 
-def test_a_corrupt_store_is_refused_at_open(tmp_path) -> None:
+def test_a_corrupt_store_is_refused_at_open(make_tracker, tmp_path) -> None:
     # was: DatabaseError from history(), though the docs promised SchemaError at open
     path = tmp_path / "store.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path, world=WORLD)
     fill(tracker, n=200)
     tracker.close()
     data = bytearray(path.read_bytes())
@@ -344,12 +340,12 @@ def test_a_corrupt_store_is_refused_at_open(tmp_path) -> None:
     assert path.read_bytes() == bytes(data)
 
 
-def test_a_read_only_store_is_refused_with_a_store_error(tmp_path) -> None:
+def test_a_read_only_store_is_refused_with_a_store_error(make_tracker, tmp_path) -> None:
     # was: OperationalError on the first write
     if os.geteuid() == 0:
         pytest.skip("root writes to read-only files; the permission check cannot be seen")
     path = tmp_path / "store.db"
-    seeded(path).close()
+    make_tracker(path, world=WORLD).close()
     path.chmod(stat.S_IRUSR)
     try:
         with pytest.raises(StoreError, match="cannot be read and written"):
@@ -358,10 +354,12 @@ def test_a_read_only_store_is_refused_with_a_store_error(tmp_path) -> None:
         path.chmod(stat.S_IRUSR | stat.S_IWUSR)
 
 
-def test_a_read_only_store_file_is_refused_for_this_process(tmp_path, monkeypatch) -> None:
+def test_a_read_only_store_file_is_refused_for_this_process(
+    make_tracker, tmp_path, monkeypatch
+) -> None:
     # the same check as above, seen where this process may not write the file
     path = tmp_path / "store.db"
-    seeded(path).close()
+    make_tracker(path, world=WORLD).close()
     real = os.access
     monkeypatch.setattr(
         os, "access", lambda p, mode: False if Path(p) == path and mode & os.W_OK else real(p, mode)
@@ -395,9 +393,9 @@ def test_export_to_a_folder_is_a_store_error(tracker, tmp_path) -> None:
 # -- concurrency: a user deleted under a tracker that cached them ---------------
 
 
-def test_a_user_deleted_by_another_tracker_is_not_written_for(durable_url) -> None:
+def test_a_user_deleted_by_another_tracker_is_not_written_for(make_tracker, durable_url) -> None:
     # was: IntegrityError / ForeignKeyViolation from the cached user id
-    first = seeded(durable_url)
+    first = make_tracker(durable_url, world=WORLD)
     fill(first)
     second = Tracker(durable_url)
     second.delete_user("ann")
@@ -417,11 +415,11 @@ def test_a_user_deleted_by_another_tracker_is_not_written_for(durable_url) -> No
 # -- erasure ----------------------------------------------------------------
 
 
-def test_delete_user_leaves_no_byte_of_them_in_the_file_or_its_wal(tmp_path) -> None:
+def test_delete_user_leaves_no_byte_of_them_in_the_file_or_its_wal(make_tracker, tmp_path) -> None:
     # was: the WAL held the name, labels and embeddings until a checkpoint, and
     # the main file was clean only where libsqlite3 was built with SECURE_DELETE
     path = tmp_path / "store.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path, world=WORLD)
     name, label = "Zebulon-Quartermaine", "tango-dancing-zq"
     e, m = performances(80)
     e = e + np.float32(0.123456)
@@ -445,9 +443,9 @@ def test_delete_user_leaves_no_byte_of_them_in_the_file_or_its_wal(tmp_path) -> 
     tracker.close()
 
 
-def test_delete_user_reports_a_reader_that_holds_the_wal(tmp_path) -> None:
+def test_delete_user_reports_a_reader_that_holds_the_wal(make_tracker, tmp_path) -> None:
     path = tmp_path / "store.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path, world=WORLD)
     fill(tracker, "ann")
     reader = sqlite3.connect(path)
     reader.execute("BEGIN")
@@ -571,8 +569,10 @@ CORPUS = _corpus()
 
 
 @pytest.mark.parametrize(("case", "change"), CORPUS, ids=[c for c, _ in CORPUS])
-def test_a_malformed_export_imports_nothing(durable_url, tmp_path, case, change) -> None:
-    tracker = seeded(durable_url)
+def test_a_malformed_export_imports_nothing(
+    make_tracker, durable_url, tmp_path, case, change
+) -> None:
+    tracker = make_tracker(durable_url, world=WORLD)
     fill(tracker)
     header, records = _export(tracker, tmp_path / "ann.jsonl")
     change(header, records)
@@ -653,8 +653,8 @@ def test_a_long_line_is_refused_without_reading_it_whole(tracker, tmp_path) -> N
 
 
 @pytest.mark.slow
-def test_a_large_import_is_streamed_in_bounded_memory(tmp_path) -> None:
-    tracker = seeded(tmp_path / "a.db")
+def test_a_large_import_is_streamed_in_bounded_memory(make_tracker, tmp_path) -> None:
+    tracker = make_tracker(tmp_path / "a.db", world=WORLD)
     n = 20000
     e, m = performances(n)
     tracker.observe_many("ann", e, m, timestamps=1e9 + np.arange(float(n)))
@@ -671,9 +671,9 @@ def test_a_large_import_is_streamed_in_bounded_memory(tmp_path) -> None:
     tracker.close()
 
 
-def test_an_import_applies_in_one_transaction(durable_url, tmp_path) -> None:
+def test_an_import_applies_in_one_transaction(make_tracker, durable_url, tmp_path) -> None:
     # a record failing at the database rolls back the user and every earlier row
-    tracker = seeded(durable_url)
+    tracker = make_tracker(durable_url, world=WORLD)
     fill(tracker, n=12)
     path = tmp_path / "ann.jsonl"
     tracker.store.export_user("ann", path)
@@ -703,10 +703,10 @@ def test_an_import_applies_in_one_transaction(durable_url, tmp_path) -> None:
     tracker.close()
 
 
-def test_observe_many_after_the_newest_rows_were_deleted(store_url) -> None:
+def test_observe_many_after_the_newest_rows_were_deleted(make_tracker, store_url) -> None:
     # found by the stateful test: ids follow the largest id ever used, so a
     # batch after deleting the user with the newest rows was refused
-    tracker = seeded(store_url)
+    tracker = make_tracker(store_url, world=WORLD)
     fill(tracker, "ann")
     fill(tracker, "bob")
     tracker.delete_user("bob")
@@ -716,9 +716,9 @@ def test_observe_many_after_the_newest_rows_were_deleted(store_url) -> None:
     tracker.close()
 
 
-def test_a_sqlite_export_imports_into_postgresql(tmp_path, postgres_url) -> None:
+def test_a_sqlite_export_imports_into_postgresql(make_tracker, tmp_path, postgres_url) -> None:
     # was: SQLite accepted NUL and over-long names that PostgreSQL refused
-    source = seeded(tmp_path / "a.db")
+    source = make_tracker(tmp_path / "a.db", world=WORLD)
     e, m = performances(3)
     name = "ü" * 200
     source.observe_many(
@@ -726,17 +726,17 @@ def test_a_sqlite_export_imports_into_postgresql(tmp_path, postgres_url) -> None
     )
     path = tmp_path / "long.jsonl"
     source.store.export_user(name, path)
-    target = seeded(postgres_url)
+    target = make_tracker(postgres_url, world=WORLD)
     assert target.store.import_user(path) == (name, 3)
     assert [o.given_label for o in target.history(name)] == ["λ" * 200] * 3
     source.close()
     target.close()
 
 
-def test_a_failed_write_names_its_cause_not_the_rollback(tmp_path) -> None:
+def test_a_failed_write_names_its_cause_not_the_rollback(make_tracker, tmp_path) -> None:
     # was: "cannot rollback - no transaction is active" hid "database or disk is full"
     path = tmp_path / "small.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path, world=WORLD)
     fill(tracker)
     pages = tracker.store.engine.connect()
     page_count = pages.exec_driver_sql("PRAGMA page_count").scalar()
@@ -750,9 +750,9 @@ def test_a_failed_write_names_its_cause_not_the_rollback(tmp_path) -> None:
     tracker.close()
 
 
-def test_a_locked_store_is_a_store_error_not_a_foreign_file(tmp_path) -> None:
+def test_a_locked_store_is_a_store_error_not_a_foreign_file(make_tracker, tmp_path) -> None:
     path = tmp_path / "store.db"
-    seeded(path).close()
+    make_tracker(path, world=WORLD).close()
     holder = sqlite3.connect(path, isolation_level=None)
     holder.execute("PRAGMA locking_mode = EXCLUSIVE")
     holder.execute("BEGIN EXCLUSIVE")
