@@ -209,6 +209,7 @@ class Observations(Sequence[Observation]):
 
         Example
         -------
+        >>> from adlstate import Tracker
         >>> from adlstate.simulate import World
         >>> world = World(dim=4, n_adls=2, seed=0)
         >>> tracker = Tracker()
