@@ -38,6 +38,7 @@ classes of :data:`LOO_FROM` members and more, by exact leave-one-out.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -52,6 +53,7 @@ __all__ = [
     "conformal_thresholds",
     "few_shot_ratio",
     "few_shot_scores",
+    "grouped_few_shot_scores",
     "leave_one_out_scores",
     "normalised_ratio",
     "p_value",
@@ -134,6 +136,53 @@ def few_shot_scores(
     offset = drawn[:, n] - drawn[:, :n].mean(axis=1)
     distance = np.sqrt(np.einsum("bd,bd->b", offset, offset))
     return np.sort(few_shot_ratio(distance, np.full(draws, mean_distance), np.full(draws, n)))
+
+
+def grouped_few_shot_scores(
+    members: NDArray[np.float64],
+    groups: NDArray[np.int64],
+    n: int,
+    rng: np.random.Generator,
+    draws: int = _DRAWS,
+) -> NDArray[np.float64] | None:
+    """Sorted :func:`few_shot_ratio` of a held-out seed member against the mean of n
+    others *of its own group* (the same seed subject); None where no group has n + 1.
+
+    The null of a user who enrolled n trials of an ADL is how far their own
+    next trial falls from them, not how far another person's falls: pairs
+    of different seed subjects (:func:`few_shot_scores`) carry the
+    between-subject spread, and set the threshold far beyond where a
+    user's own repetitions lie. Exchangeable with a user's new performance
+    whenever users repeat an ADL as the seed's subjects repeat it. Every
+    (held-out member, n others) combination is scored once when there are
+    at most ``draws`` (each score distinct, so the count of scores is the
+    honest m of the conformal bound), else ``draws`` are sampled, a group
+    chosen in proportion to its held-out choices. The spread D_k is the
+    whole class's, as in :func:`few_shot_ratio`.
+    """
+    centroid = members.mean(axis=0)
+    mean_distance = float(np.linalg.norm(members - centroid, axis=1).mean())
+    pools = [np.flatnonzero(groups == g) for g in np.unique(groups)]
+    pools = [rows for rows in pools if rows.shape[0] > n]
+    if not pools:
+        return None
+    combinations = sum(rows.shape[0] * math.comb(rows.shape[0] - 1, n) for rows in pools)
+    offsets = []
+    if combinations <= draws:
+        for rows in pools:
+            for position, held in enumerate(rows):
+                others = np.delete(rows, position)
+                for subset in itertools.combinations(others.tolist(), n):
+                    offsets.append(members[held] - members[list(subset)].mean(axis=0))
+    else:
+        weights = np.array([rows.shape[0] * math.comb(rows.shape[0] - 1, n) for rows in pools])
+        chosen = rng.choice(len(pools), size=draws, p=weights / weights.sum())
+        for index in chosen.tolist():
+            picked = rng.choice(pools[index], size=n + 1, replace=False)
+            offsets.append(members[picked[n]] - members[picked[:n]].mean(axis=0))
+    distance = np.linalg.norm(np.asarray(offsets), axis=1)
+    m = distance.shape[0]
+    return np.sort(few_shot_ratio(distance, np.full(m, mean_distance), np.full(m, n)))
 
 
 def size_bucket(n: int) -> int:

@@ -49,8 +49,12 @@ __all__ = [
 #: ("r" or "b", a class label or None for the pool, a size key).
 CalibrationKey = tuple[str, str | None, int]
 
-#: Folds of the cross-fitted shape calibration.
-SHAPE_FOLDS = 3
+#: Folds of the cross-fitted shape calibration. Ten, not three: a shape fitted on
+#: fewer members is shrunk harder (Ledoit-Wolf), which lowers b, so scores from a
+#: two-thirds fit sat below those of the full fit a performance is judged by
+#: (up to 21% of typical b beyond t_shape at alpha 0.05, measured on seed classes
+#: of 42-52 members in 128-256 dimensions; 6-11% with ten folds).
+SHAPE_FOLDS = 10
 
 
 @dataclass(frozen=True)
@@ -194,7 +198,9 @@ class Population:
     user's class ``label`` of ``size`` members (``size`` a bucket of
     :func:`adlstate.calibration.size_bucket`, or ``-n`` for a few-shot
     centre of n < ``personal_min`` own performances, see
-    :func:`adlstate.calibration.few_shot_scores`); ``scores[("b", label,
+    :func:`adlstate.calibration.few_shot_scores`, or, where :attr:`groups`
+    names each member's subject, within subjects:
+    :func:`adlstate.calibration.grouped_few_shot_scores`); ``scores[("b", label,
     0)]`` those of b. Label None is the pool of every class.
     """
 
@@ -207,6 +213,9 @@ class Population:
     #: Whether a class whose own scores number m uses them (else the pool).
     calibrates_itself: Callable[[int], bool] = field(default=lambda m: True)
     shapes: dict[str, ClassShape | None] = field(default_factory=dict)
+    #: Per class, the seed subject (an integer code) of each member, when the seed
+    #: named them: few-shot centres are then calibrated within subjects.
+    groups: dict[str, NDArray[np.int64]] | None = None
     scores: dict[CalibrationKey, NDArray[np.float64]] = field(default_factory=dict)
 
     def sizes(self, personal_min: int) -> list[int]:
@@ -234,7 +243,18 @@ class Population:
                 rng = np.random.default_rng([self.seed_id, index, size + 1000])
                 members = self.members[label]
                 if size < 0:
-                    part = calibration.few_shot_scores(members, -size, rng)
+                    grouped = (
+                        None
+                        if self.groups is None
+                        else calibration.grouped_few_shot_scores(
+                            members, self.groups[label], -size, rng
+                        )
+                    )
+                    part = (
+                        calibration.few_shot_scores(members, -size, rng)
+                        if grouped is None
+                        else grouped
+                    )
                 else:
                     if label not in grams and members.shape[0] <= calibration.LOO_MAX:
                         grams[label] = calibration.centred_gram(members)

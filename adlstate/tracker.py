@@ -530,7 +530,7 @@ class Tracker:
             )
         return self._population
 
-    def _load_population(self, seed_id: int) -> None:
+    def _load_population(self, seed_id: int, groups: NDArray[np.int64] | None = None) -> None:
         record = self.store.latest_seed()
         assert record is not None
         labels, embeddings, _ = self.store.seed_data(seed_id)
@@ -552,6 +552,7 @@ class Tracker:
             gate=MotionGate(record.m_min, record.m_max),
             classes=classes,
             members=members,
+            groups=None if groups is None else {label: groups[keys == label] for label in classes},
         )
         alpha = min(self.alpha_unseen, self.alpha_atypical)
         population.calibrates_itself = lambda m: (
@@ -588,8 +589,16 @@ class Tracker:
         reseed: bool = False,
         gate: MotionGate | None = None,
         note: str = "",
+        groups: Sequence[str | int] | None = None,
     ) -> int:
         """Initialise the population space E from training data; returns the seed version.
+
+        ``groups`` names the subject (a str or int) of each seed row: a
+        user's few-shot centres (one or two enrolled trials) are then
+        calibrated on how far a seed subject's own repetition falls from
+        their other trials, not another subject's
+        (:func:`adlstate.calibration.grouped_few_shot_scores`). The scores
+        are stored with the seed; the groups themselves are not.
 
         Fits the motion gate to ``motions`` (unless ``gate`` is given) and
         the population calibration. Every class needs at least 3 members.
@@ -646,6 +655,21 @@ class Tracker:
                         f"{current.n_joints} joints; got {array.shape[1]} and {motion.shape[1]}.",
                         (array.shape[1], motion.shape[1]),
                     )
+            codes = None
+            if groups is not None:
+                group_list = check_sequence(groups, "groups")
+                if len(group_list) != len(label_list) or not all(
+                    isinstance(g, str | int | np.integer) and not isinstance(g, bool)
+                    for g in group_list
+                ):
+                    raise ParameterError(
+                        "The 'groups' parameter must give a str or int per seed row "
+                        f"({len(label_list)}); got {len(group_list)} values "
+                        f"({sorted({type(g).__name__ for g in group_list})}).",
+                        len(group_list),
+                    )
+                numbering: dict[str | int, int] = {}
+                codes = np.array([numbering.setdefault(g, len(numbering)) for g in group_list])
             fitted = gate if gate is not None else MotionGate.fit(motion)
             seed_id = self.store.add_seed(
                 dim=array.shape[1],
@@ -657,7 +681,8 @@ class Tracker:
                 motions=motion,
                 note=note,
             )
-            self._load_population(seed_id)  # calibrates every class, at every size
+            # calibrates every class, at every size
+            self._load_population(seed_id, codes)
             return seed_id
 
     # -- users --------------------------------------------------------------

@@ -156,3 +156,23 @@ def test_pooled_small_seeds_keep_false_alarms_within_alpha() -> None:
     assert smallest >= 36  # pooled over at least three classes of 12
     assert unseen <= 0.05 + slack
     assert atypical <= 0.05 + 1 / (smallest + 1) + slack
+
+
+def test_grouped_few_shot_scores_enumerate_within_subject_pairs() -> None:
+    members = np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0], [10.0, 3.0], [20.0, 0.0]])
+    groups = np.array([0, 0, 1, 1, 2])  # subject 2 has one trial: no pair
+    scores = calibration.grouped_few_shot_scores(members, groups, 1, np.random.default_rng(0))
+    assert scores is not None
+    mean_distance = np.linalg.norm(members - members.mean(axis=0), axis=1).mean()
+    expected = np.sort(np.array([1.0, 1.0, 3.0, 3.0]) / mean_distance * np.sqrt(0.5))
+    np.testing.assert_allclose(scores, expected)
+    assert calibration.grouped_few_shot_scores(members, groups, 2, np.random.default_rng(0)) is None
+
+
+def test_grouped_few_shot_scores_sample_when_combinations_are_many() -> None:
+    rng = np.random.default_rng(1)
+    members = rng.normal(size=(60, 3))
+    groups = np.repeat(np.arange(3), 20)
+    scores = calibration.grouped_few_shot_scores(members, groups, 2, rng, draws=99)
+    assert scores is not None and scores.shape == (99,)
+    assert np.all(np.diff(scores) >= 0)

@@ -183,3 +183,61 @@ def test_unusual_performances_are_atypical_and_new_adls_unseen(family, enrol) ->
     assert unseen / total >= (0.85 if enrol == 5 else 0.5)
     if enrol == 5:
         assert right / total >= 0.85
+
+
+def subjects_world(seed: int, dim: int, k: int, subjects: int, trials: int):
+    """Classes whose performers differ: each subject (seed or user) has an offset of
+    two class spreads, shared by all their trials, and repeats within one spread."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(k, dim)) * 10 * np.sqrt(dim)
+
+    def performer() -> np.ndarray:
+        offset = rng.normal(size=(k, dim))
+        return centres + offset / np.linalg.norm(offset, axis=1, keepdims=True) * 2 * np.sqrt(dim)
+
+    labels, rows, groups = [], [], []
+    for s in range(subjects):
+        own = performer()
+        for j in range(k):
+            rows.append(own[j] + rng.normal(size=(trials, dim)))
+            labels += [f"adl_{j}"] * trials
+            groups += [s] * trials
+    return rng, performer, labels, np.concatenate(rows), groups
+
+
+@pytest.mark.parametrize("enrol", [1, 2])
+def test_within_subject_calibration_keeps_the_guarantee_and_tightens_it(enrol) -> None:
+    """A user enrolling one or two trials is judged against how far a seed subject's own
+    repetition falls: false alarms within alpha, and far more power than the
+    calibration from pairs of different subjects, which carries their offsets."""
+    alpha, k, dim = 0.05, 4, 16
+    rng, performer, labels, rows, groups = subjects_world(3 + enrol, dim, k, subjects=8, trials=4)
+    motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(len(labels), 19)))
+    flagged: dict[bool, list[float]] = {True: [], False: []}
+    thresholds: dict[bool, float] = {}
+    calibrated: dict[bool, int] = {}
+    for grouped in (True, False):
+        tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
+        tracker.seed(labels, rows, motions, groups=groups if grouped else None)
+        for u in range(30):
+            own = performer()
+            name = f"u{u}"
+            for j in range(k):
+                e = own[j] + rng.normal(size=(enrol, dim))
+                tracker.observe_many(name, e, motions[:enrol], labels=[f"adl_{j}"] * enrol)
+            for j in range(k):
+                made = tracker.observe_many(name, own[j] + rng.normal(size=(10, dim)), motions[:10])
+                # r beyond the threshold: unseen or atypical (equal alphas, one threshold)
+                flagged[grouped].append(float(np.mean([o.score > o.t_unseen for o in made])))
+                thresholds[grouped] = made[0].t_unseen
+                calibrated[grouped] = made[0].n_calibration
+        tracker.close()
+    rates = np.array(flagged[True])
+    # within-subject: every (held-out trial, enrolled trials) of a subject, 8 x 4 x 3 per class
+    assert calibrated[True] == 96
+    m = calibrated[True]
+    spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 1200))
+    assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
+    print(f"flagged {rates.mean():.3f} grouped, {np.mean(flagged[False]):.3f} not; t {thresholds}")
+    assert thresholds[True] < 0.7 * thresholds[False]
+    assert np.mean(flagged[False]) < np.mean(flagged[True])

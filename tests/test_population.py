@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from adlstate import ParameterError, Tracker
 from adlstate.population import (
     fit_shape,
     ledoit_wolf_shrinkage,
@@ -190,3 +191,38 @@ def test_a_store_without_stored_calibration_gets_the_same_one(tmp_path) -> None:
     assert before.keys() == after.keys()
     for key, values in before.items():
         np.testing.assert_array_equal(after[key], values)
+
+
+@pytest.mark.parametrize(
+    "groups", [[0, 1], [0.5] * 6, [True] * 6, "abcdef"], ids=["short", "float", "bool", "str"]
+)
+def test_seed_groups_must_name_a_subject_per_row(groups) -> None:
+    tracker = Tracker(":memory:")
+    rows = np.random.default_rng(0).normal(size=(6, 4))
+    with pytest.raises(ParameterError, match="groups"):
+        motions = np.exp(np.random.default_rng(1).normal(0, 0.1, size=(6, 19)))
+        tracker.seed(["a"] * 3 + ["b"] * 3, rows, motions, groups=groups)
+    assert tracker.seed_version is None  # nothing stored
+
+
+def test_grouped_calibration_is_stored_and_read_back(tmp_path) -> None:
+    rng = np.random.default_rng(2)
+    rows = np.concatenate([rng.normal(size=(8, 4)), rng.normal(size=(8, 4)) + 9])
+    path = tmp_path / "grouped.db"
+    with Tracker(path) as tracker:
+        motions = np.exp(rng.normal(0, 0.1, size=(16, 19)))
+        tracker.seed(["a"] * 8 + ["b"] * 8, rows, motions, groups=list(range(4)) * 4)
+        version = tracker.seed_version
+        written = tracker.store.calibration(version)[("r", "a", -1)]
+        tracker.observe("u", rows[0], np.ones(19), label="a")
+        before = tracker.predict("u", rows[2] + 0.5, np.ones(19))
+    with Tracker(path) as reopened:  # no groups given: the stored within-subject scores
+        assert reopened.seed_version == version
+        np.testing.assert_array_equal(reopened.store.calibration(version)[("r", "a", -1)], written)
+        after = reopened.predict("u", rows[2] + 0.5, np.ones(19))
+        assert (after.t_unseen, after.score, after.state) == (
+            before.t_unseen,
+            before.score,
+            before.state,
+        )
+    assert written.shape == (8,)  # 4 subjects x 2 trials, each against its other trial
