@@ -1,6 +1,7 @@
 """Open-set decisions on the real CITI skeletons, cross-subject (issue 13).
 
-Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--encoder features|povnet]
+Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--encoder features|features-raw|povnet]
+     [--in-sample] [--ungrouped]   (about 2 minutes on 2 busy cores for the features)
 
 Subjects 1-6 seed the tracker, subjects 7-10 are its users. For each of
 ``--pairs`` pairs of activities (drawn once, fixed by a seed, out of the
@@ -10,16 +11,32 @@ encoder, of its training). Each user enrols one trial per known activity
 should come out seen, with the right ADL) and both trials of the two
 held-out activities (they should come out unseen).
 
-Printed per pair and as medians over pairs: the AUROC of the unseen score
-r (held-out against known clips; r is the tracker's nonconformity, the
-number its unseen decision thresholds first), and at alpha 0.05 (both
-alphas equal) the share of held-out clips unseen and of known clips seen
-with the right ADL, beside the paper's Table 4 (its HRI study: 80% seen,
-80% unseen, 86.7% atypical; different data and protocol).
+The seed names each clip's subject (``Tracker.seed(groups=...)``), so a
+user's one enrolled trial is calibrated on how far a seed subject's own
+second trial falls from their first (``--ungrouped``: on pairs of
+different seed subjects, as before). The seed's embeddings are
+cross-fitted (``cross_fitted``): each seed subject's clips are embedded
+by the encoder fitted without that subject, as a new person's would be;
+``--in-sample`` seeds with the full encoder's embeddings of its own
+training clips, which are tighter than a new person's, so the thresholds
+come out too tight (printed, to show it). A trained POVNet+ is always
+in-sample here (six more trainings per pair would be needed).
+
+Printed per pair and as medians over pairs, beside the targets of issue
+13: the AUROC of the unseen score r (held-out against known clips; r is
+the tracker's nonconformity, the number its unseen decision thresholds
+first; a clip the motion gate calls non-ADL has no r and counts as +inf,
+and the AUROC over the clips the gate passes is printed too), at alpha
+0.05 (both alphas equal) the share of held-out clips unseen and of known
+clips seen with the right ADL, beside the paper's Table 4 (its HRI
+study: 80% seen, 80% unseen, 86.7% atypical; different data and
+protocol), and the share of clips the gate calls non-ADL.
 
 The encoder is pluggable (``ENCODERS``): ``features`` is the hand-made
 baseline (per-joint path length and the mean and spread of the normalised
-pose, standardised on the seed clips); ``povnet`` trains the pose-only
+pose, standardised on the seed clips) projected on the seed's
+discriminant directions; ``features-raw`` without the projection;
+``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
 on 2 cores) and embeds with its o_ADL. The pretrained encoder of issue 14
@@ -39,6 +56,7 @@ import numpy as np
 
 import adlstate_models as am
 from adlstate import Tracker, motion_embedding
+from adlstate.population import ledoit_wolf_shrinkage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_citi
@@ -49,10 +67,38 @@ PAPER = {"seen": 0.800, "unseen": 0.800, "atypical": 0.867}
 Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
-def features_encoder(seed: am.SkeletonSet) -> Embedder:
+def raw_features_encoder(seed: am.SkeletonSet) -> Embedder:
     reference = bench_citi.features(seed)
     mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
     return lambda clips: (bench_citi.features(clips) - mean) / std
+
+
+def features_encoder(seed: am.SkeletonSet) -> Embedder:
+    """The hand-made features projected on the seed's discriminant directions.
+
+    Standardised as ``raw_features_encoder``, then whitened by the seed's
+    pooled within-activity covariance (Ledoit-Wolf shrunk: 133 features,
+    about 150 clips) and projected on the leading directions of the
+    whitened activity means (Fisher's LDA, K - 1 of them): directions in
+    which the known activities differ, in units of how much one activity
+    varies. Fitted on the seed's clips and labels alone.
+    """
+    standardise = raw_features_encoder(seed)
+    reference = standardise(seed)
+    labels = np.unique(seed.labels)
+    means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
+    within = np.concatenate([reference[seed.labels == c] - means[i] for i, c in enumerate(labels)])
+    shrinkage = ledoit_wolf_shrinkage(within)
+    scatter = within.T @ within / within.shape[0]
+    level = float(np.trace(scatter)) / scatter.shape[0]
+    values, vectors = np.linalg.eigh(
+        (1 - shrinkage) * scatter + shrinkage * level * np.eye(scatter.shape[0])
+    )
+    whiten = vectors / np.sqrt(values)
+    centred = (means - means.mean(axis=0)) @ whiten
+    discriminant = np.linalg.svd(centred, full_matrices=False)[2][: labels.shape[0] - 1]
+    projection = whiten @ discriminant.T
+    return lambda clips: standardise(clips) @ projection
 
 
 def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
@@ -63,6 +109,7 @@ def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
 
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features": features_encoder,
+    "features-raw": raw_features_encoder,
     "povnet": povnet_encoder,
 }
 
@@ -74,15 +121,46 @@ def auroc(negatives: np.ndarray, positives: np.ndarray) -> float:
     return float((ranks[n_neg:].sum() - n_pos * (n_pos + 1) / 2) / (n_neg * n_pos))
 
 
-def one_pair(data: am.SkeletonSet, held: tuple[int, int], make: Callable, alpha: float):
+def cross_fitted(seed: am.SkeletonSet, make: Callable, embed: Embedder) -> np.ndarray:
+    """Seed embeddings as a new subject's would be: each seed subject's clips embedded
+    by an encoder fitted without that subject, mapped into ``embed``'s space.
+
+    An encoder fitted on the seed embeds the seed's own clips closer to
+    their class than it will a new subject's, so a calibration on them is
+    too tight. The map is the least-squares linear one (with intercept)
+    from the held-out-subject encoder's space to ``embed``'s, fitted on
+    the other subjects' clips.
+    """
+    full = embed(seed)
+    out = np.empty_like(full)
+    for subject in np.unique(seed.subjects):
+        mine = seed.subjects == subject
+        fold = make(seed.subset(~mine))
+        others = fold(seed.subset(~mine))
+        design = np.hstack([others, np.ones((others.shape[0], 1))])
+        mapping = np.linalg.lstsq(design, full[~mine], rcond=None)[0]
+        own = fold(seed.subset(mine))
+        out[mine] = np.hstack([own, np.ones((own.shape[0], 1))]) @ mapping
+    return out
+
+
+def one_pair(
+    data: am.SkeletonSet,
+    held: tuple[int, int],
+    make: Callable,
+    alpha: float,
+    grouped: bool,
+    cross_fit: bool,
+):
     train, test = am.cross_subject_split(data, range(1, 7))
     seed = train.subset(~np.isin(train.labels, held))
     embed = make(seed)
     tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
     tracker.seed(
         [data.label_names[i] for i in seed.labels],
-        embed(seed),
+        cross_fitted(seed, make, embed) if cross_fit else embed(seed),
         np.stack([motion_embedding(w) for w in seed.joints]),
+        groups=seed.subjects.tolist() if grouped else None,
     )
     embeddings = embed(test)
     motions = np.stack([motion_embedding(w) for w in test.joints])
@@ -112,10 +190,15 @@ def one_pair(data: am.SkeletonSet, held: tuple[int, int], make: Callable, alpha:
                 known_scores.append(score)
                 seen.append(o.state.value == "seen" and o.label == data.label_names[test.labels[i]])
     tracker.close()
+    known, new = np.asarray(known_scores), np.asarray(new_scores)
+    passed_known, passed_new = known[np.isfinite(known)], new[np.isfinite(new)]
     return (
-        auroc(np.asarray(known_scores), np.asarray(new_scores)),
+        auroc(known, new),
+        auroc(passed_known, passed_new) if passed_known.size and passed_new.size else np.nan,
         float(np.mean(unseen)),
         float(np.mean(seen)),
+        float(np.mean(~np.isfinite(known))),
+        float(np.mean(~np.isfinite(new))),
     )
 
 
@@ -124,6 +207,16 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=21)
     parser.add_argument("--encoder", choices=sorted(ENCODERS), default="features")
     parser.add_argument("--alpha", type=float, default=0.05)
+    parser.add_argument(
+        "--ungrouped",
+        action="store_true",
+        help="calibrate few-shot centres on pairs of different seed subjects",
+    )
+    parser.add_argument(
+        "--in-sample",
+        action="store_true",
+        help="seed with the seed encoder's own embeddings of its training clips",
+    )
     options = parser.parse_args()
     if not CITI.is_dir():
         sys.exit(f"no CITI data at {CITI}")
@@ -138,25 +231,41 @@ def main() -> None:
     results = []
     start = time.perf_counter()
     for held in pairs:
-        value = one_pair(data, held, ENCODERS[options.encoder], options.alpha)
+        value = one_pair(
+            data,
+            held,
+            ENCODERS[options.encoder],
+            options.alpha,
+            not options.ungrouped,
+            not options.in_sample and options.encoder != "povnet",
+        )
         results.append(value)
         names = " + ".join(data.label_names[i] for i in held)
         print(
-            f"  held out {names:<32} AUROC {value[0]:.3f}  unseen {value[1]:6.1%}  "
-            f"seen (right ADL) {value[2]:6.1%}"
+            f"  held out {names:<34} AUROC {value[0]:.3f} (gate-passed {value[1]:.3f})  "
+            f"unseen {value[2]:6.1%}  seen (right ADL) {value[3]:6.1%}  "
+            f"gated: known {value[4]:5.1%} held-out {value[5]:5.1%}"
         )
     table = np.asarray(results)
-    low, median, high = np.quantile(table, [0.25, 0.5, 0.75], axis=0)
+    low, median, high = np.nanquantile(table, [0.25, 0.5, 0.75], axis=0)
     print(f"{len(pairs)} pairs in {time.perf_counter() - start:.0f} s; median [quartiles]:")
-    print(f"  AUROC of r, held-out vs known: {median[0]:.3f} [{low[0]:.3f}, {high[0]:.3f}]")
-    print(
-        f"  held-out clips unseen at alpha {options.alpha}: {median[1]:.1%} "
-        f"[{low[1]:.1%}, {high[1]:.1%}]   (paper Table 4: {PAPER['unseen']:.1%})"
+
+    def line(what: str, i: int, target: str, percent: bool = True) -> None:
+        f = (lambda x: f"{x:.1%}") if percent else (lambda x: f"{x:.3f}")
+        print(f"  {what:<44} {f(median[i])} [{f(low[i])}, {f(high[i])}]   {target}")
+
+    line("AUROC of r, held-out vs known (gated: +inf):", 0, "(target >= 0.850)", False)
+    line("AUROC of r, clips the motion gate passes:", 1, "", False)
+    line(
+        f"held-out clips unseen at alpha {options.alpha}:",
+        2,
+        f"(target >= 70.0%; paper Table 4: {PAPER['unseen']:.1%})",
     )
-    print(
-        f"  known clips seen, right ADL:       {median[2]:.1%} [{low[2]:.1%}, {high[2]:.1%}]"
-        f"   (paper Table 4: {PAPER['seen']:.1%})"
+    line(
+        "known clips seen, right ADL:", 3, f"(target >= 80.0%; paper Table 4: {PAPER['seen']:.1%})"
     )
+    line("known clips gated non-ADL:", 4, "")
+    line("held-out clips gated non-ADL:", 5, "")
 
 
 if __name__ == "__main__":
