@@ -202,17 +202,23 @@ def main() -> None:
                 f"atypical, right ADL, shift {shift:.0f} spreads: "
                 f"{rate(pooled(shift, kind='atypical'))}   flagged at all: "
                 f"{rate(pooled(shift, kind='flag atypical'))}"
+                + ("   (target >= 90%)" if shift == 3.0 else "")
             )
         for distance in DISTANCES:
             new = rate(pooled(distance, kind="new"))
-            print(f"unseen, new ADL at {distance:.0f} spreads:     {new}")
+            target = "   (target >= 90%)" if distance == 3.0 else ""
+            print(f"unseen, new ADL at {distance:.0f} spreads:     {new}{target}")
         for mix in MIXES:
-            print(f"unseen, blend at mix {mix:.1f}:           {rate(pooled(mix, kind='blend'))}")
+            print(
+                f"unseen, blend at mix {mix:.1f}:           {rate(pooled(mix, kind='blend'))}"
+                "   (target >= 90%)"
+            )
         for alpha in ALPHAS:
             typical = np.asarray(pooled(kind="typical", alpha=alpha), dtype=str)
             print(
                 f"alpha {alpha:.2f}: false unseen {np.mean(typical == 'unseen'):6.2%}, "
                 f"false atypical {np.mean(typical == 'atypical'):6.2%} (n={typical.shape[0]})"
+                f"   (target <= {alpha:.2f} + the finite-sample term)"
             )
         r_null = [x for f in fams for x in table["r typical", f]]
         o_null = [x for f in fams for x in table["oracle typical", f]]
@@ -229,6 +235,7 @@ def main() -> None:
                     f"{what.format(value)}: AUROC of r {auroc(r_null, r_alt):.3f} (oracle "
                     f"{auroc(o_null, o_alt):.3f}); flagged at alpha 0.05: ours {ours:.3f}, "
                     f"oracle {po:.3f}, ratio {ours / po if po else float('nan'):.2f}"
+                    " (target: median ratio >= 0.8)"
                 )
 
 
