@@ -194,3 +194,20 @@ class FaissIndex:
             redo = np.flatnonzero(uncertain)
             winner[redo], best[redo] = numpy_nearest(queries[redo], centroids, centroid_sq)
         return winner, best
+
+
+def nearest_points(
+    points: NDArray[np.float32], query: NDArray[np.float32], k: int
+) -> list[tuple[int, float]]:
+    """The ``k`` rows of ``points`` nearest to ``query`` (1, d), nearest first,
+    as ``(row, squared distance)``: an exact search (faiss ``IndexFlatL2``) in
+    float32, the precision points are stored in; equal distances go to the
+    lower row."""
+    import faiss
+
+    index = faiss.IndexFlatL2(points.shape[1])
+    index.add(np.ascontiguousarray(points, dtype=np.float32))
+    found_distances, found = index.search(np.ascontiguousarray(query, dtype=np.float32), k)
+    # faiss breaks ties arbitrarily; order them by row for a stable answer
+    pairs = sorted(zip(found_distances[0].tolist(), found[0].tolist(), strict=True))
+    return [(row, max(distance, 0.0)) for distance, row in pairs if row >= 0]

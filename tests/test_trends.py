@@ -166,7 +166,7 @@ def test_cusum_keeps_quiet_on_stable_series_and_finds_shifts() -> None:
 def test_similar_episodes_match_brute_force(populated) -> None:
     tracker, world = populated
     query = world.centres[2]
-    found = trends.similar_episodes(tracker.store, query, users_="stable", k=7)
+    found = trends.similar_episodes(tracker.store, query, users="stable", k=7)
     rows = tracker.store.history(tracker.store.user_id("stable"))
     distances = sorted(
         (
@@ -179,7 +179,7 @@ def test_similar_episodes_match_brute_force(populated) -> None:
     )[:7]
     assert [e.id for e in found] == [i for _, i in distances]
     np.testing.assert_allclose([e.distance for e in found], [d for d, _ in distances], rtol=1e-4)
-    adl_only = trends.similar_episodes(tracker.store, query, users_="stable", adl="adl_02", k=3)
+    adl_only = trends.similar_episodes(tracker.store, query, users="stable", adl="adl_02", k=3)
     assert all(e.label == "adl_02" for e in adl_only)
 
 
@@ -256,3 +256,22 @@ def test_the_default_baseline_is_at_most_half_the_windows(populated) -> None:
         assert len(result.starts) == windows and inside == min(8, windows // 2)
     with pytest.raises(ParameterError, match="baseline_windows"):
         trends.trend(tracker.store, "stable", baseline_windows=0)
+
+
+def test_window_percentiles_are_np_percentile_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    windows = 40
+    sizes = rng.integers(0, 9, size=windows)
+    sizes[:3] = (1, 2, 0)  # one value, two values, an empty window
+    index = np.repeat(np.arange(windows), sizes)
+    values = rng.normal(size=index.shape[0]).round(rng.integers(0, 3))  # with ties
+    order = np.lexsort((values, index))
+    index, values = index[order], values[order]
+    for q in (10, 50, 90):
+        got = trends.metrics.window_percentiles(index, values, windows, q)
+        for w in range(windows):
+            inside = values[index == w]
+            if inside.shape[0] == 0:
+                assert np.isnan(got[w])
+            else:
+                assert got[w] == np.percentile(inside.tolist(), q), (q, w)

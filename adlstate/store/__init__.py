@@ -60,6 +60,7 @@ from adlstate.store.schema import (
     seeds,
     users,
 )
+from adlstate.store.trend_reads import TrendReads, open_trend_reads
 
 __all__ = ["SeedRecord", "Store", "decode", "encode"]
 
@@ -177,6 +178,8 @@ class Store:
             self.engine.dispose()
             raise
         self._writer_state: Writer | None = None
+        #: The trend statements, compiled once per shape (adlstate.store.trend_reads).
+        self._trend_statements: dict[Any, tuple[str, dict[str, Any]]] = {}
 
     def _shown(self) -> str:
         """The URL without its password, for messages."""
@@ -361,6 +364,18 @@ class Store:
         except sa.exc.DBAPIError as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} refused a write: {exc.orig}", self._shown()
+            ) from None
+
+    @contextmanager
+    def trend_reads(self) -> Iterator[TrendReads]:
+        """The trend queries (:mod:`adlstate.store.trend_reads`) in one read transaction."""
+        driver_error = self.engine.dialect.loaded_dbapi.Error
+        try:
+            with open_trend_reads(self.engine, self._trend_statements) as reads:
+                yield reads
+        except (sa.exc.DBAPIError, driver_error) as exc:
+            raise StoreError(
+                f"The store at {self._shown()!r} could not be read: {exc}", self._shown()
             ) from None
 
     @contextmanager

@@ -21,6 +21,9 @@ NAMING_CONVENTION = {
 
 metadata = sa.MetaData(naming_convention=NAMING_CONVENTION)
 
+#: How each decision's state is stored in ``observations.state``.
+STATE_CODES = {"non_adl": 0, "seen": 1, "unseen": 2, "atypical": 3}
+
 #: Marks a database as an adlstate store; anything else is refused.
 meta = sa.Table(
     "adlstate_meta",
@@ -87,7 +90,7 @@ observations = sa.Table(
     sa.Column("embedding", sa.LargeBinary, nullable=False),
     sa.Column("motion", sa.LargeBinary, nullable=False),
     sa.Column("mean_motion", sa.Float, nullable=False),
-    # 0 non_adl, 1 seen, 2 unseen, 3 atypical (adlstate.tracker.State order)
+    # STATE_CODES
     sa.Column("state", sa.SmallInteger, nullable=False),
     sa.Column("label", sa.String(200)),  # the nearest known ADL
     sa.Column("given_label", sa.String(200)),  # enrolment / confirmation
@@ -114,6 +117,16 @@ observations = sa.Table(
         "user_id",
         "label",
         "ts",
+        "state",
+        "s",
+        "mean_motion",
+    ),
+    # leads on time: covers the cohort trend aggregates over a period
+    sa.Index(
+        "ix_observations_ts_user_id_label_state_s_mean_motion",
+        "ts",
+        "user_id",
+        "label",
         "state",
         "s",
         "mean_motion",

@@ -1,0 +1,306 @@
+"""The trend queries: windowed aggregates and the columns trends read, as arrays.
+
+The store owns the SQL of :mod:`adlstate.trends`: the window expression
+(the one place the trends differ between SQLite and PostgreSQL), the
+aggregate grouped by window, and the column reads behind percentiles,
+per-joint motion, drift and similar episodes. Statements are compiled once
+per shape and run on the driver's cursor of one connection inside one
+read transaction (one snapshot), and come back as numpy arrays or
+records, never as rows in schema order: the cost of a trend is that of
+its SQL plus a few array operations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sqlalchemy as sa
+from numpy.typing import NDArray
+
+from adlstate._validation import check_name
+from adlstate.errors import UnknownUserError
+from adlstate.store.schema import STATE_CODES, observations, users
+
+__all__ = ["Scope", "TrendReads", "Windows", "open_trend_reads"]
+
+#: The aggregate's columns, by name, in the order the statement selects them.
+AGGREGATE_COLUMNS = ("bucket", "count", *STATE_CODES, "s_mean", "mean_motion")
+
+
+@dataclass(frozen=True)
+class Windows:
+    """Consecutive windows over ``[low, high)`` (UTC epoch seconds).
+
+    Fixed windows have ``width`` seconds counted from ``origin``; calendar
+    months (``width`` None) are counted from ``first_year``/``first_month``.
+    A row's window index is computed in SQL, the same way for every query.
+    """
+
+    low: float
+    high: float
+    origin: float = 0.0
+    width: float | None = None
+    first_year: int = 1970
+    first_month: int = 1
+
+    @property
+    def monthly(self) -> bool:
+        return self.width is None
+
+    def params(self) -> dict[str, Any]:
+        if self.width is None:
+            return {"first_year": self.first_year, "first_month": self.first_month}
+        return {"origin": self.origin, "width": self.width}
+
+
+@dataclass(frozen=True)
+class Scope:
+    """Whose observations: user ids (None: everyone) and one nearest ADL (None: all)."""
+
+    user_ids: tuple[int, ...] | None
+    adl: str | None
+
+
+def _bucket(postgres: bool, monthly: bool) -> Any:
+    """SQL giving each row's window index from bound parameters (the dialect seam)."""
+    ts = observations.c.ts
+    if monthly:
+        if postgres:
+            moment = sa.func.timezone("UTC", sa.func.to_timestamp(ts))
+            year: Any = sa.extract("year", moment)
+            month: Any = sa.extract("month", moment)
+        else:
+            year = sa.cast(sa.func.strftime("%Y", ts, "unixepoch"), sa.Integer)
+            month = sa.cast(sa.func.strftime("%m", ts, "unixepoch"), sa.Integer)
+        months = (year - sa.bindparam("first_year")) * 12 + (month - sa.bindparam("first_month"))
+        return sa.cast(months, sa.Integer)
+    offset = (ts - sa.bindparam("origin")) / sa.bindparam("width")
+    # ts >= the first start, so truncation is floor; PostgreSQL's cast rounds
+    if postgres:
+        return sa.cast(sa.func.floor(offset), sa.Integer)
+    return sa.cast(offset, sa.Integer)
+
+
+def _where(scope: Scope, n_users: int, period: bool = True) -> list[Any]:
+    where: list[Any] = []
+    if period:
+        where += [
+            observations.c.ts >= sa.bindparam("low"),
+            observations.c.ts < sa.bindparam("high"),
+        ]
+    if scope.user_ids is not None:
+        # one named placeholder per user: the driver's cursor takes plain
+        # named parameters on both backends
+        where.append(
+            observations.c.user_id.in_([sa.bindparam(f"u_{i}") for i in range(1, n_users + 1)])
+        )
+    if scope.adl is not None:
+        where.append(observations.c.label == sa.bindparam("adl"))
+    return where
+
+
+def _aggregate(postgres: bool, monthly: bool, scope: Scope, n_users: int) -> Any:
+    bucket = _bucket(postgres, monthly).label("bucket")
+    state = observations.c.state
+    return (
+        sa.select(
+            bucket,
+            sa.func.count(),
+            *(sa.func.sum(sa.case((state == code, 1), else_=0)) for code in STATE_CODES.values()),
+            sa.func.avg(observations.c.s),
+            sa.func.avg(observations.c.mean_motion),
+        )
+        .where(*_where(scope, n_users))
+        .group_by(bucket)
+    )
+
+
+class TrendReads:
+    """The trend queries on one connection, in one read transaction."""
+
+    def __init__(self, connection: sa.Connection, cache: dict[Any, tuple[str, dict[str, Any]]]):
+        self._connection = connection
+        self._postgres = connection.dialect.name == "postgresql"
+        self._cache = cache
+        self._cursor = connection.connection.cursor()
+
+    # -- execution -----------------------------------------------------------
+
+    def _run(self, key: Any, build: Any, values: dict[str, Any]) -> list[tuple[Any, ...]]:
+        """Run the statement cached under ``key`` (made by ``build()``) with ``values``."""
+        compiled = self._cache.get(key)
+        if compiled is None:
+            statement = build()
+            dialect = self._connection.dialect
+            if not self._postgres:
+                from sqlalchemy.dialects.sqlite import dialect as sqlite_dialect
+
+                dialect = sqlite_dialect(paramstyle="named")
+            done = statement.compile(dialect=dialect)
+            # the constants SQLAlchemy binds (state codes, format strings)
+            constants = {
+                name: value
+                for name, value in done.construct_params(_check=False).items()
+                if value is not None
+            }
+            compiled = self._cache[key] = (str(done), constants)
+        sql, constants = compiled
+        # both drivers ignore the values a statement does not name
+        self._cursor.execute(sql, {**constants, **values})
+        return list(self._cursor.fetchall())
+
+    @staticmethod
+    def _values(scope: Scope, windows: Windows | None) -> dict[str, Any]:
+        values: dict[str, Any] = {}
+        if windows is not None:
+            values.update(low=windows.low, high=windows.high, **windows.params())
+        if scope.user_ids is not None:
+            values.update({f"u_{i}": uid for i, uid in enumerate(scope.user_ids, start=1)})
+        if scope.adl is not None:
+            values["adl"] = scope.adl
+        return values
+
+    @staticmethod
+    def _shape(scope: Scope) -> tuple[int | None, bool]:
+        return (None if scope.user_ids is None else len(scope.user_ids), scope.adl is not None)
+
+    # -- users ---------------------------------------------------------------
+
+    def user_ids(self, names: Sequence[str]) -> tuple[int, ...]:
+        """The ids of ``names``, in their order; UnknownUserError names a missing one."""
+        for name in names:
+            check_name(name, "user")
+        found = {
+            name: uid
+            for name, uid in self._connection.execute(
+                sa.select(users.c.name, users.c.id).where(users.c.name.in_(list(names)))
+            )
+        }
+        for name in names:
+            if name not in found:
+                raise UnknownUserError(f"Unknown user {name!r}.", name)
+        return tuple(int(found[name]) for name in names)
+
+    def user_names(self) -> tuple[str, ...]:
+        """Every user's name, sorted."""
+        return tuple(sorted(self._connection.execute(sa.select(users.c.name)).scalars()))
+
+    # -- reads ---------------------------------------------------------------
+
+    def period(self, scope: Scope) -> tuple[float, float] | None:
+        """The oldest and newest timestamps in ``scope`` (None when it is empty)."""
+        n = self._shape(scope)
+        rows = self._run(
+            ("period", *n),
+            lambda: sa.select(sa.func.min(observations.c.ts), sa.func.max(observations.c.ts)).where(
+                *_where(scope, n[0] or 0, period=False)
+            ),
+            self._values(scope, None),
+        )
+        low, high = rows[0]
+        return None if low is None else (float(low), float(high))
+
+    def aggregates(self, scope: Scope, windows: Windows) -> dict[str, NDArray[np.float64]]:
+        """Per window with data: its index (``bucket``), ``count``, the count of
+        each state (by its name), ``s_mean`` and ``mean_motion`` (NaN for none)."""
+        n = self._shape(scope)
+        rows = self._run(
+            ("aggregate", self._postgres, windows.monthly, *n),
+            lambda: _aggregate(self._postgres, windows.monthly, scope, n[0] or 0),
+            self._values(scope, windows),
+        )
+        table = np.array(rows, dtype=np.float64).reshape(len(rows), len(AGGREGATE_COLUMNS))
+        return {name: table[:, i] for i, name in enumerate(AGGREGATE_COLUMNS)}
+
+    def s_by_window(
+        self, scope: Scope, windows: Windows
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Window index and S of every row in scope with an S, sorted by (window, S)."""
+        n = self._shape(scope)
+
+        def build() -> Any:
+            bucket = _bucket(self._postgres, windows.monthly).label("bucket")
+            return (
+                sa.select(bucket, observations.c.s)
+                .where(*_where(scope, n[0] or 0), observations.c.s.is_not(None))
+                .order_by(bucket, observations.c.s)
+            )
+
+        rows = self._run(
+            ("s", self._postgres, windows.monthly, *n), build, self._values(scope, windows)
+        )
+        table = np.array(rows, dtype=np.float64).reshape(len(rows), 2)
+        return table[:, 0].astype(np.intp), table[:, 1]
+
+    def blobs_by_window(
+        self, scope: Scope, windows: Windows, column: str, states: Sequence[int] | None = None
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float32]]:
+        """Window index, timestamp and the float32 vectors of ``column``
+        (``"embedding"`` or ``"motion"``) of every row in scope, oldest first;
+        only rows in ``states`` when given."""
+        n = self._shape(scope)
+        codes = None if states is None else tuple(sorted(states))
+
+        def build() -> Any:
+            bucket = _bucket(self._postgres, windows.monthly).label("bucket")
+            where = _where(scope, n[0] or 0)
+            if codes is not None:
+                where.append(
+                    observations.c.state.in_([sa.literal_column(str(int(c))) for c in codes])
+                )
+            return (
+                sa.select(bucket, observations.c.ts, observations.c[column])
+                .where(*where)
+                .order_by(observations.c.ts, observations.c.id)
+            )
+
+        rows = self._run(
+            ("blobs", self._postgres, windows.monthly, column, codes, *n),
+            build,
+            self._values(scope, windows),
+        )
+        if not rows:
+            return np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 0), np.float32)
+        index = np.fromiter((row[0] for row in rows), np.intp, len(rows))
+        stamps = np.fromiter((row[1] for row in rows), np.float64, len(rows))
+        matrix = np.frombuffer(b"".join(bytes(row[2]) for row in rows), dtype="<f4")
+        return index, stamps, matrix.reshape(len(rows), -1)
+
+    def episodes(self, scope: Scope) -> tuple[list[dict[str, Any]], NDArray[np.float32]]:
+        """Every observation in scope, by id: records (``id``, ``user``, ``ts``,
+        ``label``) and their float32 embeddings (n, dim)."""
+        n = self._shape(scope)
+
+        def build() -> Any:
+            return (
+                sa.select(
+                    observations.c.id,
+                    users.c.name,
+                    observations.c.ts,
+                    observations.c.label,
+                    observations.c.embedding,
+                )
+                .join(users, users.c.id == observations.c.user_id)
+                .where(*_where(scope, n[0] or 0, period=False))
+                .order_by(observations.c.id)
+            )
+
+        rows = self._run(("episodes", *n), build, self._values(scope, None))
+        records = [{"id": r[0], "user": r[1], "ts": r[2], "label": r[3]} for r in rows]
+        if not rows:
+            return records, np.zeros((0, 0), np.float32)
+        matrix = np.frombuffer(b"".join(bytes(r[4]) for r in rows), dtype="<f4")
+        return records, matrix.reshape(len(rows), -1)
+
+
+@contextmanager
+def open_trend_reads(
+    engine: sa.Engine, cache: dict[Any, tuple[str, dict[str, Any]]]
+) -> Iterator[TrendReads]:
+    """:class:`TrendReads` on a connection of ``engine``, in one read transaction."""
+    with engine.connect() as connection, connection.begin():
+        yield TrendReads(connection, cache)

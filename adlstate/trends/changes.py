@@ -1,0 +1,105 @@
+"""Change detection: a two-sided CUSUM on any series, against its baseline."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+
+from adlstate.errors import ParameterError
+
+__all__ = ["Change", "detect_changes"]
+
+
+@dataclass(frozen=True)
+class Change:
+    """A point where a series departed from its baseline (CUSUM alarm)."""
+
+    when: datetime
+    index: int
+    metric: str
+    direction: str  # "up" or "down"
+    statistic: float
+
+
+def detect_changes(
+    values: Any,
+    times: Sequence[datetime],
+    *,
+    metric: str = "value",
+    baseline: Any = None,
+    k: float = 0.75,
+    h: float = 6.0,
+) -> list[Change]:
+    """Two-sided CUSUM alarms on a series, against its baseline.
+
+    The series is standardised by the mean and standard deviation of its
+    baseline windows (``baseline``: a boolean mask, by default the first
+    quarter), and the windows after the baseline are monitored; with z_t
+    the standardised value,
+
+        S+_t = max(0, S+_{t-1} + z_t - k),   S-_t = max(0, S-_{t-1} - z_t - k),
+
+    and an alarm is raised when either exceeds h. The alarm's window is
+    reported as the change point; the reference level then moves to the
+    mean of the run that raised it and both sums reset, so a lasting shift
+    is reported once, not at every window after it. Windows without data
+    (NaN) are skipped. A baseline without variation is given a tenth of
+    the whole series' standard deviation.
+
+    The defaults k = 0.75, h = 6 are set for baselines estimated from a few
+    dozen windows (an estimated baseline raises far more false alarms than
+    the textbook run lengths, which assume a known one). Measured on
+    standard normal series with a 37-window baseline: about 1.2 false
+    alarms per 1,000 windows, and a lasting shift of 1.5 standard
+    deviations found after a median of 6 windows.
+
+    Returns the alarms, each with its window start and direction.
+    """
+    series = np.asarray(values, dtype=np.float64)
+    if series.shape[0] != len(times):
+        raise ParameterError(
+            f"The 'values' ({series.shape[0]}) and 'times' ({len(times)}) must have the same "
+            "length.",
+            (series.shape[0], len(times)),
+        )
+    if not (k >= 0 and h > 0):
+        raise ParameterError(f"CUSUM needs k >= 0 and h > 0; got k={k!r}, h={h!r}.", (k, h))
+    mask = (
+        np.arange(series.shape[0]) < max(2, series.shape[0] // 4)
+        if baseline is None
+        else np.asarray(baseline, dtype=bool)
+    )
+    reference = series[mask & ~np.isnan(series)]
+    if reference.shape[0] < 2:
+        return []
+    # only what comes after the baseline is monitored against it
+    after = int(np.flatnonzero(mask)[-1]) + 1
+    centre = float(reference.mean())
+    spread = float(reference.std(ddof=1))
+    if spread == 0.0:
+        overall = series[~np.isnan(series)]
+        spread = 0.1 * float(overall.std()) if overall.shape[0] > 1 else 0.0
+        if spread == 0.0:
+            return []
+    upper = lower = 0.0
+    run: list[float] = []
+    alarms = []
+    for i, value in enumerate(series):
+        if i < after or np.isnan(value):
+            continue
+        z = (value - centre) / spread
+        upper = max(0.0, upper + z - k)
+        lower = max(0.0, lower - z - k)
+        run = [] if upper == 0.0 and lower == 0.0 else [*run, float(value)]
+        if upper > h or lower > h:
+            direction = "up" if upper > h else "down"
+            statistic = upper if direction == "up" else lower
+            alarms.append(Change(times[i], i, metric, direction, float(statistic)))
+            centre = float(np.mean(run))
+            upper = lower = 0.0
+            run = []
+    return alarms

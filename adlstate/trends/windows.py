@@ -1,0 +1,103 @@
+"""Calendar windows: UTC days, weeks (from Monday), months, or any fixed span."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate.errors import ParameterError
+from adlstate.store.trend_reads import Windows
+
+__all__ = ["as_datetime", "default_baseline", "in_period", "window_starts", "windows_of"]
+
+_FIXED = {"day": timedelta(days=1), "week": timedelta(days=7)}
+
+
+def as_datetime(value: Any, name: str) -> datetime:
+    """``value`` (a datetime, naive meaning UTC, or epoch seconds) as an aware datetime."""
+    if isinstance(value, datetime):
+        return value if value.tzinfo else value.replace(tzinfo=UTC)
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return datetime.fromtimestamp(float(value), tz=UTC)
+    raise ParameterError(
+        f"The {name!r} parameter must be a datetime or epoch seconds; got {value!r}.", value
+    )
+
+
+def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[datetime]:
+    """The starts of the windows ``by`` that cover ``[start, end)``."""
+    if isinstance(by, timedelta):
+        if by <= timedelta(0):
+            raise ParameterError(f"The 'by' window must be positive; got {by!r}.", by)
+        step, first = by, start
+    elif by == "day":
+        step, first = _FIXED["day"], start.replace(hour=0, minute=0, second=0, microsecond=0)
+    elif by == "week":
+        midnight = start.replace(hour=0, minute=0, second=0, microsecond=0)
+        step, first = _FIXED["week"], midnight - timedelta(days=midnight.weekday())
+    elif by == "month":
+        starts = []
+        current = start.replace(day=1, hour=0, minute=0, second=0, microsecond=0)
+        while current < end:
+            starts.append(current)
+            current = current.replace(
+                year=current.year + current.month // 12, month=current.month % 12 + 1
+            )
+        return starts
+    else:
+        raise ParameterError(
+            f"The 'by' parameter must be 'day', 'week', 'month' or a timedelta; got {by!r}.", by
+        )
+    starts = []
+    current = first
+    while current < end:
+        starts.append(current)
+        current += step
+    return starts
+
+
+def windows_of(
+    starts: list[datetime], first: datetime, last: datetime, by: str | timedelta
+) -> Windows:
+    """The store's description of the windows ``starts`` over ``[first, last)``."""
+    if by == "month":
+        return Windows(
+            first.timestamp(),
+            last.timestamp(),
+            first_year=starts[0].year,
+            first_month=starts[0].month,
+        )
+    width = (_FIXED[by] if isinstance(by, str) else by).total_seconds()
+    return Windows(first.timestamp(), last.timestamp(), origin=starts[0].timestamp(), width=width)
+
+
+def default_baseline(
+    starts: list[datetime], end: datetime, baseline_windows: int
+) -> tuple[datetime, datetime]:
+    """The first ``baseline_windows`` windows, but never more than half of them.
+
+    A baseline as long as the series would leave nothing to compare with it
+    (six monthly windows under the old default of eight had no change point
+    however the series moved). With one window the baseline is empty.
+    """
+    if isinstance(baseline_windows, bool) or not isinstance(baseline_windows, int):
+        raise ParameterError(
+            f"The 'baseline_windows' parameter must be an int >= 1; got {baseline_windows!r}.",
+            baseline_windows,
+        )
+    if baseline_windows < 1:
+        raise ParameterError(
+            f"The 'baseline_windows' parameter must be an int >= 1; got {baseline_windows!r}.",
+            baseline_windows,
+        )
+    n = min(baseline_windows, len(starts) // 2)
+    return starts[0], (starts[n] if n < len(starts) else end)
+
+
+def in_period(starts: list[datetime], period: tuple[datetime, datetime]) -> NDArray[np.bool_]:
+    """Which windows start inside ``period``."""
+    return np.array([period[0] <= s < period[1] for s in starts], dtype=bool)
