@@ -188,15 +188,15 @@ def _drift(
     # A baseline window is measured against the baseline without its own
     # performances, so that its drift carries the same noise as any other's.
     base_sums, base_counts = _window_sums(index, embeddings, n, keep & in_reference)
-    total, n_total = reference.sum(axis=0), reference.shape[0]
-    if mean_distance > 0:
-        for w in np.flatnonzero(counts):
-            rest = n_total - base_counts[w]
-            if rest <= 0:
-                continue
-            reference_centre = (total - base_sums[w]) / rest if base_counts[w] else centre
-            distance = np.linalg.norm(sums[w] / counts[w] - reference_centre)
-            drift[w] = distance / mean_distance
+    rest = reference.shape[0] - base_counts
+    measured = (counts > 0) & (rest > 0)
+    if mean_distance > 0 and measured.any():
+        own = base_counts[measured, None]
+        reference_centres = np.where(
+            own > 0, (reference.sum(axis=0) - base_sums[measured]) / rest[measured, None], centre
+        )
+        offsets = sums[measured] / counts[measured, None] - reference_centres
+        drift[measured] = np.sqrt(np.einsum("ij,ij->i", offsets, offsets)) / mean_distance
     return drift, mean_distance
 
 
