@@ -100,7 +100,7 @@ from adlstate.errors import (
 from adlstate.motion import MotionGate
 from adlstate.population import Population, needs_pool, off_span_ratio, random_offset_ratio
 from adlstate.space import EmbeddingSpace
-from adlstate.store import Store, Writer, decode, encode
+from adlstate.store import ConcurrentWriteError, Store, Writer, decode, encode
 from adlstate.store.schema import observations as observations_table
 
 __all__ = ["Observation", "Observations", "State", "Tracker"]
@@ -1235,6 +1235,8 @@ class Tracker:
                 # The in-memory spaces may hold rolled-back changes: reload on next use.
                 for name in names:
                     self._users.pop(name, None)
+                if isinstance(exc, ConcurrentWriteError):
+                    continue  # reloaded, the users are checked under their locks this time
                 if isinstance(exc, _DeletedUserError):
                     if not retried:
                         retried = True

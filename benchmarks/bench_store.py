@@ -1,8 +1,10 @@
 """The store's speed against raw sqlite3 doing the same inserts (issue 4).
 
-Run: python benchmarks/bench_store.py  [--million] [--history-only]   (a few
-minutes; --million adds the 1,000,000-observation open test, several minutes
-more; --history-only runs only the observe-against-history figures)
+Run: python benchmarks/bench_store.py  [--million] [--history-only] [--postgres]
+(a few minutes; --million adds the 1,000,000-observation open test, several
+minutes more; --history-only runs only the observe-against-history figures;
+--postgres only durable observe on PostgreSQL at 127.0.0.1:5432, against raw
+psycopg one-row transactions with the same insert, in scratch databases)
 
 Raw sqlite3 inserts the same rows (same columns, same float32 blobs) into
 the same schema (made by adlstate, same indexes), in WAL mode, measured in
@@ -155,12 +157,14 @@ def ours_single(tracker: Tracker, embeddings, motions, start: float = 2e9) -> fl
     return embeddings.shape[0] / (time.perf_counter() - began)
 
 
-def report(name: str, pairs: list[tuple[float, float]], target: float) -> None:
+def report(
+    name: str, pairs: list[tuple[float, float]], target: float, baseline: str = "raw sqlite3"
+) -> None:
     """Print each (ours, raw) pair's rates and ratio; the target is judged on the median."""
     ratios = [ours / raw for ours, raw in pairs]
     median = float(np.median(ratios))
     print(
-        f"{name:<40} ours {' '.join(f'{o:7,.0f}' for o, _ in pairs)} /s;  raw sqlite3 "
+        f"{name:<40} ours {' '.join(f'{o:7,.0f}' for o, _ in pairs)} /s;  {baseline} "
         f"{' '.join(f'{r:7,.0f}' for _, r in pairs)} /s;  ratios "
         f"{' '.join(f'{x:.2f}' for x in ratios)}, median {median:.2f}  target >= {target}  "
         f"{'OK' if median >= target else 'MISSED'}"
@@ -258,6 +262,55 @@ def million(folder: Path) -> None:
     reopened.close()
 
 
+POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432"
+N_POSTGRES = 1000
+
+
+def postgres() -> None:
+    """Durable observe on PostgreSQL against raw psycopg one-row transactions."""
+    import psycopg
+
+    admin = psycopg.connect(f"{POSTGRES.replace('+psycopg', '')}/postgres", autocommit=True)
+    names = ("adlstate_bench_ours", "adlstate_bench_raw")
+    for name in names:
+        admin.execute(f"DROP DATABASE IF EXISTS {name}")
+        admin.execute(f"CREATE DATABASE {name}")
+    try:
+        world, tracker = world_and_tracker(f"{POSTGRES}/{names[0]}")  # type: ignore[arg-type]
+        Store(f"{POSTGRES}/{names[1]}").close()  # the same schema and indexes
+        raw = psycopg.connect(f"{POSTGRES.replace('+psycopg', '')}/{names[1]}")
+        raw.execute(
+            "INSERT INTO seeds (created_at, dim, n_joints, m_min, m_max, note) "
+            "VALUES (0, 128, 19, 0.1, 1.0, '')"
+        )
+        raw.execute("INSERT INTO users (name, created_at) VALUES ('ann', 0)")
+        raw.commit()
+        embeddings, motions = stream(world, N_POSTGRES)
+        rows = raw_rows(embeddings, motions, world.labels)
+        insert = SQL.replace("?", "%s")
+        cursor = raw.cursor()
+        # Short turns taken in alternation: the commit's fsync dominates both,
+        # and its latency drifts with the machine's other disk traffic.
+        pairs = []
+        turn = N_POSTGRES // 10
+        for k in range(10):
+            chunk = slice(k * turn, (k + 1) * turn)
+            start = time.perf_counter()
+            for row in rows[chunk]:  # BEGIN, INSERT, COMMIT: psycopg's one-row transaction
+                cursor.execute(insert, row)
+                raw.commit()
+            raw_rate = turn / (time.perf_counter() - start)
+            ours = ours_single(tracker, embeddings[chunk], motions[chunk], start=2e9 + k * turn)
+            pairs.append((ours, raw_rate))
+        report("PostgreSQL durable observe", pairs, 0.7, "raw psycopg")
+        tracker.close()
+        raw.close()
+    finally:
+        for name in names:
+            admin.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+        admin.close()
+
+
 def main() -> None:
     print(
         f"{PAIRS} interleaved pairs of runs each (raw first, then ours); the first of a process "
@@ -265,6 +318,9 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory() as folder_name:
         folder = Path(folder_name)
+        if "--postgres" in sys.argv:
+            postgres()
+            return
         history(folder)
         if "--history-only" in sys.argv:
             return

@@ -316,3 +316,32 @@ def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None
             row.score,
             row.n_k,
         )
+
+
+def test_two_trackers_taking_turns_decide_on_each_others_writes(durable_url) -> None:
+    """Each tracker's next observe finds the other's write (on PostgreSQL the
+    insert's own check, under the user's lock, refuses the stale decision and
+    it is made again), so the log replays through one tracker as written."""
+    first = seeded(durable_url)
+    second = Tracker(durable_url)
+    rng = np.random.default_rng(4)
+    for i in range(12):
+        tracker = (first, second)[i % 2]
+        label = "adl_00" if i < 6 else None  # enrolment, then decisions on it
+        tracker.observe("ann", rng.normal(size=16), rng.random(19) + 0.1, label=label)
+    first.close()
+    second.close()
+    replay = seeded(":memory:")
+    with Store(durable_url) as original, original.engine.connect() as connection:
+        rows = connection.execute(sa.select(observations).order_by(observations.c.id)).all()
+    assert len(rows) == 12
+    for row in rows:
+        made = replay.observe(
+            "ann",
+            decode(row.embedding),
+            decode(row.motion),
+            timestamp=row.ts,
+            label=row.given_label,
+        )
+        assert (made.entered, made.score, made.n_k) == (row.entered, row.score, row.n_k)
+    replay.close()

@@ -62,12 +62,20 @@ from adlstate.store.schema import (
 )
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 
-__all__ = ["SeedRecord", "Store", "decode", "encode"]
+__all__ = ["ConcurrentWriteError", "SeedRecord", "Store", "Writer", "decode", "encode"]
 
 _SYNCHRONOUS = {"off": "OFF", "normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
+
+
+class ConcurrentWriteError(StoreError):
+    """Another connection wrote for a user since this writer last saw them.
+
+    Raised by :meth:`Writer.insert` on PostgreSQL, before anything is
+    committed; the caller rolls back and decides again on the log as it is.
+    """
 
 
 def encode(array: Any) -> bytes:
@@ -920,12 +928,12 @@ class Writer:
         self._insert_positional = str(positional)
         self._insert_names = tuple(positional.positiontup or ())
         self._insert_values = operator.itemgetter(*self._insert_names)
-        self._locked: set[int] = set()
+        if self._postgres:
+            self._pg = _PostgresRounds(connection, self._sql)
 
     def begin(self, user_ids: Sequence[int]) -> None:
         if self._postgres:
-            self._cursor.execute(self._sql["lock_users"], {"ids": list(user_ids)})
-            self._locked = {int(row[0]) for row in self._cursor.fetchall()}
+            self._pg.begin(user_ids)
         else:
             self._cursor.execute("BEGIN IMMEDIATE")
 
@@ -933,30 +941,36 @@ class Writer:
         """Whether user ``user_id`` is still in the store (another process may
         have deleted them); PostgreSQL answers from the rows it locked."""
         if self._postgres:
-            return user_id in self._locked
+            return self._pg.user_exists(user_id)
         self._cursor.execute(self._sql["user_exists"], {"user_id": user_id})
         return self._cursor.fetchone() is not None
 
     def commit(self) -> None:
         if self._postgres:
-            self._connection.commit()
+            self._pg.end("COMMIT")
         else:
             self._cursor.execute("COMMIT")
 
     def rollback(self) -> None:
         if self._postgres:
-            self._connection.rollback()
+            self._pg.end("ROLLBACK")
         else:
             self._cursor.execute("ROLLBACK")
 
     def data_version(self) -> int | None:
-        """SQLite's ``data_version``: it changes exactly when another connection commits.
+        """A value that changes whenever another connection may have written.
 
-        A caller that saw the same value when it last checked a user knows
-        nobody else wrote since. None on PostgreSQL: always check there.
+        A caller that saw the same value when it last checked a user (with
+        :meth:`user_exists` and :meth:`last_id`) knows nobody else wrote
+        since, and need not check again. SQLite: its ``data_version``, which
+        changes exactly when another connection commits. PostgreSQL: a
+        constant, because :meth:`insert` itself verifies, under the user's
+        lock, that the user's newest observation is still the one this
+        writer last saw, and raises :class:`ConcurrentWriteError` (the
+        transaction rolls back; decide again on the log as it is) otherwise.
         """
         if self._postgres:
-            return None
+            return 0
         if self._store.in_memory:  # no other connection exists to commit
             return 0
         self._cursor.execute("PRAGMA data_version")
@@ -964,6 +978,8 @@ class Writer:
 
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
+        if self._postgres:
+            return self._pg.last_id(user_id)
         self._cursor.execute(self._sql["last_id"], {"user_id": user_id})
         found = self._cursor.fetchone()[0]
         return 0 if found is None else int(found)
@@ -971,8 +987,7 @@ class Writer:
     def insert(self, row: dict[str, Any]) -> int:
         """Insert one observation row (a dict by column name); returns its id."""
         if self._postgres:
-            self._cursor.execute(self._sql["insert_returning"], row)
-            return int(self._cursor.fetchone()[0])
+            return self._pg.insert(row)
         self._cursor.execute(self._insert_positional, self._insert_values(row))
         return int(self._cursor.lastrowid)
 
@@ -1022,6 +1037,9 @@ class Writer:
         )
 
 
+#: libpq's PQTRANS_IDLE: no transaction open on the connection.
+_PG_IDLE = 0
+
 #: SQLite's record of the largest id each AUTOINCREMENT table has used.
 _SQLITE_SEQUENCE = sa.table("sqlite_sequence", sa.column("name"), sa.column("seq"))
 
@@ -1062,4 +1080,122 @@ def _statements(postgres: bool) -> dict[str, Any]:
             .order_by(users.c.id)
             .with_for_update()
         )
+        # one index probe per user: max(id) grouped over ``= ANY`` would
+        # read every row of the users
+        statements["last_ids"] = sa.text(
+            "SELECT asked.id, (SELECT max(o.id) FROM observations AS o WHERE o.user_id = asked.id)"
+            " FROM unnest(CAST(:ids AS INTEGER[])) AS asked(id)"
+        )
     return statements
+
+
+class _PostgresRounds:
+    """PostgreSQL write transactions in two round trips, whatever they check.
+
+    The connection runs in autocommit at the driver, and the transaction's
+    statements are sent in psycopg's pipeline mode: ``BEGIN``, the users'
+    row locks (``SELECT ... FOR UPDATE``, in id order, so writers never
+    deadlock), their newest observation ids (a statement of its own, so
+    under READ COMMITTED it sees every commit made before the locks were
+    granted) and the first insert go out together and come back together;
+    ``COMMIT`` is the second. The newest ids are checked against those this
+    writer last saw for each user: a user another connection wrote for (or
+    deleted) meanwhile makes :meth:`insert` raise
+    :class:`ConcurrentWriteError`, before anything is committed.
+    """
+
+    def __init__(self, connection: Any, sql: dict[str, str]) -> None:
+        self._driver = connection.driver_connection
+        self._driver.autocommit = True
+        self._sql = sql
+        self._cursors = [self._driver.cursor() for _ in range(3)]
+        self._pipeline: Any = None
+        self._ids: list[int] = []
+        self._locked: set[int] | None = None
+        self._newest: dict[int, int] | None = None
+        # per user: the newest observation id this writer saw or wrote
+        self._seen: dict[int, int] = {}
+        self._unverified: set[int] = set()
+
+    def begin(self, user_ids: Sequence[int]) -> None:
+        self._pipeline = self._driver.pipeline()
+        self._pipeline.__enter__()
+        self._ids = list(user_ids)
+        self._locked = self._newest = None
+        self._unverified = set(self._ids)
+        lock, newest, _ = self._cursors
+        lock.execute("BEGIN")
+        lock.execute(self._sql["lock_users"], {"ids": self._ids})
+        newest.execute(self._sql["last_ids"], {"ids": self._ids})
+
+    def _results(self) -> tuple[set[int], dict[int, int]]:
+        if self._locked is None or self._newest is None:
+            lock, newest, _ = self._cursors
+            self._locked = {int(row[0]) for row in lock.fetchall()}
+            self._newest = {
+                int(user): int(last) for user, last in newest.fetchall() if last is not None
+            }
+        return self._locked, self._newest
+
+    def user_exists(self, user_id: int) -> bool:
+        return user_id in self._results()[0]
+
+    def last_id(self, user_id: int) -> int:
+        """The user's newest id, under the lock; what later inserts are checked against."""
+        found = self._results()[1].get(user_id, 0)
+        self._seen[user_id] = found
+        self._unverified.discard(user_id)
+        return found
+
+    def insert(self, row: dict[str, Any]) -> int:
+        insert = self._cursors[2]
+        user_id = int(row["user_id"])
+        try:
+            insert.execute(self._sql["insert_returning"], row)
+            found = insert.fetchone()  # the pipeline's one wait, for every statement so far
+        except self._driver.Error:
+            # a user deleted meanwhile fails the insert's foreign key: say so
+            if user_id in self._unverified:
+                with suppress(self._driver.Error):
+                    self._verify(user_id)
+            raise
+        if user_id in self._unverified:
+            self._verify(user_id)
+        row_id = int(found[0])
+        self._seen[user_id] = row_id
+        return row_id
+
+    def _verify(self, user_id: int) -> None:
+        """ConcurrentWriteError unless the user's newest id, under the lock, is
+        the one this writer last saw."""
+        locked, newest = self._results()
+        if user_id not in locked or newest.get(user_id, 0) != self._seen.get(user_id):
+            self._seen.pop(user_id, None)
+            raise ConcurrentWriteError(
+                f"Another connection wrote for (or deleted) user id {user_id} since this "
+                "one last read them; the transaction was rolled back.",
+                user_id,
+            )
+        self._unverified.discard(user_id)
+
+    def end(self, command: str) -> None:
+        """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
+        pipeline, self._pipeline = self._pipeline, None
+        try:
+            if command == "COMMIT":
+                self._cursors[0].execute("COMMIT")
+                pipeline.__exit__(None, None, None)  # the second wait; raises what failed
+                return
+        except BaseException:
+            self._abandon(None)
+            raise
+        self._abandon(pipeline)
+
+    def _abandon(self, pipeline: Any) -> None:
+        """Roll back whatever is open; what it saw may not have been committed."""
+        self._seen.clear()
+        if pipeline is not None:
+            with suppress(self._driver.Error):
+                pipeline.__exit__(None, None, None)
+        if self._driver.pgconn.transaction_status != _PG_IDLE:
+            self._driver.execute("ROLLBACK")
