@@ -345,3 +345,51 @@ def test_two_trackers_taking_turns_decide_on_each_others_writes(durable_url) -> 
         )
         assert (made.entered, made.score, made.n_k) == (row.entered, row.score, row.n_k)
     replay.close()
+
+
+def _middle_leaf(path) -> tuple[int, int]:
+    """A leaf page of the observation log that is neither its first nor its last."""
+    import sqlite3
+
+    with sqlite3.connect(path) as connection:
+        page_size = connection.execute("PRAGMA page_size").fetchone()[0]
+        leaves = [
+            row[0]
+            for row in connection.execute(
+                "SELECT pageno FROM dbstat WHERE name = 'observations' AND pagetype = 'leaf' "
+                "ORDER BY path"
+            )
+        ]
+    assert len(leaves) >= 3
+    return leaves[len(leaves) // 2], page_size
+
+
+def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path) -> None:
+    """A cleanly closed store opens with cheap probes (header, small tables, both
+    ends of every b-tree of the log): damage deep inside the log is found by
+    check_file() on demand. A store whose WAL is not empty (a crash, or a writer
+    still open) gets the whole quick_check at open and is refused."""
+    import sqlite3
+
+    path = tmp_path / "store.db"
+    tracker = seeded(path)
+    fill(tracker, n=300)
+    tracker.close()
+    assert not Path(f"{path}-wal").exists()  # a clean close leaves no WAL
+    page, size = _middle_leaf(path)
+    data = bytearray(path.read_bytes())
+    data[(page - 1) * size + 8 : page * size] = bytes(size - 8)  # cells gone, header kept
+    path.write_bytes(bytes(data))
+    with Store(path) as store:
+        assert store.check_file() != []  # found on demand
+    assert path.read_bytes() == bytes(data)
+    with Store(tmp_path / "sound.db") as sound:
+        assert sound.check_file() == []
+    # the same damage while another connection holds the WAL open
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("PRAGMA journal_mode=WAL")
+    writer.execute("INSERT INTO adlstate_meta (key, value) VALUES ('unclean', 'yes')")
+    assert Path(f"{path}-wal").stat().st_size > 0
+    with pytest.raises(SchemaError, match="quick_check"):
+        Store(path)
+    writer.close()

@@ -10,8 +10,9 @@ A :class:`Store` holds the population seeds, the users, every observation
 
 Opening applies the shipped Alembic migrations; a database that is not an
 adlstate store (another application's, even an empty one that carries an
-``application_id``), a corrupt file (``PRAGMA quick_check``, which reads
-the whole file once), or one written by a newer adlstate, is refused with
+``application_id``), a corrupt file (the whole ``PRAGMA quick_check``
+when it was not closed cleanly, cheap probes when it was; see
+:meth:`Store.check_file`), or one written by a newer adlstate, is refused with
 :class:`~adlstate.SchemaError`: it is read, never written, before it is
 known to be an adlstate store.
 
@@ -68,6 +69,69 @@ _SYNCHRONOUS = {"off": "OFF", "normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
+
+
+#: The small tables checked in full (``PRAGMA quick_check(table)``) at every open.
+_SMALL_TABLES = ("adlstate_meta", "alembic_version", "seeds", "users", "class_stats")
+
+
+def _file_problems(
+    probe: sqlite3.Connection, header: bytes, path: Path, tables: set[str]
+) -> list[str]:
+    """What is wrong with the SQLite file at ``path`` (empty when sound), read only.
+
+    A file whose write-ahead log is not empty was not closed cleanly (a
+    crash, a kill, or another process has it open): it gets the whole
+    ``PRAGMA quick_check``, which reads every page (~150 ms for 87 MiB).
+    A file closed cleanly gets cheap probes instead, in milliseconds
+    whatever its size: the header's page count against the file's size,
+    ``quick_check`` of the small tables, and a read of both ends of the
+    observation log through its primary key and each of its indexes. That
+    refuses a truncated, extended or overwritten file and a damaged b-tree
+    on the paths read at once; damage confined to pages in the middle of
+    the log is found by :meth:`Store.check_file` (``PRAGMA
+    quick_check``), on demand.
+    """
+    wal = Path(f"{path}-wal")
+    if wal.exists() and wal.stat().st_size > 0:
+        found = [row[0] for row in probe.execute("PRAGMA quick_check(5)")]
+        return [] if found == ["ok"] else [f"quick_check: {found}"]
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    # the header's page count is valid when its change counter says so
+    counted = header[24:28] == header[92:96] and pages > 0
+    if counted and pages * page_size != path.stat().st_size:
+        return [f"{path.stat().st_size} bytes where the header counts {pages} pages"]
+    problems = []
+    for table in sorted(tables.intersection(_SMALL_TABLES)):
+        found = [row[0] for row in probe.execute(f"PRAGMA quick_check({table})")]
+        if found != ["ok"]:
+            problems.append(f"{table}: {found[:3]}")
+    indexes = [
+        row[0]
+        for row in probe.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'index' AND tbl_name = 'observations'"
+        )
+    ]
+    for order in ("ASC", "DESC"):
+        probe.execute(f"SELECT * FROM observations ORDER BY id {order} LIMIT 1").fetchall()
+    for index in indexes:
+        info = probe.execute(f"PRAGMA index_info({_quoted(index)})").fetchall()
+        if not info or info[0][2] is None:
+            continue
+        first = _quoted(info[0][2])
+        for order in ("ASC", "DESC"):
+            probe.execute(
+                f"SELECT {first} FROM observations INDEXED BY {_quoted(index)} "
+                f"ORDER BY {first} {order} LIMIT 1"
+            ).fetchall()
+    return problems
+
+
+def _quoted(name: str) -> str:
+    """``name`` as a SQLite identifier."""
+    return '"' + name.replace('"', '""') + '"'
 
 
 class ConcurrentWriteError(StoreError):
@@ -201,7 +265,9 @@ class Store:
 
         Runs before any connection that could write (switching to WAL mode
         rewrites the header): the header, the tables, the marker row, the
-        schema revision's table and ``PRAGMA quick_check``.
+        schema revision's table, and the file's soundness
+        (:func:`_file_problems`: all of ``PRAGMA quick_check`` when the file
+        was not closed cleanly, a few cheap probes when it was).
         """
         where = str(path)
         if path.is_dir():
@@ -267,11 +333,11 @@ class Store:
                         "alembic_version table is missing); it was left untouched.",
                         where,
                     )
-                problems = [row[0] for row in probe.execute("PRAGMA quick_check(5)")]
-                if problems != ["ok"]:
+                problems = _file_problems(probe, header, path, names)
+                if problems:
                     raise SchemaError(
-                        f"{where!r} is a corrupt adlstate store (quick_check: {problems}); it "
-                        "was left untouched.",
+                        f"{where!r} is a corrupt adlstate store ({problems}); it was left "
+                        "untouched.",
                         where,
                     )
             finally:
@@ -373,6 +439,17 @@ class Store:
             raise StoreError(
                 f"The store at {self._shown()!r} refused a write: {exc.orig}", self._shown()
             ) from None
+
+    def check_file(self) -> list[str]:
+        """SQLite: ``PRAGMA quick_check`` of the whole file (every page read
+        once); what it found wrong, empty when sound. Opening a store that was
+        closed cleanly checks only what is cheap (see ``docs/store.md``).
+        PostgreSQL: nothing to check here (empty)."""
+        if self.backend != "sqlite":
+            return []
+        with self._reading() as connection:
+            found = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check")]
+        return [] if found == ["ok"] else found
 
     @contextmanager
     def trend_reads(self) -> Iterator[TrendReads]:
