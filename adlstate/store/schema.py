@@ -132,6 +132,16 @@ observations = sa.Table(
         "mean_motion",
     ),
     sa.Index("ix_observations_user_id_entered", "user_id", "entered"),
+    # a user's labelled scores, read when the user is loaded: only rows with one
+    sa.Index(
+        "ix_observations_user_id_id_given_label_calibration_score",
+        "user_id",
+        "id",
+        "given_label",
+        "calibration_score",
+        sqlite_where=sa.text("calibration_score IS NOT NULL"),
+        postgresql_where=sa.text("calibration_score IS NOT NULL"),
+    ),
     sqlite_autoincrement=True,
 )
 
