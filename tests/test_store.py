@@ -364,12 +364,16 @@ def _middle_leaf(path) -> tuple[int, int]:
     return leaves[len(leaves) // 2], page_size
 
 
-def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path) -> None:
-    """A cleanly closed store opens with cheap probes (header, small tables, both
-    ends of every b-tree of the log): damage deep inside the log is found by
+def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path, monkeypatch) -> None:
+    """A large cleanly closed store opens with cheap probes (header, small tables,
+    both ends of every b-tree of the log): damage deep inside the log is found by
     check_file() on demand. A store whose WAL is not empty (a crash, or a writer
     still open) gets the whole quick_check at open and is refused."""
     import sqlite3
+
+    import adlstate.store
+
+    monkeypatch.setattr(adlstate.store, "_FULL_CHECK_BYTES", 0)  # as if this store were large
 
     path = tmp_path / "store.db"
     tracker = seeded(path)
@@ -393,3 +397,16 @@ def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path) -> 
     with pytest.raises(SchemaError, match="quick_check"):
         Store(path)
     writer.close()
+
+
+def test_a_small_store_gets_the_whole_check_at_every_open(tmp_path) -> None:
+    path = tmp_path / "store.db"
+    tracker = seeded(path)
+    fill(tracker, n=300)
+    tracker.close()
+    page, size = _middle_leaf(path)
+    data = bytearray(path.read_bytes())
+    data[(page - 1) * size + 8 : page * size] = bytes(size - 8)
+    path.write_bytes(bytes(data))
+    with pytest.raises(SchemaError, match="quick_check"):
+        Store(path)

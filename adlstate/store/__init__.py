@@ -71,6 +71,8 @@ _SQLITE_MAGIC = b"SQLite format 3\x00"
 _IMPORT_CHUNK = 512
 
 
+#: Files up to this size get the whole quick_check at every open (~30 ms).
+_FULL_CHECK_BYTES = 16 << 20
 #: The small tables checked in full (``PRAGMA quick_check(table)``) at every open.
 _SMALL_TABLES = ("adlstate_meta", "alembic_version", "seeds", "users", "class_stats")
 
@@ -81,19 +83,21 @@ def _file_problems(
     """What is wrong with the SQLite file at ``path`` (empty when sound), read only.
 
     A file whose write-ahead log is not empty was not closed cleanly (a
-    crash, a kill, or another process has it open): it gets the whole
-    ``PRAGMA quick_check``, which reads every page (~150 ms for 87 MiB).
-    A file closed cleanly gets cheap probes instead, in milliseconds
+    crash, a kill, or another process has it open), and a file of at most
+    16 MiB: they get the whole ``PRAGMA quick_check``, which reads every
+    page (~150 ms for 87 MiB). A larger file closed cleanly gets cheap
+    probes instead, in milliseconds
     whatever its size: the header's page count against the file's size,
     ``quick_check`` of the small tables, and a read of both ends of the
-    observation log through its primary key and each of its indexes. That
+    observation log through its primary key and each of its (full) indexes. That
     refuses a truncated, extended or overwritten file and a damaged b-tree
     on the paths read at once; damage confined to pages in the middle of
     the log is found by :meth:`Store.check_file` (``PRAGMA
     quick_check``), on demand.
     """
     wal = Path(f"{path}-wal")
-    if wal.exists() and wal.stat().st_size > 0:
+    unclean = wal.exists() and wal.stat().st_size > 0
+    if unclean or path.stat().st_size <= _FULL_CHECK_BYTES:
         found = [row[0] for row in probe.execute("PRAGMA quick_check(5)")]
         return [] if found == ["ok"] else [f"quick_check: {found}"]
     page_size = int.from_bytes(header[16:18], "big")
@@ -108,12 +112,9 @@ def _file_problems(
         found = [row[0] for row in probe.execute(f"PRAGMA quick_check({table})")]
         if found != ["ok"]:
             problems.append(f"{table}: {found[:3]}")
-    indexes = [
-        row[0]
-        for row in probe.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'index' AND tbl_name = 'observations'"
-        )
-    ]
+    # (seq, name, unique, origin, partial): a partial index cannot serve a
+    # query without its WHERE, and only the whole check reads it
+    indexes = [row[1] for row in probe.execute("PRAGMA index_list(observations)") if not row[4]]
     for order in ("ASC", "DESC"):
         probe.execute(f"SELECT * FROM observations ORDER BY id {order} LIMIT 1").fetchall()
     for index in indexes:
@@ -1073,10 +1074,11 @@ class Writer:
         n = len(columns["ts"])
         if self._postgres:
             names = list(columns)
-            return [
-                self.insert(dict(zip(names, values, strict=True)))
+            rows = [
+                dict(zip(names, values, strict=True))
                 for values in zip(*columns.values(), strict=True)
             ]
+            return self._pg.insert_many(rows)
         # AUTOINCREMENT ids follow the largest id ever used (sqlite_sequence),
         # not the largest present: a deleted user's ids are never reused.
         self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
@@ -1241,6 +1243,24 @@ class _PostgresRounds:
         row_id = int(found[0])
         self._seen[user_id] = row_id
         return row_id
+
+    def insert_many(self, rows: list[dict[str, Any]]) -> list[int]:
+        """:meth:`insert` of each row, in order: the first checked and waited
+        for alone, the rest sent together (``executemany``, returning ids)."""
+        if not rows:
+            return []
+        ids = [self.insert(rows[0])]
+        rest = rows[1:]
+        if rest:
+            insert = self._cursors[2]
+            insert.executemany(self._sql["insert_returning"], rest, returning=True)
+            while True:
+                ids.append(int(insert.fetchone()[0]))
+                if not insert.nextset():
+                    break
+            for row, row_id in zip(rest, ids[1:], strict=True):
+                self._seen[int(row["user_id"])] = row_id
+        return ids
 
     def _verify(self, user_id: int) -> None:
         """ConcurrentWriteError unless the user's newest id, under the lock, is
