@@ -44,7 +44,7 @@ from adlstate.policy import NEW_CLASS_MIN, Policy
 from adlstate.population import Population
 from adlstate.profile import UserProfile
 from adlstate.state import State
-from adlstate.store import Store, Writer, decode, encode
+from adlstate.store import ConcurrentWriteError, Store, Writer, decode, encode
 from adlstate.validation import (
     as_float_array,
     as_stored,
@@ -673,6 +673,8 @@ class Tracker:
                 # The in-memory spaces may hold rolled-back changes: reload on next use.
                 for name in names:
                     self._users.pop(name, None)
+                if isinstance(exc, ConcurrentWriteError):
+                    continue  # reloaded, the users are checked under their locks this time
                 if isinstance(exc, _DeletedUserError):
                     if not retried:
                         retried = True

@@ -316,3 +316,97 @@ def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None
             row.score,
             row.n_k,
         )
+
+
+def test_two_trackers_taking_turns_decide_on_each_others_writes(durable_url) -> None:
+    """Each tracker's next observe finds the other's write (on PostgreSQL the
+    insert's own check, under the user's lock, refuses the stale decision and
+    it is made again), so the log replays through one tracker as written."""
+    first = seeded(durable_url)
+    second = Tracker(durable_url)
+    rng = np.random.default_rng(4)
+    for i in range(12):
+        tracker = (first, second)[i % 2]
+        label = "adl_00" if i < 6 else None  # enrolment, then decisions on it
+        tracker.observe("ann", rng.normal(size=16), rng.random(19) + 0.1, label=label)
+    first.close()
+    second.close()
+    replay = seeded(":memory:")
+    with Store(durable_url) as original, original.engine.connect() as connection:
+        rows = connection.execute(sa.select(observations).order_by(observations.c.id)).all()
+    assert len(rows) == 12
+    for row in rows:
+        made = replay.observe(
+            "ann",
+            decode(row.embedding),
+            decode(row.motion),
+            timestamp=row.ts,
+            label=row.given_label,
+        )
+        assert (made.entered, made.score, made.n_k) == (row.entered, row.score, row.n_k)
+    replay.close()
+
+
+def _middle_leaf(path) -> tuple[int, int]:
+    """A leaf page of the observation log that is neither its first nor its last."""
+    import sqlite3
+
+    with sqlite3.connect(path) as connection:
+        page_size = connection.execute("PRAGMA page_size").fetchone()[0]
+        leaves = [
+            row[0]
+            for row in connection.execute(
+                "SELECT pageno FROM dbstat WHERE name = 'observations' AND pagetype = 'leaf' "
+                "ORDER BY path"
+            )
+        ]
+    assert len(leaves) >= 3
+    return leaves[len(leaves) // 2], page_size
+
+
+def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path, monkeypatch) -> None:
+    """A large cleanly closed store opens with cheap probes (header, small tables,
+    both ends of every b-tree of the log): damage deep inside the log is found by
+    check_file() on demand. A store whose WAL is not empty (a crash, or a writer
+    still open) gets the whole quick_check at open and is refused."""
+    import sqlite3
+
+    import adlstate.store
+
+    monkeypatch.setattr(adlstate.store, "_FULL_CHECK_BYTES", 0)  # as if this store were large
+
+    path = tmp_path / "store.db"
+    tracker = seeded(path)
+    fill(tracker, n=300)
+    tracker.close()
+    assert not Path(f"{path}-wal").exists()  # a clean close leaves no WAL
+    page, size = _middle_leaf(path)
+    data = bytearray(path.read_bytes())
+    data[(page - 1) * size + 8 : page * size] = bytes(size - 8)  # cells gone, header kept
+    path.write_bytes(bytes(data))
+    with Store(path) as store:
+        assert store.check_file() != []  # found on demand
+    assert path.read_bytes() == bytes(data)
+    with Store(tmp_path / "sound.db") as sound:
+        assert sound.check_file() == []
+    # the same damage while another connection holds the WAL open
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("PRAGMA journal_mode=WAL")
+    writer.execute("INSERT INTO adlstate_meta (key, value) VALUES ('unclean', 'yes')")
+    assert Path(f"{path}-wal").stat().st_size > 0
+    with pytest.raises(SchemaError, match="quick_check"):
+        Store(path)
+    writer.close()
+
+
+def test_a_small_store_gets_the_whole_check_at_every_open(tmp_path) -> None:
+    path = tmp_path / "store.db"
+    tracker = seeded(path)
+    fill(tracker, n=300)
+    tracker.close()
+    page, size = _middle_leaf(path)
+    data = bytearray(path.read_bytes())
+    data[(page - 1) * size + 8 : page * size] = bytes(size - 8)
+    path.write_bytes(bytes(data))
+    with pytest.raises(SchemaError, match="quick_check"):
+        Store(path)

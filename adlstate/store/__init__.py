@@ -10,8 +10,9 @@ A :class:`Store` holds the population seeds, the users, every observation
 
 Opening applies the shipped Alembic migrations; a database that is not an
 adlstate store (another application's, even an empty one that carries an
-``application_id``), a corrupt file (``PRAGMA quick_check``, which reads
-the whole file once), or one written by a newer adlstate, is refused with
+``application_id``), a corrupt file (the whole ``PRAGMA quick_check``
+when it was not closed cleanly, cheap probes when it was; see
+:meth:`Store.check_file`), or one written by a newer adlstate, is refused with
 :class:`~adlstate.SchemaError`: it is read, never written, before it is
 known to be an adlstate store.
 
@@ -49,7 +50,7 @@ from sqlalchemy.dialects.sqlite import dialect as sqlite_dialect
 from sqlalchemy.pool import StaticPool
 
 from adlstate.errors import ParameterError, SchemaError, StoreError, UnknownUserError
-from adlstate.state import STATES, State
+from adlstate.state import STATES, State, code_of
 from adlstate.store import _export, _migrate
 from adlstate.store.schema import (
     class_stats,
@@ -60,14 +61,87 @@ from adlstate.store.schema import (
     seeds,
     users,
 )
+from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import check_choice, check_name, check_path, check_text
 
-__all__ = ["SeedRecord", "Store", "decode", "encode"]
+__all__ = ["ConcurrentWriteError", "SeedRecord", "Store", "Writer", "decode", "encode"]
 
 _SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
+
+
+#: Files up to this size get the whole quick_check at every open (~30 ms).
+_FULL_CHECK_BYTES = 16 << 20
+#: The small tables checked in full (``PRAGMA quick_check(table)``) at every open.
+_SMALL_TABLES = ("adlstate_meta", "alembic_version", "seeds", "users", "class_stats")
+
+
+def _file_problems(
+    probe: sqlite3.Connection, header: bytes, path: Path, tables: set[str]
+) -> list[str]:
+    """What is wrong with the SQLite file at ``path`` (empty when sound), read only.
+
+    A file whose write-ahead log is not empty was not closed cleanly (a
+    crash, a kill, or another process has it open), and a file of at most
+    16 MiB: they get the whole ``PRAGMA quick_check``, which reads every
+    page (~150 ms for 87 MiB). A larger file closed cleanly gets cheap
+    probes instead, in milliseconds
+    whatever its size: the header's page count against the file's size,
+    ``quick_check`` of the small tables, and a read of both ends of the
+    observation log through its primary key and each of its (full) indexes. That
+    refuses a truncated, extended or overwritten file and a damaged b-tree
+    on the paths read at once; damage confined to pages in the middle of
+    the log is found by :meth:`Store.check_file` (``PRAGMA
+    quick_check``), on demand.
+    """
+    wal = Path(f"{path}-wal")
+    unclean = wal.exists() and wal.stat().st_size > 0
+    if unclean or path.stat().st_size <= _FULL_CHECK_BYTES:
+        found = [row[0] for row in probe.execute("PRAGMA quick_check(5)")]
+        return [] if found == ["ok"] else [f"quick_check: {found}"]
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    # the header's page count is valid when its change counter says so
+    counted = header[24:28] == header[92:96] and pages > 0
+    if counted and pages * page_size != path.stat().st_size:
+        return [f"{path.stat().st_size} bytes where the header counts {pages} pages"]
+    problems = []
+    for table in sorted(tables.intersection(_SMALL_TABLES)):
+        found = [row[0] for row in probe.execute(f"PRAGMA quick_check({table})")]
+        if found != ["ok"]:
+            problems.append(f"{table}: {found[:3]}")
+    # (seq, name, unique, origin, partial): a partial index cannot serve a
+    # query without its WHERE, and only the whole check reads it
+    indexes = [row[1] for row in probe.execute("PRAGMA index_list(observations)") if not row[4]]
+    for order in ("ASC", "DESC"):
+        probe.execute(f"SELECT * FROM observations ORDER BY id {order} LIMIT 1").fetchall()
+    for index in indexes:
+        info = probe.execute(f"PRAGMA index_info({_quoted(index)})").fetchall()
+        if not info or info[0][2] is None:
+            continue
+        first = _quoted(info[0][2])
+        for order in ("ASC", "DESC"):
+            probe.execute(
+                f"SELECT {first} FROM observations INDEXED BY {_quoted(index)} "
+                f"ORDER BY {first} {order} LIMIT 1"
+            ).fetchall()
+    return problems
+
+
+def _quoted(name: str) -> str:
+    """``name`` as a SQLite identifier."""
+    return '"' + name.replace('"', '""') + '"'
+
+
+class ConcurrentWriteError(StoreError):
+    """Another connection wrote for a user since this writer last saw them.
+
+    Raised by :meth:`Writer.insert` on PostgreSQL, before anything is
+    committed; the caller rolls back and decides again on the log as it is.
+    """
 
 
 def encode(array: Any) -> bytes:
@@ -178,6 +252,8 @@ class Store:
             self.engine.dispose()
             raise
         self._writer_state: Writer | None = None
+        #: The trend statements, compiled once per shape (adlstate.store.trend_reads).
+        self._trend_statements: dict[Any, tuple[str, dict[str, Any]]] = {}
 
     def _shown(self) -> str:
         """The URL without its password, for messages."""
@@ -191,7 +267,9 @@ class Store:
 
         Runs before any connection that could write (switching to WAL mode
         rewrites the header): the header, the tables, the marker row, the
-        schema revision's table and ``PRAGMA quick_check``.
+        schema revision's table, and the file's soundness
+        (:func:`_file_problems`: all of ``PRAGMA quick_check`` when the file
+        was not closed cleanly, a few cheap probes when it was).
         """
         where = str(path)
         if path.is_dir():
@@ -257,11 +335,11 @@ class Store:
                         "alembic_version table is missing); it was left untouched.",
                         where,
                     )
-                problems = [row[0] for row in probe.execute("PRAGMA quick_check(5)")]
-                if problems != ["ok"]:
+                problems = _file_problems(probe, header, path, names)
+                if problems:
                     raise SchemaError(
-                        f"{where!r} is a corrupt adlstate store (quick_check: {problems}); it "
-                        "was left untouched.",
+                        f"{where!r} is a corrupt adlstate store ({problems}); it was left "
+                        "untouched.",
                         where,
                     )
             finally:
@@ -362,6 +440,29 @@ class Store:
         except sa.exc.DBAPIError as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} refused a write: {exc.orig}", self._shown()
+            ) from None
+
+    def check_file(self) -> list[str]:
+        """SQLite: ``PRAGMA quick_check`` of the whole file (every page read
+        once); what it found wrong, empty when sound. Opening a store that was
+        closed cleanly checks only what is cheap (see ``docs/store.md``).
+        PostgreSQL: nothing to check here (empty)."""
+        if self.backend != "sqlite":
+            return []
+        with self._reading() as connection:
+            found = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check")]
+        return [] if found == ["ok"] else found
+
+    @contextmanager
+    def trend_reads(self) -> Iterator[TrendReads]:
+        """The trend queries (:mod:`adlstate.store.trend_reads`) in one read transaction."""
+        driver_error = self.engine.dialect.loaded_dbapi.Error
+        try:
+            with open_trend_reads(self.engine, self._trend_statements) as reads:
+                yield reads
+        except (sa.exc.DBAPIError, driver_error) as exc:
+            raise StoreError(
+                f"The store at {self._shown()!r} could not be read: {exc}", self._shown()
             ) from None
 
     @contextmanager
@@ -612,7 +713,7 @@ class Store:
                 sa.select(observations.c.id, observations.c.embedding)
                 .where(
                     observations.c.user_id == user_id,
-                    observations.c.state == 2,
+                    observations.c.state == code_of(State.UNSEEN),
                     observations.c.entered.is_(None),
                 )
                 .order_by(observations.c.id)
@@ -939,12 +1040,12 @@ class Writer:
         self._insert_positional = str(positional)
         self._insert_names = tuple(positional.positiontup or ())
         self._insert_values = operator.itemgetter(*self._insert_names)
-        self._locked: set[int] = set()
+        if self._postgres:
+            self._pg = _PostgresRounds(connection, self._sql)
 
     def begin(self, user_ids: Sequence[int]) -> None:
         if self._postgres:
-            self._cursor.execute(self._sql["lock_users"], {"ids": list(user_ids)})
-            self._locked = {int(row[0]) for row in self._cursor.fetchall()}
+            self._pg.begin(user_ids)
         else:
             self._cursor.execute("BEGIN IMMEDIATE")
 
@@ -952,30 +1053,36 @@ class Writer:
         """Whether user ``user_id`` is still in the store (another process may
         have deleted them); PostgreSQL answers from the rows it locked."""
         if self._postgres:
-            return user_id in self._locked
+            return self._pg.user_exists(user_id)
         self._cursor.execute(self._sql["user_exists"], {"user_id": user_id})
         return self._cursor.fetchone() is not None
 
     def commit(self) -> None:
         if self._postgres:
-            self._connection.commit()
+            self._pg.end("COMMIT")
         else:
             self._cursor.execute("COMMIT")
 
     def rollback(self) -> None:
         if self._postgres:
-            self._connection.rollback()
+            self._pg.end("ROLLBACK")
         else:
             self._cursor.execute("ROLLBACK")
 
     def data_version(self) -> int | None:
-        """SQLite's ``data_version``: it changes exactly when another connection commits.
+        """A value that changes whenever another connection may have written.
 
-        A caller that saw the same value when it last checked a user knows
-        nobody else wrote since. None on PostgreSQL: always check there.
+        A caller that saw the same value when it last checked a user (with
+        :meth:`user_exists` and :meth:`last_id`) knows nobody else wrote
+        since, and need not check again. SQLite: its ``data_version``, which
+        changes exactly when another connection commits. PostgreSQL: a
+        constant, because :meth:`insert` itself verifies, under the user's
+        lock, that the user's newest observation is still the one this
+        writer last saw, and raises :class:`ConcurrentWriteError` (the
+        transaction rolls back; decide again on the log as it is) otherwise.
         """
         if self._postgres:
-            return None
+            return 0
         if self._store.in_memory:  # no other connection exists to commit
             return 0
         self._cursor.execute("PRAGMA data_version")
@@ -983,6 +1090,8 @@ class Writer:
 
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
+        if self._postgres:
+            return self._pg.last_id(user_id)
         self._cursor.execute(self._sql["last_id"], {"user_id": user_id})
         found = self._cursor.fetchone()[0]
         return 0 if found is None else int(found)
@@ -990,8 +1099,7 @@ class Writer:
     def insert(self, row: dict[str, Any]) -> int:
         """Insert one observation row (a dict by column name); returns its id."""
         if self._postgres:
-            self._cursor.execute(self._sql["insert_returning"], row)
-            return int(self._cursor.fetchone()[0])
+            return self._pg.insert(row)
         self._cursor.execute(self._insert_positional, self._insert_values(row))
         return int(self._cursor.lastrowid)
 
@@ -1002,10 +1110,11 @@ class Writer:
             return [self.insert({name: values[0] for name, values in columns.items()})]
         if self._postgres:
             names = list(columns)
-            return [
-                self.insert(dict(zip(names, values, strict=True)))
+            rows = [
+                dict(zip(names, values, strict=True))
                 for values in zip(*columns.values(), strict=True)
             ]
+            return self._pg.insert_many(rows)
         # AUTOINCREMENT ids follow the largest id ever used (sqlite_sequence),
         # not the largest present: a deleted user's ids are never reused.
         self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
@@ -1042,6 +1151,9 @@ class Writer:
             self._sql["set_entered"], [{"id": int(i), "label": label} for i in ids]
         )
 
+
+#: libpq's PQTRANS_IDLE: no transaction open on the connection.
+_PG_IDLE = 0
 
 #: SQLite's record of the largest id each AUTOINCREMENT table has used.
 _SQLITE_SEQUENCE = sa.table("sqlite_sequence", sa.column("name"), sa.column("seq"))
@@ -1083,4 +1195,140 @@ def _statements(postgres: bool) -> dict[str, Any]:
             .order_by(users.c.id)
             .with_for_update()
         )
+        # one index probe per user: max(id) grouped over ``= ANY`` would
+        # read every row of the users
+        statements["last_ids"] = sa.text(
+            "SELECT asked.id, (SELECT max(o.id) FROM observations AS o WHERE o.user_id = asked.id)"
+            " FROM unnest(CAST(:ids AS INTEGER[])) AS asked(id)"
+        )
     return statements
+
+
+class _PostgresRounds:
+    """PostgreSQL write transactions in two round trips, whatever they check.
+
+    The connection runs in autocommit at the driver, and the transaction's
+    statements are sent in psycopg's pipeline mode: ``BEGIN``, the users'
+    row locks (``SELECT ... FOR UPDATE``, in id order, so writers never
+    deadlock), their newest observation ids (a statement of its own, so
+    under READ COMMITTED it sees every commit made before the locks were
+    granted) and the first insert go out together and come back together;
+    ``COMMIT`` is the second. The newest ids are checked against those this
+    writer last saw for each user: a user another connection wrote for (or
+    deleted) meanwhile makes :meth:`insert` raise
+    :class:`ConcurrentWriteError`, before anything is committed.
+    """
+
+    def __init__(self, connection: Any, sql: dict[str, str]) -> None:
+        self._driver = connection.driver_connection
+        self._driver.autocommit = True
+        self._sql = sql
+        self._cursors = [self._driver.cursor() for _ in range(3)]
+        self._pipeline: Any = None
+        self._ids: list[int] = []
+        self._locked: set[int] | None = None
+        self._newest: dict[int, int] | None = None
+        # per user: the newest observation id this writer saw or wrote
+        self._seen: dict[int, int] = {}
+        self._unverified: set[int] = set()
+
+    def begin(self, user_ids: Sequence[int]) -> None:
+        self._pipeline = self._driver.pipeline()
+        self._pipeline.__enter__()
+        self._ids = list(user_ids)
+        self._locked = self._newest = None
+        self._unverified = set(self._ids)
+        lock, newest, _ = self._cursors
+        lock.execute("BEGIN")
+        lock.execute(self._sql["lock_users"], {"ids": self._ids})
+        newest.execute(self._sql["last_ids"], {"ids": self._ids})
+
+    def _results(self) -> tuple[set[int], dict[int, int]]:
+        if self._locked is None or self._newest is None:
+            lock, newest, _ = self._cursors
+            self._locked = {int(row[0]) for row in lock.fetchall()}
+            self._newest = {
+                int(user): int(last) for user, last in newest.fetchall() if last is not None
+            }
+        return self._locked, self._newest
+
+    def user_exists(self, user_id: int) -> bool:
+        return user_id in self._results()[0]
+
+    def last_id(self, user_id: int) -> int:
+        """The user's newest id, under the lock; what later inserts are checked against."""
+        found = self._results()[1].get(user_id, 0)
+        self._seen[user_id] = found
+        self._unverified.discard(user_id)
+        return found
+
+    def insert(self, row: dict[str, Any]) -> int:
+        insert = self._cursors[2]
+        user_id = int(row["user_id"])
+        try:
+            insert.execute(self._sql["insert_returning"], row)
+            found = insert.fetchone()  # the pipeline's one wait, for every statement so far
+        except self._driver.Error:
+            # a user deleted meanwhile fails the insert's foreign key: say so
+            if user_id in self._unverified:
+                with suppress(self._driver.Error):
+                    self._verify(user_id)
+            raise
+        if user_id in self._unverified:
+            self._verify(user_id)
+        row_id = int(found[0])
+        self._seen[user_id] = row_id
+        return row_id
+
+    def insert_many(self, rows: list[dict[str, Any]]) -> list[int]:
+        """:meth:`insert` of each row, in order: the first checked and waited
+        for alone, the rest sent together (``executemany``, returning ids)."""
+        if not rows:
+            return []
+        ids = [self.insert(rows[0])]
+        rest = rows[1:]
+        if rest:
+            insert = self._cursors[2]
+            insert.executemany(self._sql["insert_returning"], rest, returning=True)
+            while True:
+                ids.append(int(insert.fetchone()[0]))
+                if not insert.nextset():
+                    break
+            for row, row_id in zip(rest, ids[1:], strict=True):
+                self._seen[int(row["user_id"])] = row_id
+        return ids
+
+    def _verify(self, user_id: int) -> None:
+        """ConcurrentWriteError unless the user's newest id, under the lock, is
+        the one this writer last saw."""
+        locked, newest = self._results()
+        if user_id not in locked or newest.get(user_id, 0) != self._seen.get(user_id):
+            self._seen.pop(user_id, None)
+            raise ConcurrentWriteError(
+                f"Another connection wrote for (or deleted) user id {user_id} since this "
+                "one last read them; the transaction was rolled back.",
+                user_id,
+            )
+        self._unverified.discard(user_id)
+
+    def end(self, command: str) -> None:
+        """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
+        pipeline, self._pipeline = self._pipeline, None
+        try:
+            if command == "COMMIT":
+                self._cursors[0].execute("COMMIT")
+                pipeline.__exit__(None, None, None)  # the second wait; raises what failed
+                return
+        except BaseException:
+            self._abandon(None)
+            raise
+        self._abandon(pipeline)
+
+    def _abandon(self, pipeline: Any) -> None:
+        """Roll back whatever is open; what it saw may not have been committed."""
+        self._seen.clear()
+        if pipeline is not None:
+            with suppress(self._driver.Error):
+                pipeline.__exit__(None, None, None)
+        if self._driver.pgconn.transaction_status != _PG_IDLE:
+            self._driver.execute("ROLLBACK")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
+from adlstate.state import STATES
+
 #: Names constraints and indexes predictably, so migrations can refer to them.
 NAMING_CONVENTION = {
     "ix": "ix_%(table_name)s_%(column_0_N_name)s",
@@ -20,6 +22,10 @@ NAMING_CONVENTION = {
 }
 
 metadata = sa.MetaData(naming_convention=NAMING_CONVENTION)
+
+#: How each decision's state is stored in ``observations.state``, by state value
+#: (the codes of :mod:`adlstate.state`, where they are written once).
+STATE_CODES = {state.value: code for code, state in enumerate(STATES)}
 
 #: Marks a database as an adlstate store; anything else is refused.
 meta = sa.Table(
@@ -118,7 +124,27 @@ observations = sa.Table(
         "s",
         "mean_motion",
     ),
+    # leads on time: covers the cohort trend aggregates over a period
+    sa.Index(
+        "ix_observations_ts_user_id_label_state_s_mean_motion",
+        "ts",
+        "user_id",
+        "label",
+        "state",
+        "s",
+        "mean_motion",
+    ),
     sa.Index("ix_observations_user_id_entered", "user_id", "entered"),
+    # a user's labelled scores, read when the user is loaded: only rows with one
+    sa.Index(
+        "ix_observations_user_id_id_given_label_calibration_score",
+        "user_id",
+        "id",
+        "given_label",
+        "calibration_score",
+        sqlite_where=sa.text("calibration_score IS NOT NULL"),
+        postgresql_where=sa.text("calibration_score IS NOT NULL"),
+    ),
     sqlite_autoincrement=True,
 )
 
