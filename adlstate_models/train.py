@@ -1,18 +1,25 @@
 """Training: the paper's Table 1, a schedule for small data, and fine-tuning.
 
-Two schedules (:data:`SCHEDULES`), both cross-entropy with Adam and a
-stratified 70 / 30 train / validation split scored by macro precision,
-recall and F1:
+Two schedules (:data:`SCHEDULES`), both cross-entropy with Adam, scored by
+macro precision, recall and F1 on a stratified validation split when
+there is one:
 
-* ``"table1"``, the paper's: lr 2e-4, batch 128, 20 epochs. It is sized for
-  ETRI's 11,892 clips; on a few hundred it stays near chance.
+* ``"table1"``, the paper's: lr 2e-4, batch 128, 20 epochs, a 70 / 30
+  train / validation split. It is sized for ETRI's 11,892 clips; on a few
+  hundred it stays near chance.
 * ``"small_data"``, for a few hundred clips (CITI's 180 training clips):
-  lr 1e-3, batch 32, 120 epochs, weight decay 1e-4, random turns about the
-  vertical and rescaling of each clip (:class:`Augmentation`), and the
-  weights of the epoch with the best validation F1 restored at the end. A
-  single model's F1 varies with its seed on so little data; an
-  :class:`~adlstate_models.ensemble.Ensemble` of several seeds evens it out
-  (:func:`train_ensemble`).
+  lr 1e-3 decayed to 0 along a cosine over 120 epochs, batch 32, weight
+  decay 1e-4, label smoothing 0.1, and random changes of each clip
+  (:class:`Augmentation`): turns about the vertical, rescaling, a
+  left-right mirror of half the clips (one of CITI's ten actors is
+  left-handed), a crop in time stretched back to the window (speed and
+  phase) and coordinate noise. It trains on all the clips and keeps the
+  last epoch's weights: on so little data a 30% validation split costs
+  more than choosing the best epoch gains (measured on training subjects
+  only: docs/models.md). ``restore_best=True, validation=0.3`` brings the
+  best-validation epoch back. A single model's F1 varies with its seed;
+  an :class:`~adlstate_models.ensemble.Ensemble` of several seeds evens it
+  out (:func:`train_ensemble`).
 
 Fine-tuning trains only the pose backbone and the fusion, on new data mixed
 with a replay subset of the original data against forgetting. Training is
@@ -22,6 +29,7 @@ resumable: a checkpoint holds the model, the optimiser and the epoch.
 from __future__ import annotations
 
 import copy
+import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -71,8 +79,8 @@ class TrainResult:
 
     @property
     def best_f1(self) -> float:
-        """The best validation macro F1 over the epochs."""
-        return max((h["f1"] for h in self.history), default=float("nan"))
+        """The best validation macro F1 over the epochs (NaN without a validation split)."""
+        return max((h["f1"] for h in self.history if "f1" in h), default=float("nan"))
 
 
 @dataclass(frozen=True)
@@ -88,11 +96,20 @@ class Augmentation:
     mirror:
         Probability of swapping the body's left and right (negating x and
         exchanging left and right joints), which also mirrors handedness.
+    crop:
+        Shortest share of the window kept by a random crop in time, which
+        is stretched back to the window's length (1.0: no crop). It changes
+        the speed and the phase of the performance.
+    noise:
+        Standard deviation of Gaussian noise added to every coordinate,
+        body units (sensor jitter).
     """
 
     rotation: float = 0.3
     scale: float = 0.1
     mirror: float = 0.0
+    crop: float = 1.0
+    noise: float = 0.0
 
 
 _MIRROR = [
@@ -120,7 +137,24 @@ def augment(
         mirrored = moved[flip][:, :, _MIRROR] * torch.tensor([-1.0, 1.0, 1.0])
         moved = moved.clone()
         moved[flip] = mirrored
+    if augmentation.crop < 1.0:
+        moved = _crop(moved, augmentation.crop, generator)
+    if augmentation.noise > 0.0:
+        moved = moved + torch.randn(moved.shape, generator=generator) * augmentation.noise
     return moved
+
+
+def _crop(joints: torch.Tensor, shortest: float, generator: torch.Generator) -> torch.Tensor:
+    """Each clip's random span of ``shortest`` to all of its frames, linearly resampled."""
+    count, frames = joints.shape[:2]
+    span = (shortest + (1 - shortest) * torch.rand(count, generator=generator)) * (frames - 1)
+    start = torch.rand(count, generator=generator) * ((frames - 1) - span)
+    times = start[:, None] + span[:, None] * torch.linspace(0, 1, frames)[None]
+    low = times.floor().long().clamp(0, frames - 1)
+    high = (low + 1).clamp(max=frames - 1)
+    weight = (times - low)[:, :, None, None]
+    rows = torch.arange(count)[:, None]
+    return joints[rows, low] * (1 - weight) + joints[rows, high] * weight
 
 
 #: The named training schedules of :func:`train` (module docstring).
@@ -132,14 +166,20 @@ SCHEDULES: dict[str, dict[str, Any]] = {
         "weight_decay": 0.0,
         "augmentation": None,
         "restore_best": False,
+        "label_smoothing": 0.0,
+        "cosine": False,
+        "validation": 0.3,
     },
     "small_data": {
         "epochs": 120,
         "lr": 1e-3,
         "batch_size": 32,
         "weight_decay": 1e-4,
-        "augmentation": Augmentation(),
-        "restore_best": True,
+        "augmentation": Augmentation(rotation=0.3, scale=0.1, mirror=0.5, crop=0.8, noise=0.02),
+        "restore_best": False,
+        "label_smoothing": 0.1,
+        "cosine": True,
+        "validation": 0.0,
     },
 }
 
@@ -252,7 +292,9 @@ def train(
     weight_decay: float | None = None,
     augmentation: Augmentation | str | None = "schedule",
     restore_best: bool | None = None,
-    validation: float = 0.3,
+    label_smoothing: float | None = None,
+    cosine: bool | None = None,
+    validation: float | None = None,
     seed: int = 0,
     checkpoint: str | os.PathLike[str] | None = None,
     resume: bool = False,
@@ -265,9 +307,14 @@ def train(
     ``schedule`` names one of :data:`SCHEDULES` (``"table1"``, the paper's,
     or ``"small_data"``); ``epochs``, ``lr``, ``batch_size``,
     ``weight_decay``, ``augmentation`` (an :class:`Augmentation` of the
-    ``joints`` input, or None for none) and ``restore_best`` (keep the
-    weights of the epoch with the best validation F1) override its values.
-    Validation clips are never augmented.
+    ``joints`` input, or None for none), ``restore_best`` (keep the
+    weights of the epoch with the best validation F1), ``label_smoothing``
+    (of the cross-entropy targets), ``cosine`` (decay the learning rate
+    from ``lr`` to 0 along a half cosine over the epochs) and
+    ``validation`` (the stratified share of clips held out to score each
+    epoch; 0 for none) override its values. Validation clips are never
+    augmented. Each epoch's record holds its loss, its learning rate and,
+    with a validation split, its macro P/R/F1.
 
     With ``checkpoint``, the state is saved after every epoch, and
     ``resume=True`` continues from it. ``parameters`` restricts what is
@@ -278,8 +325,9 @@ def train(
     UnknownLabelError
         For an unknown ``schedule``, naming the valid ones.
     ParameterError, ShapeError
-        For a validation fraction outside [0, 1), labels that do not match
-        the inputs, or best-epoch restoring without a validation split.
+        For a validation fraction or label smoothing outside [0, 1), labels
+        that do not match the inputs, or best-epoch restoring without a
+        validation split.
     """
     if schedule not in SCHEDULES:
         raise UnknownLabelError(
@@ -295,6 +343,9 @@ def train(
         plan["augmentation"] if isinstance(augmentation, str) else augmentation
     )
     restore_best = plan["restore_best"] if restore_best is None else restore_best
+    label_smoothing = plan["label_smoothing"] if label_smoothing is None else label_smoothing
+    cosine = plan["cosine"] if cosine is None else cosine
+    validation = plan["validation"] if validation is None else validation
     if restore_best and validation == 0.0:
         raise ParameterError(
             "restore_best needs a validation split; got validation=0.0.", validation
@@ -302,6 +353,10 @@ def train(
     if not 0.0 <= validation < 1.0:
         raise ParameterError(
             f"The 'validation' fraction must be in [0, 1); got {validation!r}.", validation
+        )
+    if not 0.0 <= label_smoothing < 1.0:
+        raise ParameterError(
+            f"The 'label_smoothing' must be in [0, 1); got {label_smoothing!r}.", label_smoothing
         )
     targets = torch.as_tensor(np.asarray(labels, dtype=np.int64))
     if targets.shape[0] != _size(inputs):
@@ -315,7 +370,12 @@ def train(
         parameters if parameters is not None else [p for p in model.parameters() if p.requires_grad]
     )
     optimizer = torch.optim.Adam(trainable, lr=lr, weight_decay=weight_decay)
-    loss_function = nn.CrossEntropyLoss()
+    # a cosine decay is a function of the epoch alone, so a resumed run continues it
+    decay = torch.optim.lr_scheduler.LambdaLR(
+        optimizer,
+        lambda epoch: 0.5 * (1 + math.cos(math.pi * epoch / epochs)) if cosine else 1.0,
+    )
+    loss_function = nn.CrossEntropyLoss(label_smoothing=label_smoothing)
     result = TrainResult()
     best: tuple[float, int, dict[str, Any] | None] = (-1.0, 0, None)
     first_epoch = 0
@@ -325,6 +385,9 @@ def train(
         if state["optimizer"] is not None:
             optimizer.load_state_dict(state["optimizer"])
         first_epoch = state["epoch"]
+        for group in optimizer.param_groups:
+            group["lr"] = group["initial_lr"] * decay.lr_lambdas[0](first_epoch)
+        decay.last_epoch = first_epoch
         result.history = list(state["history"])
         rng = np.random.default_rng([seed, first_epoch])
     for epoch in range(first_epoch, epochs):
@@ -347,7 +410,12 @@ def train(
             loss.backward()
             optimizer.step()
             losses.append(loss.item())
-        record = {"epoch": float(epoch + 1), "loss": float(np.mean(losses))}
+        record = {
+            "epoch": float(epoch + 1),
+            "loss": float(np.mean(losses)),
+            "lr": float(optimizer.param_groups[0]["lr"]),
+        }
+        decay.step()
         if len(validation_rows):
             predicted = predict(model, _take(inputs, torch.as_tensor(validation_rows)))
             record.update(macro_scores(targets.numpy()[validation_rows], predicted))
@@ -377,8 +445,8 @@ def train_ensemble(
 ) -> tuple[Ensemble, list[TrainResult]]:
     """``members`` pose models trained on ``data``, seeds ``seed`` to ``seed + members - 1``.
 
-    Each member has its own initial weights, its own validation split and
-    its own augmentation draws; ``options`` go to :func:`train` (and model
+    Each member has its own initial weights, its own augmentation draws and
+    its own validation split where the schedule has one; ``options`` go to :func:`train` (and model
     sizes such as ``gcn_hidden`` to :func:`create_model` when given as
     ``config={...}``). Returns the ensemble and each member's history.
     """

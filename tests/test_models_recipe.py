@@ -18,7 +18,15 @@ def test_small_data_schedule_restores_the_best_validation_epoch() -> None:
     inputs, labels = generated(60)
     model = tiny_pose()
     result = am.train(
-        model, inputs, labels, schedule="small_data", epochs=6, batch_size=16, progress=False
+        model,
+        inputs,
+        labels,
+        schedule="small_data",
+        epochs=6,
+        batch_size=16,
+        restore_best=True,
+        validation=0.3,
+        progress=False,
     )
     f1s = [h["f1"] for h in result.history]
     assert len(f1s) == 6
@@ -41,8 +49,12 @@ def test_schedules_are_named_and_overridable() -> None:
         am.train(tiny_pose(), inputs, labels, schedule="fast", progress=False)
     with pytest.raises(ParameterError, match="validation split"):
         am.train(tiny_pose(), inputs, labels, restore_best=True, validation=0.0, progress=False)
+    with pytest.raises(ParameterError, match="label_smoothing"):
+        am.train(tiny_pose(), inputs, labels, label_smoothing=1.0, progress=False)
     result = am.train(tiny_pose(), inputs, labels, schedule="small_data", epochs=2, progress=False)
-    assert len(result.history) == 2
+    # small_data trains on every clip and keeps the last epoch
+    assert len(result.history) == 2 and result.restored_epoch is None
+    assert "f1" not in result.history[-1] and np.isnan(result.best_f1)
     assert SCHEDULES["small_data"]["weight_decay"] > 0
 
 
@@ -83,3 +95,34 @@ def test_an_ensemble_is_a_model_and_an_encoder() -> None:
     other = am.create_model("povnet_plus_pose", classes=4, **config)
     with pytest.raises(ParameterError, match="classes"):
         am.Ensemble([ensemble.members[0], other])
+
+
+def test_augmentation_crops_in_time_and_adds_noise() -> None:
+    # every coordinate of frame t is t, so a crop shows as an evenly spaced span of times
+    ramp = torch.arange(16.0)[None, :, None, None].expand(64, 16, 19, 3).contiguous()
+    generator = torch.Generator().manual_seed(0)
+    still = am.Augmentation(rotation=0.0, scale=0.0)
+    torch.testing.assert_close(augment(ramp, still, generator), ramp)
+    cropped = augment(ramp, am.Augmentation(rotation=0.0, scale=0.0, crop=0.6), generator)
+    times = cropped[:, :, 0, 0]
+    steps = times.diff(dim=1)
+    torch.testing.assert_close(steps, steps[:, :1].expand_as(steps))
+    assert (times >= 0).all() and (times <= 15 + 1e-5).all()
+    span = times[:, -1] - times[:, 0]
+    assert (span >= 0.6 * 15 - 1e-4).all() and (span < 15).all() and span.std() > 0
+    noisy = augment(ramp, am.Augmentation(rotation=0.0, scale=0.0, noise=0.05), generator)
+    assert float((noisy - ramp).std()) == pytest.approx(0.05, rel=0.05)
+
+
+def test_cosine_decay_and_label_smoothing_resume_on_schedule(tmp_path) -> None:
+    inputs, labels = generated(30)
+    options = {"cosine": True, "label_smoothing": 0.1, "lr": 1e-3, "progress": False}
+    straight = am.train(tiny_pose(), inputs, labels, epochs=4, **options)
+    lrs = [h["lr"] for h in straight.history]
+    assert lrs == pytest.approx([1e-3 * 0.5 * (1 + np.cos(np.pi * e / 4)) for e in range(4)])
+    model = tiny_pose()
+    path = tmp_path / "run.pt"
+    am.train(model, inputs, labels, epochs=2, checkpoint=path, **options)
+    resumed = am.train(model, inputs, labels, epochs=4, checkpoint=path, resume=True, **options)
+    # the decay is a function of the epoch of the whole run, not of the restart
+    assert [h["lr"] for h in resumed.history[2:]] == pytest.approx(lrs[2:])
