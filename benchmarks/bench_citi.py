@@ -22,8 +22,11 @@ e_o = [w M_u, o_ADL] with w from ``balance_motion``.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +37,9 @@ from adlstate import Tracker, motion_embedding, skeleton
 
 CITI = Path(__file__).resolve().parents[2] / "shared" / "data" / "citi"
 HELD_OUT = (13, 14)  # wave hand, clap (0-based labels)
-MEMBERS = 5
+MEMBERS = 8
+# one process per member, each on one thread, up to the machine's cores
+WORKERS = int(os.environ.get("BENCH_WORKERS", os.cpu_count() or 1))
 PAPER_F1, SINGLE_TARGET = 0.865, 0.80
 
 
@@ -65,6 +70,37 @@ def nearest_centroid(train: am.SkeletonSet, test: am.SkeletonSet) -> np.ndarray:
     return classes[np.argmin(distances, axis=1)]
 
 
+def train_member(seed: int) -> tuple[torch.nn.Module, am.TrainResult]:
+    """The ensemble member of ``seed``, trained on subjects 1-6 (in a worker process)."""
+    torch.set_num_threads(1)
+    train, _ = am.cross_subject_split(am.load_citi(CITI), range(1, 7))
+    ensemble, [result] = am.train_ensemble(train, members=1, seed=seed)
+    return ensemble.members[0], result
+
+
+def train_seen_only() -> torch.nn.Module:
+    """A model of subjects 1-6 with the HELD_OUT activities left out (in a worker process)."""
+    torch.set_num_threads(1)
+    train, _ = am.cross_subject_split(am.load_citi(CITI), range(1, 7))
+    seen_train = train.subset(~np.isin(train.labels, HELD_OUT))
+    torch.manual_seed(0)
+    model = am.create_model("povnet_plus_pose", classes=15)
+    am.train(
+        model,
+        am.skeleton_inputs(seen_train),
+        seen_train.labels,
+        schedule="small_data",
+        progress=False,
+    )
+    return model
+
+
+def describe(result: am.TrainResult) -> str:
+    if result.restored_epoch is None:
+        return f"last of {len(result.history)} epochs"
+    return f"best validation F1 {result.best_f1:.3f} at epoch {result.restored_epoch}"
+
+
 def probabilities(model: torch.nn.Module, data: am.SkeletonSet) -> np.ndarray:
     with torch.no_grad():
         return torch.softmax(model.eval()(am.skeleton_inputs(data)), dim=1).numpy()
@@ -81,6 +117,12 @@ def main() -> None:
         f"CITI: {len(train)} training clips (subjects 1-6), {len(test)} test clips (7-10), "
         f"{len(data.label_names)} activities"
     )
+    # member k depends on seed k only, so training them side by side in
+    # processes gives train_ensemble(train, members=MEMBERS)'s members
+    pool = ProcessPoolExecutor(WORKERS, mp_context=get_context("spawn"))
+    futures = [pool.submit(train_member, seed) for seed in range(MEMBERS)]
+    seen_only = pool.submit(train_seen_only)
+    start = time.perf_counter()
     baseline_predicted = nearest_centroid(train, test)
     baseline = am.macro_scores(test.labels, baseline_predicted)["f1"]
     print(f"nearest centroid on hand-made features: macro F1 {baseline:.3f}")
@@ -94,24 +136,22 @@ def main() -> None:
         f"R {scores['recall']:.3f} F1 {scores['f1']:.3f}"
     )
 
-    start = time.perf_counter()
     members, singles, so_far = [], [], []
-    for seed in range(MEMBERS):
-        # member k depends on seed k only: this is train_ensemble(train, members=MEMBERS)
-        trained, [result] = am.train_ensemble(train, members=1, seed=seed)
-        member = trained.members[0]
-        members.append(member)
-        so_far.append(probabilities(member, test))
-        scores = am.macro_scores(test.labels, so_far[-1].argmax(axis=1))
-        singles.append(scores["f1"])
-        mean_f1 = am.macro_scores(test.labels, np.mean(so_far, axis=0).argmax(axis=1))["f1"]
-        print(
-            f"small-data schedule, seed {seed} (best validation F1 {result.best_f1:.3f} at epoch "
-            f"{result.restored_epoch}): macro P {scores['precision']:.3f} "
-            f"R {scores['recall']:.3f} F1 {scores['f1']:.3f}; ensemble of seeds 0-{seed}: "
-            f"F1 {mean_f1:.3f} ({time.perf_counter() - start:.0f} s)",
-            flush=True,
-        )
+    with pool:
+        for seed, future in enumerate(futures):
+            member, result = future.result()
+            members.append(member)
+            so_far.append(probabilities(member, test))
+            scores = am.macro_scores(test.labels, so_far[-1].argmax(axis=1))
+            singles.append(scores["f1"])
+            mean_f1 = am.macro_scores(test.labels, np.mean(so_far, axis=0).argmax(axis=1))["f1"]
+            print(
+                f"small-data schedule, seed {seed} ({describe(result)}): macro P "
+                f"{scores['precision']:.3f} R {scores['recall']:.3f} F1 {scores['f1']:.3f}; "
+                f"ensemble of seeds 0-{seed}: F1 {mean_f1:.3f} "
+                f"({time.perf_counter() - start:.0f} s)",
+                flush=True,
+            )
     ensemble = am.Ensemble(members)
     predicted = probabilities(ensemble, test).argmax(axis=1)
     np.testing.assert_array_equal(predicted, np.mean(so_far, axis=0).argmax(axis=1))
@@ -132,15 +172,7 @@ def main() -> None:
 
     known = ~np.isin(train.labels, HELD_OUT)
     seen_train = train.subset(known)
-    torch.manual_seed(0)
-    encoder_model = am.create_model("povnet_plus_pose", classes=15)
-    am.train(
-        encoder_model,
-        am.skeleton_inputs(seen_train),
-        seen_train.labels,
-        schedule="small_data",
-        progress=False,
-    )
+    encoder_model = seen_only.result()
     names = ", ".join(data.label_names[i] for i in HELD_OUT)
     print(f"tracker on the test subjects, {names} held out of training:")
     plain = am.POVNetEncoder(encoder_model)

@@ -16,8 +16,11 @@ docs/models.md.
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import torch
@@ -28,6 +31,21 @@ REPO = Path(__file__).resolve().parents[1]
 CITI = Path(sys.argv[1]) if len(sys.argv) > 1 else REPO.parent / "shared" / "data" / "citi"
 OUT = REPO / "adlstate_models" / "weights" / "citi_pose.pt"
 MEMBERS = 3
+# one process per member, each on one thread, up to the machine's cores
+WORKERS = int(os.environ.get("TRAIN_WORKERS", os.cpu_count() or 1))
+
+
+def train_member(seed: int) -> tuple[torch.nn.Module, am.TrainResult]:
+    """The member of ``seed``: train_ensemble's, trained in a worker process."""
+    torch.set_num_threads(1)
+    ensemble, [result] = am.train_ensemble(am.load_citi(CITI), members=1, seed=seed)
+    return ensemble.members[0], result
+
+
+def describe(result: am.TrainResult) -> str:
+    if result.restored_epoch is None:
+        return f"last of {len(result.history)} epochs"
+    return f"best validation F1 {result.best_f1:.3f} at epoch {result.restored_epoch}"
 
 
 def main() -> None:
@@ -36,29 +54,40 @@ def main() -> None:
     manifest = (CITI / "MANIFEST.tsv").read_bytes()
     start = time.perf_counter()
     members, results = [], []
-    for seed in range(MEMBERS):
-        ensemble, [result] = am.train_ensemble(data, members=1, seed=seed)
-        members.append(ensemble.members[0])
-        results.append(result)
-        print(
-            f"member {seed}: best validation F1 {result.best_f1:.3f} at epoch "
-            f"{result.restored_epoch} ({time.perf_counter() - start:.0f} s)",
-            flush=True,
-        )
-        am.save_pretrained(
-            OUT,
-            members,
-            labels=data.label_names,
-            provenance={
-                "data": "CITI-DailyActivities 3D, clean clips 1-300, subjects 1-10",
-                "data_manifest_sha256": hashlib.sha256(manifest).hexdigest(),
-                "recipe": f"adlstate_models.train_ensemble(members={len(members)}, seed=0), "
-                "schedule small_data",
-                "validation_f1": ", ".join(f"{r.best_f1:.3f}" for r in results),
-                "torch": str(torch.__version__),
-            },
-        )
-        print(f"wrote {OUT} ({OUT.stat().st_size / 1e6:.2f} MB)", flush=True)
+    with ProcessPoolExecutor(WORKERS, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(train_member, seed) for seed in range(MEMBERS)]
+        for seed, future in enumerate(futures):
+            save(seed, *future.result(), members, results, data.label_names, manifest, start)
+
+
+def save(
+    seed: int,
+    member: torch.nn.Module,
+    result: am.TrainResult,
+    members: list[torch.nn.Module],
+    results: list[am.TrainResult],
+    labels: tuple[str, ...],
+    manifest: bytes,
+    start: float,
+) -> None:
+    """Add the member of ``seed`` and rewrite the file with the members so far."""
+    members.append(member)
+    results.append(result)
+    print(f"member {seed}: {describe(result)} ({time.perf_counter() - start:.0f} s)", flush=True)
+    am.save_pretrained(
+        OUT,
+        members,
+        labels=labels,
+        provenance={
+            "data": "CITI-DailyActivities 3D, clean clips 1-300, subjects 1-10",
+            "data_manifest_sha256": hashlib.sha256(manifest).hexdigest(),
+            "recipe": f"adlstate_models.train_ensemble(members={len(members)}, seed=0), "
+            "schedule small_data",
+            "training": "; ".join(describe(r) for r in results),
+            "torch": str(torch.__version__),
+        },
+    )
+    print(f"wrote {OUT} ({OUT.stat().st_size / 1e6:.2f} MB)", flush=True)
 
 
 if __name__ == "__main__":
