@@ -1,6 +1,7 @@
 """The pose-only POVNet+ on the real CITI skeletons, cross-subject (issues 6, 14).
 
-Run: nice python benchmarks/bench_citi.py   (about 30 minutes on 2 busy cores)
+Run: nice python benchmarks/bench_citi.py   (about 12 CPU-minutes; the seven models
+train side by side in worker processes, BENCH_WORKERS of them, the cores by default)
 
 Subjects 1-6 train, 7-10 test, over the 15 CITI activities; the test split
 is only ever evaluated, never used to choose a setting. Every model is
@@ -13,9 +14,11 @@ the same run on the same split: nearest centroid on hand-made features
 (per-joint path length, and the mean and spread of the prepared pose).
 
 Training runs with the paper's Table 1 schedule (sized for 11,892 clips,
-not 180) and with the library's "small_data" schedule, five seeds, which
-also form the ensemble (the mean of their class probabilities). Then, with
-two activities held out of training as unseen, the tracker's seen and
+not 180) and with the library's "small_data" schedule, five seeds: their
+mean F1 is the single-model figure, and together they form the ensemble
+(the mean of their class probabilities). The schedule was chosen on the
+training subjects alone (subjects 1-4 training, 5-6 scoring; docs/models.md).
+Then, with two activities held out of training as unseen, the tracker's seen and
 unseen rates at alpha 0.05 and 0.1, for o_ADL alone and for the paper's
 e_o = [w M_u, o_ADL] with w from ``balance_motion``.
 """
@@ -37,7 +40,7 @@ from adlstate import Tracker, motion_embedding, skeleton
 
 CITI = Path(__file__).resolve().parents[2] / "shared" / "data" / "citi"
 HELD_OUT = (13, 14)  # wave hand, clap (0-based labels)
-MEMBERS = 8
+MEMBERS = 5
 # one process per member, each on one thread, up to the machine's cores
 WORKERS = int(os.environ.get("BENCH_WORKERS", os.cpu_count() or 1))
 PAPER_F1, SINGLE_TARGET = 0.865, 0.80

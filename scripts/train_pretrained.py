@@ -1,12 +1,13 @@
 """Train the shipped pretrained pose encoders (adlstate_models/weights/citi_pose.pt).
 
-Run: nice python scripts/train_pretrained.py [CITI_DIR]   (about 10 CPU-minutes per model)
+Run: nice python scripts/train_pretrained.py [CITI_DIR]   (about 4 CPU-minutes per model;
+the members train side by side in TRAIN_WORKERS worker processes, the cores by default)
 
 Three pose-only POVNet+ models, seeds 0-2, each trained with the library's
-"small_data" schedule (``adlstate_models.train``) on the 300 clean clips of
-all ten CITI subjects, each keeping its own 30% of the clips to choose its
-best epoch. Everything is seeded: on the same torch build and thread
-count the weights come out the same, and they equal those of
+"small_data" schedule (``adlstate_models.train``: 120 epochs on every one
+of the 300 clean clips of all ten CITI subjects, the last epoch kept).
+Everything is seeded: on the same torch build and thread count the
+weights come out the same, and they equal those of
 ``train_ensemble(data, members=3, seed=0)``, since each member depends on
 its own seed only. The file is rewritten after each member, so an
 interrupted run leaves a smaller, usable ensemble. The data set's terms are in
