@@ -53,6 +53,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import adlstate_models as am
 from adlstate import Tracker, motion_embedding
@@ -102,7 +103,10 @@ def features_encoder(seed: am.SkeletonSet) -> Embedder:
 
 
 def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
-    model, _ = bench_citi.small_data_training(seed, 15)
+    # The library's small-data recipe on the seed's clips (its known activities only).
+    torch.manual_seed(0)
+    model = am.create_model("povnet_plus_pose", classes=15)
+    am.train(model, am.skeleton_inputs(seed), seed.labels, schedule="small_data", progress=False)
     encoder = am.POVNetEncoder(model)
     return lambda clips: np.stack([encoder.encode(window) for window in clips.joints])
 
