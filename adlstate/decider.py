@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from adlstate import calibration
 from adlstate.decision import state_codes, unlike_known
+from adlstate.nonconformity import cross_fitted_scores
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.policy import Policy
 from adlstate.population import Population, needs_pool, off_span_ratio, random_offset_ratio
@@ -55,6 +56,8 @@ class Decider:
         self.t_shape: dict[str, float] = {}
         # Per population class: (shapeless, D_k, the population's t_unseen).
         self._range: dict[str, tuple[bool, float, float]] = {}
+        # With a rule: its sorted calibration scores per population class (None: pooled).
+        self._rule_scores: dict[str | None, NDArray[np.float64]] = {}
 
     def prepare(self) -> None:
         """Derive each class's t_shape and range from the population's calibration
@@ -72,6 +75,18 @@ class Decider:
             )[0]
             shapeless = random_offset_ratio(self.population.shapes[label]) <= t_shape
             self._range[label] = (shapeless, shared.statistics()[0], t_population)
+        rule = self.policy.rule
+        if rule is not None:
+            parts = {
+                label: cross_fitted_scores(rule, members)
+                for label, members in self.population.members.items()
+            }
+            pooled = np.sort(np.concatenate(list(parts.values())))
+            for label, part in parts.items():
+                self._rule_scores[label] = (
+                    part if self.population.calibrates_itself(part.shape[0]) else pooled
+                )
+            self._rule_scores[None] = pooled
 
     def thresholds(self, profile: UserProfile, label: str, size: int) -> Thresholds:
         """The thresholds of class ``label`` of ``profile`` at calibration key ``size``
@@ -119,6 +134,28 @@ class Decider:
         )
         return unlike, off_span, self.t_shape[label]
 
+    def _rule_thresholds(self, label: str) -> Thresholds:
+        """The thresholds of the rule's calibration for class ``label`` (a class of the
+        user's alone takes the pool)."""
+        scores = self._rule_scores.get(label, self._rule_scores[None])
+        t_unseen, t_atypical = calibration.conformal_thresholds(
+            scores, self.policy.alpha_unseen, self.policy.alpha_atypical
+        )
+        return t_unseen, t_atypical, scores.shape[0], False, scores
+
+    def _rule_members(self, profile: UserProfile, label: str) -> NDArray[np.float64]:
+        """The members the rule scores class ``label`` of the profile's space by: the
+        user's own once the class is theirs; the population's, moved to the user's
+        few-shot centre while it stands in (as r takes the user's centre and the
+        population's spread)."""
+        seed = self.population.members.get(label)
+        if seed is None or label in profile.active:
+            return profile.members(label)
+        own = profile.own.get(label)
+        if own is not None and own.count:
+            return seed + (own.centroid() - self.population.classes[label].centroid())
+        return seed
+
     def decide(
         self, profile: UserProfile, vectors: NDArray[np.float64], means: NDArray[np.float64]
     ) -> dict[str, list[Any]]:
@@ -143,6 +180,7 @@ class Decider:
         numbering: dict[str, int] = {}
         codes = [numbering.setdefault(x, len(numbering)) for x in label_list]
         single = len(numbering) == 1
+        rule = self.policy.rule
         for label, code in numbering.items():
             # One label (a batch of one, a run of one ADL) needs no mask; one row is
             # passed as floats, the calibration functions' scalar path (same arithmetic).
@@ -151,13 +189,20 @@ class Decider:
             def part(values: NDArray[Any], mask: Any = mask) -> Any:
                 return values.item(0) if m == 1 else values[mask]
 
-            size_key = profile.calibration_key(label, int(scores.n_k[codes.index(code)]))
-            ratio[mask] = (
-                calibration.normalised_ratio(part(scores.d_min), part(scores.d_k), part(scores.n_k))
-                if size_key > 0
-                else calibration.few_shot_ratio(part(scores.d_min), part(scores.d_k), -size_key)
-            )
-            tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
+            if rule is not None:  # the rule's nonconformity, on the rule's calibration
+                rows_here = kept[mask]
+                ratio[mask] = rule.scores(rows_here, [self._rule_members(profile, label)])[:, 0]
+                tu, ta, used, own, calibration_scores = self._rule_thresholds(label)
+            else:
+                size_key = profile.calibration_key(label, int(scores.n_k[codes.index(code)]))
+                ratio[mask] = (
+                    calibration.normalised_ratio(
+                        part(scores.d_min), part(scores.d_k), part(scores.n_k)
+                    )
+                    if size_key > 0
+                    else calibration.few_shot_ratio(part(scores.d_min), part(scores.d_k), -size_key)
+                )
+                tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
             t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, used, own
             p_values[mask] = calibration.p_value(part(ratio), calibration_scores)
             far = ratio > tu

@@ -48,6 +48,7 @@ __all__ = [
     "NearestMembers",
     "Nonconformity",
     "SubspaceResidual",
+    "cross_fitted_scores",
     "energy",
     "mahalanobis",
     "max_logit",
@@ -242,3 +243,30 @@ class SubspaceResidual:
 
     def scores(self, queries: NDArray[np.float64], members: Members) -> NDArray[np.float64]:
         return subspace_residual(queries, members, self.rank)
+
+
+#: Folds of :func:`cross_fitted_scores`.
+CALIBRATION_FOLDS = 10
+
+
+def cross_fitted_scores(
+    rule: Nonconformity, members: NDArray[np.float64], folds: int = CALIBRATION_FOLDS
+) -> NDArray[np.float64]:
+    """A rule's calibration scores of one class (n,), sorted: each member scored
+    against the class without its fold.
+
+    Member i goes to fold ``i % folds`` (deterministic: a reopened store
+    calibrates as the writer did). A member scored against a class that
+    contains it would look more typical than a new performance does; held out,
+    it is exchangeable with one, so a conformal threshold of these scores
+    bounds the rule's false-alarm rate as for r. Needs enough members that
+    every fold's complement satisfies the rule (2 for the geometric rules).
+    """
+    n = members.shape[0]
+    folds = min(folds, n)
+    assignment = np.arange(n) % folds
+    scores = np.empty(n)
+    for fold in range(folds):
+        held = assignment == fold
+        scores[held] = rule.scores(members[held], [members[~held]])[:, 0]
+    return np.sort(scores)

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from adlstate.errors import ParameterError
+from adlstate.nonconformity import Nonconformity
 from adlstate.state import State
 from adlstate.validation import (
     check_choice,
@@ -49,6 +50,7 @@ class Policy:
     update_on: frozenset[State] = frozenset({State.SEEN})
     adapt: bool = True
     calibration: str = "auto"
+    rule: Nonconformity | None = None
 
     @classmethod
     def checked(
@@ -62,6 +64,7 @@ class Policy:
         update_on: Sequence[str],
         adapt: bool,
         calibration: str,
+        rule: Nonconformity | None = None,
     ) -> Policy:
         """The policy of the Tracker parameters of the same names, validated."""
         choice = check_choice(calibration, "calibration", CALIBRATIONS)
@@ -82,6 +85,13 @@ class Policy:
                 f"{update_on!r} instead.",
                 update_on,
             )
+        if rule is not None and (isinstance(rule, type) or not isinstance(rule, Nonconformity)):
+            raise ParameterError(
+                "The 'rule' parameter must be None or a Nonconformity instance (a 'name' and "
+                "a 'scores(queries, members)' method, see adlstate.nonconformity); got "
+                f"{rule!r} instead.",
+                rule,
+            )
         return cls(
             alpha_unseen=unseen,
             alpha_atypical=atypical,
@@ -91,6 +101,7 @@ class Policy:
             update_on=frozenset(State(value) for value in update_on),
             adapt=bool(adapt),
             calibration=choice,
+            rule=rule,
         )
 
     def class_min(self, known: bool) -> int:

@@ -126,6 +126,11 @@ class UserProfile:
                 self.space.put_class(label, own)
         return own
 
+    def members(self, label: str) -> NDArray[np.float64]:
+        """A copy of the user's own members of class ``label`` (n, dim), oldest first,
+        read from the store if only their summary was in memory."""
+        return self._members(label).members()
+
     def _maybe_activate(self, label: str) -> None:
         if label in self.active:
             return

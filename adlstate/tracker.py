@@ -39,6 +39,7 @@ from adlstate.errors import (
     UnknownUserError,
 )
 from adlstate.motion import MotionGate
+from adlstate.nonconformity import Nonconformity
 from adlstate.observation import DECISION_COLUMNS, Observation, Observations
 from adlstate.policy import NEW_CLASS_MIN, Policy
 from adlstate.population import Population
@@ -150,6 +151,16 @@ class Tracker:
         How many users stay in memory (default 1000; None: every user
         touched). The least recently used beyond it are dropped and reloaded
         from the store when next used, deciding exactly as before.
+    rule:
+        The nonconformity that decides, in place of r (default None: r, see
+        ``docs/decisions.md`` for why): a
+        :class:`~adlstate.nonconformity.Nonconformity` such as
+        ``NearestMembers()``, ``Mahalanobis()`` or ``SubspaceResidual()``.
+        Its thresholds are conformal quantiles of its cross-fitted scores on
+        the seed (:func:`~adlstate.nonconformity.cross_fitted_scores`),
+        computed when the seed is loaded; the second number (b) and the
+        gate decide as with r. A user's own labelled performances do not
+        calibrate a rule.
     """
 
     def __init__(
@@ -167,6 +178,7 @@ class Tracker:
         synchronous: str = "normal",
         calibration: str = "auto",
         max_resident_users: int | None = 1000,
+        rule: Nonconformity | None = None,
     ) -> None:
         self.policy = Policy.checked(
             alpha_unseen=alpha_unseen,
@@ -177,6 +189,7 @@ class Tracker:
             update_on=update_on,
             adapt=adapt,
             calibration=calibration,
+            rule=rule,
         )
         self.register_users = bool(register_users)
         self.max_resident_users = (

@@ -1,6 +1,6 @@
 """The tracker in a simulated household, and its speed (issue 3).
 
-Run: python benchmarks/bench_tracker.py [--residents-only]   (a few minutes)
+Run: python benchmarks/bench_tracker.py [--residents-only | --fleet]   (a few minutes)
 
 Part 1 follows the paper's HRI protocol: a population seed of 11 ADLs;
 users with a personal style (an offset from the population and a tighter
@@ -16,11 +16,19 @@ observe_many against score_many, measured in the same run.
 Part 3 (issue 17) touches many users of a store once each, with and
 without a bound on resident users, and prints the memory each touched but
 idle user holds, close() time, and a cold user's first observe.
+
+Part 4 (issue 17, ``--fleet``, a few minutes more): a store of 100,000
+users, each with a few observations, reopened with the default bound on
+resident users; every user observed once. Prints the process's peak
+resident memory (target <= 2 GB) and the rate of the last 1,000 users'
+first observes against the first 1,000's (each user is loaded from the
+store when first observed: the cost must not grow with the users touched).
 """
 
 from __future__ import annotations
 
 import gc
+import resource
 import sys
 import tempfile
 import time
@@ -261,7 +269,47 @@ def residents() -> None:
         cold_first_observe(path, world)
 
 
+FLEET_USERS = 100_000
+
+
+def fleet() -> None:
+    world = World(dim=128, n_adls=11, seed=22)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "fleet.db"
+        start = time.perf_counter()
+        with Tracker(path) as tracker:
+            tracker.seed(*world.seed_set(per_class=100))
+            batch = 5_000
+            for first in range(0, FLEET_USERS, batch):
+                e, m = world.performances(world.labels[first // batch % 11], 2 * batch)
+                names = [f"u{u:06d}" for u in range(first, first + batch) for _ in range(2)]
+                tracker.observe_many(names, e, m, timestamps=1.7e9 + np.arange(2 * batch))
+        print(
+            f"\nstore of {FLEET_USERS:,} users x 2 observations built in "
+            f"{time.perf_counter() - start:.0f} s ({path.stat().st_size / 2**20:,.0f} MiB)"
+        )
+        e, m = world.performances(world.labels[0], 1000)
+        with Tracker(path) as tracker:  # max_resident_users: the default, 1000
+            rates = []
+            for first in range(0, FLEET_USERS, 1000):
+                began = time.perf_counter()
+                for u in range(first, first + 1000):
+                    tracker.observe(f"u{u:06d}", e[u % 1000], m[u % 1000], timestamp=2e9 + u)
+                rates.append(1000 / (time.perf_counter() - began))
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
+        print(
+            f"every one of {FLEET_USERS:,} users observed once (max_resident_users=1000): peak "
+            f"resident memory of the process {peak / 2**30:.2f} GB (target <= 2 GB) "
+            f"{'OK' if peak <= 2 * 2**30 else 'MISSED'}; observe rate over the last 1,000 users "
+            f"{rates[-1]:,.0f}/s against {rates[0]:,.0f}/s over the first 1,000 "
+            f"(ratio {rates[-1] / rates[0]:.2f})"
+        )
+
+
 if __name__ == "__main__":
+    if "--fleet" in sys.argv:
+        fleet()
+        sys.exit()
     if "--residents-only" not in sys.argv:
         household()
         speed()
