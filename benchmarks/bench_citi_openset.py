@@ -1,6 +1,7 @@
 """Open-set decisions on the real CITI skeletons, cross-subject (issue 13).
 
 Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--encoder features|features-raw|povnet]
+     [--rule r|nearest|mahalanobis|subspace]
      [--in-sample] [--ungrouped]   (about 2 minutes on 2 busy cores for the features)
 
 Subjects 1-6 seed the tracker, subjects 7-10 are its users. For each of
@@ -57,6 +58,7 @@ import torch
 
 import adlstate_models as am
 from adlstate import Tracker, motion_embedding
+from adlstate.nonconformity import Mahalanobis, NearestMembers, Nonconformity, SubspaceResidual
 from adlstate.population import ledoit_wolf_shrinkage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -111,6 +113,13 @@ def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
     return lambda clips: np.stack([encoder.encode(window) for window in clips.joints])
 
 
+RULES: dict[str, Nonconformity | None] = {
+    "r": None,
+    "nearest": NearestMembers(1),
+    "mahalanobis": Mahalanobis(),
+    "subspace": SubspaceResidual(),
+}
+
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features": features_encoder,
     "features-raw": raw_features_encoder,
@@ -155,11 +164,12 @@ def one_pair(
     alpha: float,
     grouped: bool,
     cross_fit: bool,
+    rule: Nonconformity | None = None,
 ):
     train, test = am.cross_subject_split(data, range(1, 7))
     seed = train.subset(~np.isin(train.labels, held))
     embed = make(seed)
-    tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
+    tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha, rule=rule)
     tracker.seed(
         [data.label_names[i] for i in seed.labels],
         cross_fitted(seed, make, embed) if cross_fit else embed(seed),
@@ -221,6 +231,12 @@ def main() -> None:
         action="store_true",
         help="seed with the seed encoder's own embeddings of its training clips",
     )
+    parser.add_argument(
+        "--rule",
+        choices=sorted(RULES),
+        default="r",
+        help="the nonconformity that decides (Tracker(rule=...)); r is the default",
+    )
     options = parser.parse_args()
     if not CITI.is_dir():
         sys.exit(f"no CITI data at {CITI}")
@@ -229,8 +245,9 @@ def main() -> None:
     chosen = np.random.default_rng(13).choice(len(all_pairs), options.pairs, replace=False)
     pairs = [all_pairs[i] for i in sorted(chosen)]
     print(
-        f"CITI open set, encoder {options.encoder!r}: seed subjects 1-6, users 7-10 enrolling "
-        f"one trial per known activity, {len(pairs)} held-out pairs, alpha {options.alpha}"
+        f"CITI open set, encoder {options.encoder!r}, rule {options.rule!r}: seed subjects "
+        f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
+        f"pairs, alpha {options.alpha}"
     )
     results = []
     start = time.perf_counter()
@@ -242,6 +259,7 @@ def main() -> None:
             options.alpha,
             not options.ungrouped,
             not options.in_sample and options.encoder != "povnet",
+            RULES[options.rule],
         )
         results.append(value)
         names = " + ".join(data.label_names[i] for i in held)
@@ -256,10 +274,15 @@ def main() -> None:
 
     def line(what: str, i: int, target: str, percent: bool = True) -> None:
         f = (lambda x: f"{x:.1%}") if percent else (lambda x: f"{x:.3f}")
-        print(f"  {what:<44} {f(median[i])} [{f(low[i])}, {f(high[i])}]   {target}")
+        print(f"  {what:<58} {f(median[i])} [{f(low[i])}, {f(high[i])}]   {target}")
 
-    line("AUROC of r, held-out vs known (gated: +inf):", 0, "(target >= 0.850)", False)
-    line("AUROC of r, clips the motion gate passes:", 1, "", False)
+    line(
+        "AUROC of the deciding score, held-out vs known (gated: +inf):",
+        0,
+        "(target >= 0.850)",
+        False,
+    )
+    line("AUROC of the deciding score, clips the gate passes:", 1, "", False)
     line(
         f"held-out clips unseen at alpha {options.alpha}:",
         2,
