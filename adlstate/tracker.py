@@ -203,6 +203,7 @@ class Tracker:
         # dropped, and reloaded from the store (as on reopening) when next used.
         self._users: OrderedDict[str, UserProfile] = OrderedDict()
         self._decider: Decider | None = None
+        self._closed = False
         seed = self.store.latest_seed()
         if seed is not None:
             self._load_population(seed.id)
@@ -879,10 +880,14 @@ class Tracker:
             return trends.trend(self.store, users, **options)
 
     def close(self) -> None:
-        """Snapshot every loaded user's classes and close the store."""
+        """Snapshot every loaded user's classes and close the store; closing again
+        does nothing (as for a file)."""
         with self._lock:
+            if self._closed:
+                return
             self.flush()
             self.store.close()
+            self._closed = True
 
     def delete_user(self, user: str) -> int:
         """Erase ``user`` and all their data, atomically; returns observations removed."""

@@ -22,12 +22,6 @@ from adlstate.store.schema import class_stats, metadata, observations
 WORKERS = Path(__file__).with_name("workers.py")
 
 
-def seeded(url, *, seed=5, **kwargs):
-    tracker = Tracker(url, **kwargs)
-    tracker.seed(*World(dim=16, n_adls=4, seed=seed).seed_set(per_class=20))
-    return tracker
-
-
 def fill(tracker, n=60, names=("ann", "bob"), seed=1):
     world = World(dim=16, n_adls=4, seed=seed)
     made = []
@@ -164,8 +158,8 @@ def test_every_past_revision_upgrades_without_losing_rows(durable_url, revision)
                     assert getattr(row, key) == value, key
 
 
-def test_blobs_round_trip_bit_exactly(store_url) -> None:
-    tracker = seeded(store_url)
+def test_blobs_round_trip_bit_exactly(make_tracker, store_url) -> None:
+    tracker = make_tracker(store_url)
     embedding = np.random.default_rng(0).normal(size=16).astype(np.float32)
     embedding[3] = np.float32(1e-38)  # subnormal-adjacent values survive too
     motion = np.abs(np.random.default_rng(1).normal(size=19)).astype(np.float32)
@@ -176,8 +170,8 @@ def test_blobs_round_trip_bit_exactly(store_url) -> None:
     tracker.close()
 
 
-def test_delete_user_erases_everything_of_theirs_alone(store_url) -> None:
-    tracker = seeded(store_url)
+def test_delete_user_erases_everything_of_theirs_alone(make_tracker, store_url) -> None:
+    tracker = make_tracker(store_url)
     fill(tracker)
     tracker.flush()
     store = tracker.store
@@ -203,8 +197,8 @@ def test_delete_user_erases_everything_of_theirs_alone(store_url) -> None:
     tracker.close()
 
 
-def test_export_and_import_are_lossless(store_url, tmp_path) -> None:
-    tracker = seeded(store_url)
+def test_export_and_import_are_lossless(make_tracker, store_url, tmp_path) -> None:
+    tracker = make_tracker(store_url)
     fill(tracker)
     store = tracker.store
     before = [row._asdict() for row in store.history(store.user_id("ann"))]
@@ -226,8 +220,8 @@ def test_export_and_import_are_lossless(store_url, tmp_path) -> None:
     tracker.close()
 
 
-def test_verify_finds_tampering_and_rebuild_repairs(durable_url) -> None:
-    tracker = seeded(durable_url)
+def test_verify_finds_tampering_and_rebuild_repairs(make_tracker, durable_url) -> None:
+    tracker = make_tracker(durable_url)
     fill(tracker, n=80)
     tracker.close()
     store = Store(durable_url)
@@ -254,9 +248,9 @@ def _spawn(*args: str) -> subprocess.Popen[str]:
     )
 
 
-def test_acknowledged_observations_survive_kill_9(tmp_path) -> None:
+def test_acknowledged_observations_survive_kill_9(make_tracker, tmp_path) -> None:
     path = tmp_path / "crash.db"
-    seeded(str(path)).close()
+    make_tracker(str(path)).close()
     rng = np.random.default_rng(9)
     acknowledged: set[int] = set()
     for round_ in range(8):
@@ -281,9 +275,9 @@ def test_acknowledged_observations_survive_kill_9(tmp_path) -> None:
     tracker.close()
 
 
-def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None:
+def test_concurrent_writers_and_a_reader_equal_a_serial_run(make_tracker, durable_url) -> None:
     path = durable_url
-    seeded(str(path)).close()
+    make_tracker(str(path)).close()
     writers = [_spawn("observe", str(path), str(i), "150", "ann", "bob", "carol") for i in range(4)]
     reader = _spawn("read", str(path), "4")
     for process in writers:
@@ -297,7 +291,7 @@ def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None
     store.close()
     # Replaying the log in commit (id) order through one tracker reproduces
     # every stored decision: no update was lost or applied twice.
-    replay = seeded(":memory:")
+    replay = make_tracker(":memory:")
     with Store(path) as original:
         names = {v: k for k, v in original.users().items()}
         with original.engine.connect() as connection:
@@ -318,11 +312,11 @@ def test_concurrent_writers_and_a_reader_equal_a_serial_run(durable_url) -> None
         )
 
 
-def test_two_trackers_taking_turns_decide_on_each_others_writes(durable_url) -> None:
+def test_two_trackers_taking_turns_decide_on_each_others_writes(make_tracker, durable_url) -> None:
     """Each tracker's next observe finds the other's write (on PostgreSQL the
     insert's own check, under the user's lock, refuses the stale decision and
     it is made again), so the log replays through one tracker as written."""
-    first = seeded(durable_url)
+    first = make_tracker(durable_url)
     second = Tracker(durable_url)
     rng = np.random.default_rng(4)
     for i in range(12):
@@ -331,7 +325,7 @@ def test_two_trackers_taking_turns_decide_on_each_others_writes(durable_url) -> 
         tracker.observe("ann", rng.normal(size=16), rng.random(19) + 0.1, label=label)
     first.close()
     second.close()
-    replay = seeded(":memory:")
+    replay = make_tracker(":memory:")
     with Store(durable_url) as original, original.engine.connect() as connection:
         rows = connection.execute(sa.select(observations).order_by(observations.c.id)).all()
     assert len(rows) == 12
@@ -364,7 +358,9 @@ def _middle_leaf(path) -> tuple[int, int]:
     return leaves[len(leaves) // 2], page_size
 
 
-def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path, monkeypatch) -> None:
+def test_opening_checks_the_whole_file_only_after_an_unclean_close(
+    make_tracker, tmp_path, monkeypatch
+) -> None:
     """A large cleanly closed store opens with cheap probes (header, small tables,
     both ends of every b-tree of the log): damage deep inside the log is found by
     check_file() on demand. A store whose WAL is not empty (a crash, or a writer
@@ -376,7 +372,7 @@ def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path, mon
     monkeypatch.setattr(adlstate.store, "_FULL_CHECK_BYTES", 0)  # as if this store were large
 
     path = tmp_path / "store.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path)
     fill(tracker, n=300)
     tracker.close()
     assert not Path(f"{path}-wal").exists()  # a clean close leaves no WAL
@@ -399,9 +395,9 @@ def test_opening_checks_the_whole_file_only_after_an_unclean_close(tmp_path, mon
     writer.close()
 
 
-def test_a_small_store_gets_the_whole_check_at_every_open(tmp_path) -> None:
+def test_a_small_store_gets_the_whole_check_at_every_open(make_tracker, tmp_path) -> None:
     path = tmp_path / "store.db"
-    tracker = seeded(path)
+    tracker = make_tracker(path)
     fill(tracker, n=300)
     tracker.close()
     page, size = _middle_leaf(path)

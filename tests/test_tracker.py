@@ -331,3 +331,13 @@ def test_small_seed_classes_pool_their_calibration(world) -> None:
 def test_calibration_mode_is_checked() -> None:
     with pytest.raises(ParameterError, match=r"'calibration'.*'per-class'"):
         Tracker(":memory:", calibration="per-class")
+
+
+def test_closing_twice_does_nothing_the_second_time(world) -> None:
+    tracker = Tracker()
+    tracker.seed(*world.seed_set(per_class=20))
+    e, m = world.performances("adl_00", 3)
+    tracker.observe_many("ann", e, m)
+    tracker.store.delete_user("ann")  # behind the tracker's back: its snapshot is left stale
+    tracker.close()
+    tracker.close()  # was: a flush against the closed in-memory store, StoreError
