@@ -608,20 +608,6 @@ def _moment(option: str, value: str | None) -> datetime | None:
     return moment if moment.tzinfo else moment.replace(tzinfo=UTC)
 
 
-def _trend_payload(result: Any, user: str | None) -> dict[str, Any]:
-    return {
-        "users": list(result.users) if user is None else [user],
-        "adl": result.adl,
-        "by": result.by,
-        "baseline": [moment.isoformat() for moment in result.baseline or ()],
-        "windows": result.to_records(),
-        "changes": [
-            {"when": c.when.isoformat(), "metric": c.metric, "direction": c.direction}
-            for c in result.changes
-        ],
-    }
-
-
 @main.command()
 @click.argument("users", nargs=-1, required=True)
 @click.option(
@@ -728,8 +714,8 @@ def trend(
                     (None, trends_module.trend(tracker.store, scope, adl=one, **options))
                 )
     if output == "json":
-        for user, result in results:
-            click.echo(_json_line(_trend_payload(result, user)))
+        for _, result in results:
+            click.echo(_json_line(result.to_dict()))
     elif output == "csv":
         click.echo(_csv_line(["users", "adl", "start", *shown]), nl=False)
         for user, result in results:

@@ -275,3 +275,21 @@ def test_window_percentiles_are_np_percentile_bit_for_bit() -> None:
                 assert np.isnan(got[w])
             else:
                 assert got[w] == np.percentile(inside.tolist(), q), (q, w)
+
+
+def test_to_dict_is_json_ready_and_holds_the_windows_and_changes(tmp_path) -> None:
+    import json
+
+    from adlstate import Tracker
+    from adlstate.simulate import World
+
+    world = World(dim=4, n_adls=2, seed=0)
+    with Tracker(tmp_path / "d.db") as tracker:
+        tracker.seed(*world.seed_set(per_class=20))
+        e, m = world.performances("adl_00", 8)
+        tracker.observe_many("ann", e, m, timestamps=[86400.0 * 7 * d for d in range(8)])
+        result = tracker.trend("ann", by="week")
+    payload = json.loads(json.dumps(result.to_dict()))
+    assert payload["users"] == ["ann"] and payload["by"] == result.by
+    assert payload["windows"] == result.to_records()
+    assert len(payload["changes"]) == len(result.changes)

@@ -98,6 +98,21 @@ class Trend:
             out.append(row)
         return out
 
+    def to_dict(self) -> dict[str, Any]:
+        """The trend as JSON-ready values: users, adl, by, the baseline period,
+        :meth:`to_records` as ``windows`` and each change point (times in ISO 8601)."""
+        return {
+            "users": list(self.users),
+            "adl": self.adl,
+            "by": self.by,
+            "baseline": [moment.isoformat() for moment in self.baseline or ()],
+            "windows": self.to_records(),
+            "changes": [
+                {"when": c.when.isoformat(), "metric": c.metric, "direction": c.direction}
+                for c in self.changes
+            ],
+        }
+
     def to_dataframe(self) -> Any:
         """A pandas DataFrame indexed by window start (needs pandas)."""
         import pandas as pd
