@@ -344,7 +344,7 @@ def main() -> None:
             many_tracker.observe_many("ann", batch_e, batch_m, timestamps=np.arange(N_BATCH) + 2e9)
             pairs.append((N_BATCH / (time.perf_counter() - start), raw))
             many_tracker.close()
-        report("observe_many 100,000 in one transaction", pairs, 0.5)
+        report("observe_many 100,000 in one transaction", pairs, 0.6)
 
         _, full_tracker = world_and_tracker(folder / "ours_full.db", "full")
         pairs = []
