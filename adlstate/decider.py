@@ -56,8 +56,8 @@ class Decider:
         self.t_shape: dict[str, float] = {}
         # Per population class: (shapeless, D_k, the population's t_unseen).
         self._range: dict[str, tuple[bool, float, float]] = {}
-        # With a rule: its sorted calibration scores per population class (None: pooled).
-        self._rule_scores: dict[str | None, NDArray[np.float64]] = {}
+        # With a rule: the thresholds of its calibration per population class (None: pooled).
+        self._rule_thresholds: dict[str | None, Thresholds] = {}
 
     def prepare(self) -> None:
         """Derive each class's t_shape and range from the population's calibration
@@ -82,11 +82,17 @@ class Decider:
                 for label, members in self.population.members.items()
             }
             pooled = np.sort(np.concatenate(list(parts.values())))
-            for label, part in parts.items():
-                self._rule_scores[label] = (
-                    part if self.population.calibrates_itself(part.shape[0]) else pooled
+            chosen: dict[str | None, NDArray[np.float64]] = {
+                label: part if self.population.calibrates_itself(part.shape[0]) else pooled
+                for label, part in parts.items()
+            }
+            chosen[None] = pooled
+            policy = self.policy
+            for key, scores in chosen.items():
+                tu, ta = calibration.conformal_thresholds(
+                    scores, policy.alpha_unseen, policy.alpha_atypical
                 )
-            self._rule_scores[None] = pooled
+                self._rule_thresholds[key] = (tu, ta, scores.shape[0], False, scores)
 
     def thresholds(self, profile: UserProfile, label: str, size: int) -> Thresholds:
         """The thresholds of class ``label`` of ``profile`` at calibration key ``size``
@@ -133,15 +139,6 @@ class Decider:
             off_span, self.t_shape[label], shapeless, population_ratio, t_population
         )
         return unlike, off_span, self.t_shape[label]
-
-    def _rule_thresholds(self, label: str) -> Thresholds:
-        """The thresholds of the rule's calibration for class ``label`` (a class of the
-        user's alone takes the pool)."""
-        scores = self._rule_scores.get(label, self._rule_scores[None])
-        t_unseen, t_atypical = calibration.conformal_thresholds(
-            scores, self.policy.alpha_unseen, self.policy.alpha_atypical
-        )
-        return t_unseen, t_atypical, scores.shape[0], False, scores
 
     def _rule_members(self, profile: UserProfile, label: str) -> NDArray[np.float64]:
         """The members the rule scores class ``label`` of the profile's space by: the
@@ -190,9 +187,10 @@ class Decider:
                 return values.item(0) if m == 1 else values[mask]
 
             if rule is not None:  # the rule's nonconformity, on the rule's calibration
-                rows_here = kept[mask]
-                ratio[mask] = rule.scores(rows_here, [self._rule_members(profile, label)])[:, 0]
-                tu, ta, used, own, calibration_scores = self._rule_thresholds(label)
+                ratio[mask] = rule.scores(kept[mask], [self._rule_members(profile, label)])[:, 0]
+                # a class of the user's alone takes the pool
+                found = self._rule_thresholds.get(label, self._rule_thresholds[None])
+                tu, ta, used, own, calibration_scores = found
             else:
                 size_key = profile.calibration_key(label, int(scores.n_k[codes.index(code)]))
                 ratio[mask] = (

@@ -218,9 +218,9 @@ class UserProfile:
                 continue
             if destination in waiting:
                 add(destination, waiting.pop(destination))
-            scores[i] = self._calibration_score(vectors[i], destination)
-            if scores[i] is not None:
-                self.calibration.setdefault(destination, []).append(scores[i])  # type: ignore[arg-type]
+            score = scores[i] = self._calibration_score(vectors[i], destination)
+            if score is not None:
+                self.calibration.setdefault(destination, []).append(score)
             add(destination, [i])
         for label, indices in waiting.items():
             add(label, indices)

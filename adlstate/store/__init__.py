@@ -746,23 +746,12 @@ class Store:
     def history(self, user_id: int) -> list[sa.Row[Any]]:
         """A user's observations, oldest first (by timestamp, then id)."""
         with self._reading() as connection:
-            return list(
-                connection.execute(
-                    sa.select(observations)
-                    .where(observations.c.user_id == user_id)
-                    .order_by(observations.c.ts, observations.c.id)
-                )
-            )
+            return list(connection.execute(_history(user_id)))
 
     def history_columns(self, user_id: int) -> dict[str, list[Any]]:
-        """A user's observations as one list per column, by column name, oldest
-        first (by timestamp, then id)."""
+        """:meth:`history` as one list per column, by column name."""
         with self._reading() as connection:
-            result = connection.execute(
-                sa.select(observations)
-                .where(observations.c.user_id == user_id)
-                .order_by(observations.c.ts, observations.c.id)
-            )
+            result = connection.execute(_history(user_id))
             keys, rows = list(result.keys()), result.all()
         values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
         return {key: list(column) for key, column in zip(keys, values, strict=True)}
@@ -992,6 +981,15 @@ class Store:
             raise StoreError("Cannot read an export without a seed to check it against.", path)
         user, records = _export.read(path, seed.dim, seed.n_joints)
         return user, list(records)
+
+
+def _history(user_id: int) -> sa.Select[Any]:
+    """A user's observations, oldest first (by timestamp, then id)."""
+    return (
+        sa.select(observations)
+        .where(observations.c.user_id == user_id)
+        .order_by(observations.c.ts, observations.c.id)
+    )
 
 
 def _chunks(items: Iterable[dict[str, Any]], size: int) -> Iterator[list[dict[str, Any]]]:
