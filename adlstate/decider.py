@@ -130,10 +130,15 @@ class Decider:
         if label not in self._range:
             return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf
         shapeless, mean_distance, t_population = self._range[label]
-        own = profile.own.get(label)
-        n = own.count if own is not None and own.count else self.population.classes[label].count
-        population_ratio = calibration.few_shot_ratio(
-            distances, np.full(distances.shape[0], mean_distance), np.full(distances.shape[0], n)
+        shared = self.population.classes[label]
+        # The population's range is around the population's centre: a performance
+        # other people's performances of this ADL cover is this ADL, however far
+        # from this user's own centre (then atypical, not unseen).
+        from_population = np.linalg.norm(vectors - shared.centroid(), axis=1)
+        population_ratio = calibration.normalised_ratio(
+            from_population,
+            np.full(distances.shape[0], mean_distance),
+            np.full(distances.shape[0], shared.count),
         )
         unlike = unlike_known(
             off_span, self.t_shape[label], shapeless, population_ratio, t_population

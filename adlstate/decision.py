@@ -17,8 +17,8 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 2. **unseen** when r > t_unseen and the performance is unlike the known
    ADL (:func:`unlike_known`): off the directions this ADL varies in
    (b > t_shape), or, for a class with no directions of its own (nearly
-   isotropic, where b cannot tell), beyond the population's range around
-   the user's centre; with M >= M_max as well, **non_adl** (movement
+   isotropic, where b cannot tell), beyond the population's range of the
+   ADL (around the population's centre); with M >= M_max as well, **non_adl** (movement
    unlike any ADL);
 3. **atypical** when r > t_atypical (the right ADL, performed unusually:
    out along its own directions), or M >= M_max;
@@ -48,9 +48,10 @@ def unlike_known(
     ``off_span`` is b and ``t_shape`` its threshold; ``shapeless`` marks a
     class whose b cannot separate (a random offset's expected b does not
     exceed t_shape, :func:`adlstate.population.random_offset_ratio`);
-    there ``population_ratio`` (the distance to the user's centre in units
-    of the population class's D_k) above ``t_population`` (the
-    population's own t_unseen) decides. Scalars or arrays of one shape.
+    there ``population_ratio`` (r against the population's own class: the
+    distance to the population's centre in its D_k) above
+    ``t_population`` (the population's own t_unseen) decides. Scalars or
+    arrays of one shape.
     """
     return (off_span > t_shape) | (shapeless & (population_ratio > t_population))
 

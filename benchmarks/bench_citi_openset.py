@@ -2,15 +2,21 @@
 
 Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--encoder features|features-raw|povnet]
      [--rule r|nearest|mahalanobis|subspace]
-     [--in-sample] [--ungrouped]   (about 2 minutes on 2 busy cores for the features)
+     [--in-sample] [--ungrouped] [--still-as-adl]   (about 1 minute on 2 cores for the features)
 
-Subjects 1-6 seed the tracker, subjects 7-10 are its users. For each of
-``--pairs`` pairs of activities (drawn once, fixed by a seed, out of the
-105), both activities are held out of the seed (and, for a trained
-encoder, of its training). Each user enrols one trial per known activity
-(labelled), then performs their other trial of each known activity (it
-should come out seen, with the right ADL) and both trials of the two
-held-out activities (they should come out unseen).
+Subjects 1-6 seed the tracker, subjects 7-10 are its users. "Sit still"
+and "stand still" are the non-ADL motion, as in the paper (eq. 3: too
+little motion to be an ADL) and in ``tests/test_citi.py``: they are not
+seeded, and every user's still clips should come out non-ADL (printed).
+For each of ``--pairs`` pairs of the 13 moving activities (drawn once,
+fixed by a seed, out of the 78), both activities are held out of the seed
+(and, for a trained encoder, of its training). Each user enrols one trial
+per known activity (labelled), then performs their other trial of each
+known activity (it should come out seen, with the right ADL) and both
+trials of the two held-out activities (they should come out unseen).
+``--still-as-adl`` is the earlier protocol: the still activities are
+ADLs like the others (seeded, drawn into pairs out of all 105, and a
+known still clip the gate calls non-ADL counts as a miss).
 
 The seed names each clip's subject (``Tracker.seed(groups=...)``), so a
 user's one enrolled trial is calibrated on how far a seed subject's own
@@ -165,9 +171,10 @@ def one_pair(
     grouped: bool,
     cross_fit: bool,
     rule: Nonconformity | None = None,
+    still: tuple[int, ...] = (),
 ):
     train, test = am.cross_subject_split(data, range(1, 7))
-    seed = train.subset(~np.isin(train.labels, held))
+    seed = train.subset(~np.isin(train.labels, [*held, *still]))
     embed = make(seed)
     tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha, rule=rule)
     tracker.seed(
@@ -178,12 +185,12 @@ def one_pair(
     )
     embeddings = embed(test)
     motions = np.stack([motion_embedding(w) for w in test.joints])
-    known_scores, new_scores, seen, unseen = [], [], [], []
+    known_scores, new_scores, seen, unseen, still_gated = [], [], [], [], []
     for subject in np.unique(test.subjects):
         rows = np.flatnonzero(test.subjects == subject)
         first = {}
         for i in rows:  # enrol the first trial of each known activity
-            if test.labels[i] not in held and test.labels[i] not in first:
+            if test.labels[i] not in (*held, *still) and test.labels[i] not in first:
                 first[test.labels[i]] = i
         name = f"subject_{subject}"
         enrol = sorted(first.values())
@@ -197,7 +204,9 @@ def one_pair(
         made = tracker.observe_many(name, embeddings[rest], motions[rest])
         for i, o in zip(rest, made, strict=True):
             score = np.inf if o.score is None else o.score
-            if test.labels[i] in held:
+            if test.labels[i] in still:
+                still_gated.append(o.state.value == "non_adl")
+            elif test.labels[i] in held:
                 new_scores.append(score)
                 unseen.append(o.state.value == "unseen")
             else:
@@ -213,6 +222,7 @@ def one_pair(
         float(np.mean(seen)),
         float(np.mean(~np.isfinite(known))),
         float(np.mean(~np.isfinite(new))),
+        float(np.mean(still_gated)) if still_gated else np.nan,
     )
 
 
@@ -237,17 +247,29 @@ def main() -> None:
         default="r",
         help="the nonconformity that decides (Tracker(rule=...)); r is the default",
     )
+    parser.add_argument(
+        "--still-as-adl",
+        action="store_true",
+        help="the earlier protocol: sit still and stand still are ADLs like the others",
+    )
     options = parser.parse_args()
     if not CITI.is_dir():
         sys.exit(f"no CITI data at {CITI}")
     data = am.load_citi(CITI)
-    all_pairs = list(itertools.combinations(range(15), 2))
+    still = (
+        ()
+        if options.still_as_adl
+        else tuple(data.label_names.index(name) for name in ("sit still", "stand still"))
+    )
+    moving = [i for i in range(15) if i not in still]
+    all_pairs = list(itertools.combinations(moving, 2))
     chosen = np.random.default_rng(13).choice(len(all_pairs), options.pairs, replace=False)
     pairs = [all_pairs[i] for i in sorted(chosen)]
     print(
         f"CITI open set, encoder {options.encoder!r}, rule {options.rule!r}: seed subjects "
         f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
-        f"pairs, alpha {options.alpha}"
+        f"pairs of {len(moving)} activities, alpha {options.alpha}"
+        + ("" if still else "; sit still and stand still count as ADLs")
     )
     results = []
     start = time.perf_counter()
@@ -260,6 +282,7 @@ def main() -> None:
             not options.ungrouped,
             not options.in_sample and options.encoder != "povnet",
             RULES[options.rule],
+            still,
         )
         results.append(value)
         names = " + ".join(data.label_names[i] for i in held)
@@ -267,6 +290,7 @@ def main() -> None:
             f"  held out {names:<34} AUROC {value[0]:.3f} (gate-passed {value[1]:.3f})  "
             f"unseen {value[2]:6.1%}  seen (right ADL) {value[3]:6.1%}  "
             f"gated: known {value[4]:5.1%} held-out {value[5]:5.1%}"
+            + ("" if np.isnan(value[6]) else f" still {value[6]:5.1%}")
         )
     table = np.asarray(results)
     low, median, high = np.nanquantile(table, [0.25, 0.5, 0.75], axis=0)
@@ -293,6 +317,8 @@ def main() -> None:
     )
     line("known clips gated non-ADL:", 4, "")
     line("held-out clips gated non-ADL:", 5, "")
+    if still:
+        line("still clips non-ADL (the motion gate, eq. 3):", 6, "")
 
 
 if __name__ == "__main__":

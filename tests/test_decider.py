@@ -73,3 +73,37 @@ def test_gated_rows_are_non_adl_with_no_values_and_the_rest_decided(tracker) -> 
     assert all(columns["score"][i] is not None for i in (1, 3))
     everything = decider.decide(profile, e, np.full(4, tracker.gate.m_min))
     assert everything["state"] == [0] * 4 and everything["d_min"] == [None] * 4
+
+
+def test_the_population_range_of_a_shapeless_class_is_around_the_populations_centre() -> None:
+    # Isotropic classes: b cannot tell, so the population's range splits a far
+    # performance. A user who enrolled 3 D_k away from the population's centre,
+    # performing the ADL just as the population does, is unusual for themselves
+    # but covered by other people: atypical. The same distance from the user on
+    # the far side, beyond everyone: unseen.
+    rng = np.random.default_rng(7)
+    dim, per_class = 8, 200
+    centres = np.eye(3, dim) * 60.0
+    labels = [f"adl_{j}" for j in range(3) for _ in range(per_class)]
+    seed = np.concatenate([c + rng.normal(size=(per_class, dim)) for c in centres])
+    tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+    try:
+        tracker.seed(labels, seed, rng.uniform(0.5, 1.5, (len(labels), 19)))
+        decider = tracker._require_decider()
+        assert all(decider._range[label][0] for label in ("adl_0", "adl_1", "adl_2"))
+        spread = np.linalg.norm(seed[:per_class] - seed[:per_class].mean(axis=0), axis=1).mean()
+        offset = np.zeros(dim)
+        offset[5] = 3.0 * spread
+        tracker.observe_many(
+            "bo", centres + offset, np.ones((3, 19)), labels=["adl_0", "adl_1", "adl_2"]
+        )
+        like_everyone, beyond_everyone = tracker.observe_many(
+            "bo", np.stack([centres[0], centres[0] + 2 * offset]), np.ones((2, 19))
+        )
+        assert like_everyone.label == beyond_everyone.label == "adl_0"
+        assert like_everyone.score == pytest.approx(beyond_everyone.score)
+        assert like_everyone.score > like_everyone.t_unseen
+        assert like_everyone.state.value == "atypical"
+        assert beyond_everyone.state.value == "unseen"
+    finally:
+        tracker.close()
