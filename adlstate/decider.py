@@ -32,7 +32,14 @@ from adlstate.decision import state_codes, unlike_known
 from adlstate.nonconformity import cross_fitted_scores
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.policy import Policy
-from adlstate.population import Population, needs_pool, off_span_ratio, random_offset_ratio
+from adlstate.population import (
+    SHAPELESS_ERROR,
+    Population,
+    equal_error_split,
+    needs_pool,
+    off_span_ratio,
+    random_offset_scores,
+)
 from adlstate.profile import UserProfile
 
 __all__ = ["Decider"]
@@ -63,18 +70,25 @@ class Decider:
         """Derive each class's t_shape and range from the population's calibration
         (call once the population is calibrated)."""
         alpha = self.policy.alpha_unseen
-        for label, shared in self.population.classes.items():
-            t_shape = calibration.conformal_thresholds(
-                self.population.b_scores(label), alpha, alpha
-            )[0]
+        population = self.population
+        for index, (label, shared) in enumerate(population.classes.items()):
+            shape = population.shapes[label]
+            # b's law for an offset unrelated to the class (a new ADL's), deterministic
+            # in the seed, against its law for a typical one (the cross-fitted scores)
+            unrelated = random_offset_scores(
+                shape, np.random.default_rng([population.seed_id, index, 11])
+            )
+            if shape is None:
+                t_shape, error = math.inf, 1.0
+            else:
+                t_shape, error = equal_error_split(population.b_scores(label), unrelated)
             self.t_shape[label] = t_shape
             t_population = calibration.conformal_thresholds(
-                self.population.r_scores(label, calibration.size_bucket(shared.count)),
+                population.r_scores(label, calibration.size_bucket(shared.count)),
                 alpha,
                 alpha,
             )[0]
-            shapeless = random_offset_ratio(self.population.shapes[label]) <= t_shape
-            self._range[label] = (shapeless, shared.statistics()[0], t_population)
+            self._range[label] = (error > SHAPELESS_ERROR, shared.statistics()[0], t_population)
         rule = self.policy.rule
         if rule is not None:
             parts = {

@@ -25,7 +25,8 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 4. **seen** otherwise.
 
 t_unseen and t_atypical are conformal thresholds of r at alpha_unseen and
-alpha_atypical, t_shape that of b at alpha_unseen. For a typical
+alpha_atypical; t_shape is the equal-error split of b between a typical
+offset's law and a random direction's (:func:`adlstate.population.equal_error_split`). For a typical
 performance of k exchangeable with the calibration: P(unseen) <=
 P(r > t_unseen) <= alpha_unseen and P(atypical) <= P(r > t_atypical) +
 P(M >= M_max) <= alpha_atypical + the gate's rate. Equal alphas are fine:
@@ -46,8 +47,8 @@ def unlike_known(
     """Whether a far performance is unlike its nearest known ADL (step 2).
 
     ``off_span`` is b and ``t_shape`` its threshold; ``shapeless`` marks a
-    class whose b cannot separate (a random offset's expected b does not
-    exceed t_shape, :func:`adlstate.population.random_offset_ratio`);
+    class whose b cannot separate (the equal error of its split exceeds
+    :data:`adlstate.population.SHAPELESS_ERROR`);
     there ``population_ratio`` (r against the population's own class: the
     distance to the population's centre in its D_k) above
     ``t_population`` (the population's own t_unseen) decides. Scalars or

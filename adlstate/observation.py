@@ -68,8 +68,8 @@ class Observation:
         calibration was the user's own (else the population's).
     off_span, t_shape:
         The off-span ratio b of the performance against the user's centre
-        of its nearest ADL, and the threshold above which it is unlike
-        that ADL (:mod:`adlstate.decision`); None where r <= t_unseen, as
+        of its nearest ADL, and the split above which it is unlike that
+        ADL (its equal-error split, :mod:`adlstate.decision`); None where r <= t_unseen, as
         b is then not needed.
     mean_motion:
         Eq. 2, in the motion vector's unit.

@@ -39,10 +39,11 @@ from adlstate.motion import MotionGate
 __all__ = [
     "ClassShape",
     "Population",
+    "equal_error_split",
     "fit_shape",
     "ledoit_wolf_shrinkage",
     "off_span_ratio",
-    "random_offset_ratio",
+    "random_offset_scores",
     "shape_scores",
 ]
 
@@ -52,9 +53,17 @@ CalibrationKey = tuple[str, str | None, int]
 #: Folds of the cross-fitted shape calibration. Ten, not three: a shape fitted on
 #: fewer members is shrunk harder (Ledoit-Wolf), which lowers b, so scores from a
 #: two-thirds fit sat below those of the full fit a performance is judged by
-#: (up to 21% of typical b beyond t_shape at alpha 0.05, measured on seed classes
+#: (up to 21% of typical b beyond the 95% point of b, measured on seed classes
 #: of 42-52 members in 128-256 dimensions; 6-11% with ten folds).
 SHAPE_FOLDS = 10
+
+#: Random offset directions per class from which b's law for a new ADL is read.
+RANDOM_OFFSETS = 512
+
+#: Above this equal error of b's split (:func:`equal_error_split`) b cannot tell a
+#: performance out along the class's own directions from a new ADL's offset (0.5 for
+#: an isotropic class), and the decision falls back on the population's range.
+SHAPELESS_ERROR = 0.25
 
 
 @dataclass(frozen=True)
@@ -151,26 +160,40 @@ def off_span_ratio(offsets: NDArray[np.float64], shape: ClassShape | None) -> ND
     return ratio
 
 
-def random_offset_ratio(shape: ClassShape | None) -> float:
-    """b's low-variance mean over its high-variance mean, each averaged over uniformly
-    random offset directions: what a new ADL's offset does to b.
+def random_offset_scores(
+    shape: ClassShape | None, rng: np.random.Generator, count: int = RANDOM_OFFSETS
+) -> NDArray[np.float64]:
+    """b of ``count`` offsets in uniformly random directions, (count,), sorted: what a
+    new ADL's offset, unrelated to the class's own variation, does to b.
 
-    Near 1 for a nearly isotropic class: there b cannot tell a new ADL's
-    offset from an unusual performance's, and the decision falls back on
-    the population's range (:mod:`adlstate.decision`).
+    b is scale-free, so the offsets' length does not matter. All +inf for a
+    class without a shape.
     """
     if shape is None:
-        return math.inf
-    inverse = 1.0 / shape.values
-    n_high = int(shape.high.sum())
-    low_sum = float(inverse[~shape.high].sum())
-    n_low = shape.values.shape[0] - n_high
-    outside = shape.dim - shape.values.shape[0]
-    low_sum += outside / shape.floor
-    n_low += outside
-    if n_low == 0:
-        return 1.0
-    return float((low_sum / n_low) / (float(inverse[shape.high].sum()) / n_high))
+        return np.full(count, np.inf)
+    return np.sort(off_span_ratio(rng.standard_normal((count, shape.dim)), shape))
+
+
+def equal_error_split(
+    typical: NDArray[np.float64], alternative: NDArray[np.float64]
+) -> tuple[float, float]:
+    """The threshold t of a statistic that is larger under ``alternative`` than under
+    ``typical`` minimising the larger of the two errors, P_typical(x > t) and
+    P_alternative(x <= t), over the two samples (each sorted ascending, non-empty);
+    with that error.
+
+    The error is 0 for samples that do not overlap (t is then the largest
+    typical value) and about 0.5 for samples of one law. Of equal errors the
+    smallest t is taken, so the result is deterministic.
+    """
+    candidates = np.concatenate([typical, alternative])
+    n = typical.shape[0]
+    false_alternative = (n - np.searchsorted(typical, candidates, side="right")) / n
+    false_typical = np.searchsorted(alternative, candidates, side="right") / alternative.shape[0]
+    worse = np.maximum(false_alternative, false_typical)
+    best = np.flatnonzero(worse == worse.min())
+    chosen = best[np.argmin(candidates[best])]
+    return float(candidates[chosen]), float(worse[chosen])
 
 
 def shape_scores(members: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:

@@ -129,7 +129,12 @@ def test_false_alarms_stay_within_alpha_in_every_world(
     bounded. So the unit is a (user, class) pair, and the bound is alpha, the
     finite-sample term 1/(m + 1), and four standard errors of the mean over
     the world's 12 x k pairs (a binomial sd of the performances where the
-    pairs' rates do not vary).
+    pairs' rates do not vary). Every user shares the world's one seed, and
+    the guarantee is marginal over the seed too: given a seed class of m
+    members, a class's rate is about Beta-distributed with sd
+    sqrt(alpha (1 - alpha) / (m + 2)) (measured on isotropic classes of 40
+    in 8 dimensions: conditional rates from 0.3% to 19.7% at alpha 0.05,
+    mean 6.0%), so that spread, over the k classes, enters the bound too.
     """
     tracker, labels, make_user = household(seed, family, dim, k, per_class, alpha)
     unseen_rates, atypical_rates = [], []
@@ -144,9 +149,11 @@ def test_false_alarms_stay_within_alpha_in_every_world(
     )
     total = 20 * len(unseen_rates)
     for rates in (np.array(unseen_rates), np.array(atypical_rates)):
-        spread = max(
+        within = max(
             rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / total)
         )
+        seed_spread = math.sqrt(alpha * (1 - alpha) / (per_class + 2) / len(labels))
+        spread = math.hypot(within, seed_spread)
         assert rates.mean() <= alpha + 1 / (smallest + 1) + 4 * spread
 
 

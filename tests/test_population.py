@@ -9,10 +9,12 @@ from hypothesis import strategies as st
 
 from adlstate import ParameterError, Tracker
 from adlstate.population import (
+    SHAPELESS_ERROR,
+    equal_error_split,
     fit_shape,
     ledoit_wolf_shrinkage,
     off_span_ratio,
-    random_offset_ratio,
+    random_offset_scores,
     shape_scores,
 )
 
@@ -113,18 +115,41 @@ def test_in_span_pushes_keep_b_and_off_span_offsets_raise_it(rng) -> None:
     assert np.median(off_span_ratio(centred[:50] + away, shape)) > 5 * np.median(typical)
 
 
-def test_random_offset_ratio_is_the_mean_over_random_directions(rng) -> None:
-    members = members_of(5, 30, 12, 3)
-    shape = fit_shape(members)
-    assert shape is not None
-    directions = rng.normal(size=(200_000, 12))
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    whitened = (directions @ shape.vectors) ** 2 / shape.values
-    expected = whitened[:, ~shape.high].sum(axis=1).mean() / (~shape.high).sum()
-    expected /= whitened[:, shape.high].sum(axis=1).mean() / shape.high.sum()
-    assert random_offset_ratio(shape) == pytest.approx(expected, rel=0.02)
-    isotropic = fit_shape(rng.normal(size=(2000, 12)))
-    assert random_offset_ratio(isotropic) == pytest.approx(1.0, rel=0.2)
+def test_random_offsets_split_from_typical_b_in_a_shaped_class_not_in_an_isotropic_one(
+    rng,
+) -> None:
+    shaped = members_of(5, 200, 24, 3)
+    typical = shape_scores(shaped, rng)
+    t_shape, error = equal_error_split(typical, random_offset_scores(fit_shape(shaped), rng))
+    assert error < 0.05
+    assert np.mean(typical > t_shape) <= error
+    isotropic = rng.normal(size=(200, 24))
+    flat = equal_error_split(
+        shape_scores(isotropic, rng), random_offset_scores(fit_shape(isotropic), rng)
+    )
+    assert flat[1] > SHAPELESS_ERROR
+    assert np.all(random_offset_scores(None, rng, 4) == np.inf)
+
+
+@settings(max_examples=60)
+@given(
+    typical=st.lists(st.floats(0, 100), min_size=1, max_size=40),
+    alternative=st.lists(st.floats(0, 100), min_size=1, max_size=40),
+    gap=st.floats(0, 200),
+)
+def test_equal_error_split_minimises_the_larger_error(typical, alternative, gap) -> None:
+    low = np.sort(np.asarray(typical))
+    high = np.sort(np.asarray(alternative) + gap)
+    t, error = equal_error_split(low, high)
+
+    def larger(threshold: float) -> float:
+        return max(np.mean(low > threshold), np.mean(high <= threshold))
+
+    assert error == larger(t)
+    for other in np.concatenate([low, high, [low[0] - 1.0, high[-1] + 1.0]]):
+        assert larger(other) >= error
+    if low[-1] < high[0]:  # samples that do not overlap split without error
+        assert error == 0.0 and low[-1] <= t < high[0]
 
 
 def test_shape_scores_are_one_sorted_score_per_member(rng) -> None:
