@@ -38,6 +38,7 @@ from adlstate.population import Population
 from adlstate.space import EmbeddingSpace
 from adlstate.state import STATES, State
 from adlstate.store import Store
+from adlstate.store.codec import decode_float64, encode_float64
 
 __all__ = ["UserProfile"]
 
@@ -95,7 +96,7 @@ class UserProfile:
             if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
                 own = ClassMembers.from_summary(
                     count,
-                    np.frombuffer(snapshot.centroid, dtype="<f8").copy(),
+                    decode_float64(snapshot.centroid, population.dim, name="centroid"),
                     snapshot.mean_distance,
                     snapshot.variance,
                 )
@@ -265,7 +266,7 @@ class UserProfile:
             "user_id": self.id,
             "label": label,
             "n": own.count,
-            "centroid": np.ascontiguousarray(own.centroid(), dtype="<f8").tobytes(),
+            "centroid": encode_float64(own.centroid()),
             "mean_distance": mean_distance,
             "variance": variance,
             "last_observation": self.own_last[label],

@@ -45,7 +45,8 @@ from adlstate.policy import NEW_CLASS_MIN, Policy
 from adlstate.population import Population
 from adlstate.profile import UserProfile
 from adlstate.state import State
-from adlstate.store import ConcurrentWriteError, Store, Writer, decode, encode
+from adlstate.store import ConcurrentWriteError, Store, Writer
+from adlstate.store.codec import decode, encode
 from adlstate.validation import (
     as_float_array,
     as_stored,

@@ -29,7 +29,8 @@ import sqlalchemy as sa
 
 from adlstate import Tracker
 from adlstate.simulate import World
-from adlstate.store import Store, encode
+from adlstate.store import Store
+from adlstate.store.codec import encode
 from adlstate.store.schema import metadata, observations
 
 COLUMNS = [c.name for c in observations.columns if c.name != "id"]

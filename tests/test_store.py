@@ -15,7 +15,8 @@ from alembic.runtime.migration import MigrationContext
 
 from adlstate import ParameterError, SchemaError, StoreError, Tracker, UnknownUserError
 from adlstate.simulate import World
-from adlstate.store import Store, _migrate, decode
+from adlstate.store import Store, _migrate
+from adlstate.store.codec import decode
 from adlstate.store.integrity import rebuild, verify
 from adlstate.store.schema import class_stats, metadata, observations
 

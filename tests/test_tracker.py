@@ -169,7 +169,7 @@ def test_non_adl_is_stored_with_its_motion_but_enters_nothing(tracker, world) ->
     for i in range(3):
         assert tracker.observe("ann", e[i], m[i]).entered is None
     row = tracker.store.history(tracker.store.user_id("ann"))[0]
-    from adlstate.store import decode
+    from adlstate.store.codec import decode
 
     np.testing.assert_array_equal(decode(row.motion), m[0].astype(np.float32))
 

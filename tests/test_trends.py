@@ -7,7 +7,7 @@ import pytest
 
 from adlstate import ParameterError, Tracker, UnknownLabelError, trends
 from adlstate.simulate import World, history
-from adlstate.store import decode
+from adlstate.store.codec import decode
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
 

@@ -52,6 +52,7 @@ from sqlalchemy.pool import StaticPool
 from adlstate.errors import ParameterError, SchemaError, StoreError, UnknownUserError
 from adlstate.state import STATES, State, code_of
 from adlstate.store import _export, _migrate
+from adlstate.store.codec import decode_float64, decode_rows, encode, encode_float64
 from adlstate.store.schema import (
     class_stats,
     meta,
@@ -64,7 +65,7 @@ from adlstate.store.schema import (
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import check_choice, check_name, check_path, check_text
 
-__all__ = ["ConcurrentWriteError", "SeedRecord", "Store", "Writer", "decode", "encode"]
+__all__ = ["ConcurrentWriteError", "SeedRecord", "Store", "Writer"]
 
 _SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -142,17 +143,6 @@ class ConcurrentWriteError(StoreError):
     Raised by :meth:`Writer.insert` on PostgreSQL, before anything is
     committed; the caller rolls back and decides again on the log as it is.
     """
-
-
-def encode(array: Any) -> bytes:
-    """float32 little-endian bytes of an array (the storage format)."""
-    return np.ascontiguousarray(array, dtype="<f4").tobytes()
-
-
-def decode(blob: bytes, width: int | None = None) -> NDArray[np.float32]:
-    """The float32 array behind :func:`encode`; (n, width) when ``width`` is given."""
-    array = np.frombuffer(blob, dtype="<f4")
-    return array if width is None else array.reshape(-1, width)
 
 
 @dataclass(frozen=True)
@@ -577,8 +567,8 @@ class Store:
         if record is None:
             raise StoreError(f"No seed {seed_id!r} in the store.", seed_id)
         labels = [row.label for row in rows]
-        embeddings = decode(b"".join(row.embedding for row in rows), record.dim)
-        motions = decode(b"".join(row.motion for row in rows), record.n_joints)
+        embeddings = decode_rows([row.embedding for row in rows], record.dim, name="embedding")
+        motions = decode_rows([row.motion for row in rows], record.n_joints, name="motion")
         return labels, embeddings, motions
 
     def put_calibration(
@@ -594,7 +584,7 @@ class Store:
                 "kind": kind,
                 "label": "" if label is None else label,
                 "size": size,
-                "scores": np.ascontiguousarray(values, dtype="<f8").tobytes(),
+                "scores": encode_float64(values),
             }
             for (kind, label, size), values in scores.items()
         ]
@@ -613,7 +603,7 @@ class Store:
                 sa.select(seed_calibration).where(seed_calibration.c.seed_id == seed_id)
             ).all()
         return {
-            (row.kind, row.label or None, row.size): np.frombuffer(row.scores, dtype="<f8").copy()
+            (row.kind, row.label or None, row.size): decode_float64(row.scores, name="scores")
             for row in rows
         }
 
@@ -673,7 +663,7 @@ class Store:
                 .order_by(observations.c.id)
             ).all()
         ids = np.array([row.id for row in rows], dtype=np.intp)
-        return ids, decode(b"".join(row.embedding for row in rows), dim)
+        return ids, decode_rows([row.embedding for row in rows], dim, name="embedding")
 
     def class_counts(self, user_id: int) -> list[tuple[str, int, int]]:
         """``(label, members, newest id)`` of each class a user's observations joined."""
@@ -719,7 +709,7 @@ class Store:
                 .order_by(observations.c.id)
             ).all()
         ids = np.array([row.id for row in rows], dtype=np.intp)
-        return ids, decode(b"".join(row.embedding for row in rows), dim)
+        return ids, decode_rows([row.embedding for row in rows], dim, name="embedding")
 
     def rows(self, ids: Sequence[int]) -> list[sa.Row[Any]]:
         """Observation rows by id, in id order."""

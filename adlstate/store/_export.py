@@ -23,6 +23,7 @@ import sqlalchemy as sa
 
 from adlstate.errors import AdlStateError, StoreError
 from adlstate.state import STATES
+from adlstate.store.codec import decode
 from adlstate.store.schema import observations
 from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name, check_path
 
@@ -73,7 +74,7 @@ def _blob(value: Any, column: str, width: int, *, nonnegative: bool) -> bytes:
     blob = bytes.fromhex(value)
     if len(blob) != 4 * width:  # fromhex skips spaces
         raise ValueError(f"{column!r} must be {8 * width} hex digits without spaces")
-    array = np.frombuffer(blob, dtype="<f4")
+    array = decode(blob, width, name=column)
     if not np.isfinite(array).all():
         raise ValueError(f"{column!r} holds NaN or infinity")
     if nonnegative and (array < 0).any():

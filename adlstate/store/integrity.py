@@ -15,7 +15,8 @@ import numpy as np
 import sqlalchemy as sa
 
 from adlstate._members import ClassMembers
-from adlstate.store import Store, decode
+from adlstate.store import Store
+from adlstate.store.codec import decode_float64, decode_rows, encode_float64
 from adlstate.store.schema import class_stats, observations, users
 
 __all__ = ["Mismatch", "rebuild", "verify"]
@@ -42,7 +43,7 @@ def _members(
         query = query.where(observations.c.id <= upto)
     blobs = [row[0] for row in connection.execute(query.order_by(observations.c.id))]
     members = ClassMembers(dim)
-    members.add_many(decode(b"".join(blobs), dim).astype(np.float64))
+    members.add_many(decode_rows(blobs, dim, name="embedding").astype(np.float64))
     return members
 
 
@@ -67,7 +68,8 @@ def verify(store: Store) -> list[Mismatch]:
                 continue
             if members.count == 0:
                 continue
-            centroid = np.frombuffer(row.centroid, dtype="<f8")
+            # a centroid of the wrong length is a mismatch to report, not an error
+            centroid = decode_float64(row.centroid, name="centroid")
             mean_distance, variance = members.statistics()
             if not np.array_equal(centroid, members.centroid()):
                 found.append(Mismatch(user, row.label, "centroid", centroid, members.centroid()))
@@ -103,7 +105,7 @@ def rebuild(store: Store) -> int:
                     user_id=user_id,
                     label=label,
                     n=members.count,
-                    centroid=np.ascontiguousarray(members.centroid(), dtype="<f8").tobytes(),
+                    centroid=encode_float64(members.centroid()),
                     mean_distance=mean_distance,
                     variance=variance,
                     last_observation=last,

@@ -22,6 +22,7 @@ import sqlalchemy as sa
 from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
+from adlstate.store.codec import decode_rows
 from adlstate.store.schema import STATE_CODES, observations, users
 from adlstate.validation import check_name
 
@@ -267,8 +268,7 @@ class TrendReads:
             return np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 0), np.float32)
         index = np.fromiter((row[0] for row in rows), np.intp, len(rows))
         stamps = np.fromiter((row[1] for row in rows), np.float64, len(rows))
-        matrix = np.frombuffer(b"".join(bytes(row[2]) for row in rows), dtype="<f4")
-        return index, stamps, matrix.reshape(len(rows), -1)
+        return index, stamps, decode_rows([row[2] for row in rows], name=column)
 
     def episodes(self, scope: Scope) -> tuple[list[dict[str, Any]], NDArray[np.float32]]:
         """Every observation in scope, by id: records (``id``, ``user``, ``ts``,
@@ -293,8 +293,7 @@ class TrendReads:
         records = [{"id": r[0], "user": r[1], "ts": r[2], "label": r[3]} for r in rows]
         if not rows:
             return records, np.zeros((0, 0), np.float32)
-        matrix = np.frombuffer(b"".join(bytes(r[4]) for r in rows), dtype="<f4")
-        return records, matrix.reshape(len(rows), -1)
+        return records, decode_rows([r[4] for r in rows], name="embedding")
 
 
 @contextmanager

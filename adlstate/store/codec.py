@@ -1,0 +1,149 @@
+"""How arrays are stored: every encoding of an array to and from the database.
+
+Two formats, both little-endian whatever the machine:
+
+* float32 (``"<f4"``): embeddings and motion vectors (the observation log,
+  the seeds), what the tracker stores and searches (:func:`encode`,
+  :func:`decode`);
+* float64 (``"<f8"``): statistics, which must reload bit for bit (a class
+  snapshot's centroid, a seed's sorted calibration scores;
+  :func:`encode_float64`, :func:`decode_float64`).
+
+A blob that cannot be what it claims (a length that is not whole values,
+or whole rows of the width asked for) raises :class:`CorruptBlobError`
+naming the column and the lengths, instead of numpy's reshape error or a
+silently shorter array.
+
+Example
+-------
+>>> import numpy as np
+>>> decode(encode(np.ones((2, 3))), 3, name="embedding").shape
+(2, 3)
+>>> try:
+...     decode(bytes(10), 3, name="embedding")
+... except CorruptBlobError as error:
+...     print(error.value)
+('embedding', 10, 12)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate.errors import StoreError
+
+__all__ = [
+    "CorruptBlobError",
+    "decode",
+    "decode_float64",
+    "decode_rows",
+    "encode",
+    "encode_float64",
+]
+
+_FLOAT32 = np.dtype("<f4")
+_FLOAT64 = np.dtype("<f8")
+
+
+class CorruptBlobError(StoreError, ValueError):
+    """A stored blob's length is not that of the array it should hold.
+
+    ``value`` is ``(name, bytes in the blob, bytes of one row)``.
+    """
+
+
+def encode(array: Any) -> bytes:
+    """float32 little-endian bytes of ``array`` (embeddings, motions), in C order."""
+    return np.ascontiguousarray(array, dtype=_FLOAT32).tobytes()
+
+
+def decode(blob: Any, width: int | None = None, *, name: str = "blob") -> NDArray[np.float32]:
+    """The float32 array behind :func:`encode`: (n, width) when ``width`` is
+    given, else flat; a read-only view of ``blob`` (bytes or a buffer).
+
+    Raises
+    ------
+    CorruptBlobError
+        ``blob`` is not whole rows of ``width`` values (naming ``name``).
+    """
+    return _decode(blob, _FLOAT32, width, name)
+
+
+def decode_rows(
+    blobs: Sequence[Any], width: int | None = None, *, name: str = "blob"
+) -> NDArray[np.float32]:
+    """(n, width) float32 from n blobs of one row each (one per stored row,
+    as a query returns them); ``width`` is taken from the first when None,
+    and (0, width or 0) comes back for no blobs.
+
+    Raises
+    ------
+    CorruptBlobError
+        A blob is not one row of ``width`` values (naming ``name``).
+    """
+    if not blobs:
+        return np.zeros((0, width or 0), dtype=np.float32)
+    row = len(blobs[0]) if width is None else _FLOAT32.itemsize * width
+    if width is None and (row == 0 or row % _FLOAT32.itemsize):
+        raise CorruptBlobError(
+            f"A stored {name!r} holds {row} bytes: not one or more float32 values.",
+            (name, row, row),
+        )
+    wrong = next((len(blob) for blob in blobs if len(blob) != row), None)
+    if wrong is not None:
+        raise CorruptBlobError(
+            f"A stored {name!r} holds {wrong} bytes where each row holds {row} "
+            f"({row // _FLOAT32.itemsize} float32 values).",
+            (name, wrong, row),
+        )
+    return _decode(b"".join(blobs), _FLOAT32, row // _FLOAT32.itemsize, name)
+
+
+def encode_float64(array: Any) -> bytes:
+    """float64 little-endian bytes of ``array`` (statistics), in C order."""
+    return np.ascontiguousarray(array, dtype=_FLOAT64).tobytes()
+
+
+def decode_float64(
+    blob: Any, width: int | None = None, *, name: str = "blob"
+) -> NDArray[np.float64]:
+    """The float64 array behind :func:`encode_float64` (a writable copy):
+    ``width`` values when given, else every value in ``blob``.
+
+    Raises
+    ------
+    CorruptBlobError
+        ``blob`` does not hold exactly ``width`` values (naming ``name``).
+    """
+    array = _decode(blob, _FLOAT64, None, name)
+    if width is not None and array.shape[0] != width:
+        raise CorruptBlobError(
+            f"The stored {name!r} holds {array.shape[0]} float64 values where {width} "
+            f"were expected ({len(array) * _FLOAT64.itemsize} bytes, not "
+            f"{width * _FLOAT64.itemsize}).",
+            (name, array.shape[0] * _FLOAT64.itemsize, width * _FLOAT64.itemsize),
+        )
+    return array.copy()
+
+
+def _decode(blob: Any, dtype: np.dtype[Any], width: int | None, name: str) -> NDArray[Any]:
+    size = len(blob)
+    row = dtype.itemsize * (1 if width is None else width)
+    if width is not None and width < 1:
+        raise CorruptBlobError(
+            f"A stored {name!r} cannot be rows of {width} values; the width must be >= 1.",
+            (name, size, row),
+        )
+    if size % row:
+        rows = f"{dtype.name} values" if width is None else f"rows of {width} {dtype.name} values"
+        each = f" ({row} bytes each)" if width is not None else ""
+        raise CorruptBlobError(
+            f"The stored {name!r} holds {size} bytes, not whole {rows}{each}.",
+            (name, size, row),
+        )
+    array = np.frombuffer(blob, dtype=dtype)
+    return array if width is None else array.reshape(-1, width)
