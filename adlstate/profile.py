@@ -38,7 +38,7 @@ from adlstate.population import Population
 from adlstate.space import EmbeddingSpace
 from adlstate.state import STATES, State
 from adlstate.store import Store
-from adlstate.store.codec import decode_float64, encode_float64
+from adlstate.store.codec import encode_float64
 
 __all__ = ["UserProfile"]
 
@@ -90,15 +90,12 @@ class UserProfile:
         # The newest id first: anything committed while the rest is read makes
         # it stale, and the check under the write lock then reloads.
         profile = cls(user_id, name, population, policy, store, space, store.last_id(user_id))
-        snapshots = {row.label: row for row in store.class_stats(user_id)}
+        snapshots = store.class_stats(user_id)
         for label, count, last in store.class_counts(user_id):
             snapshot = snapshots.get(label)
             if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
                 own = ClassMembers.from_summary(
-                    count,
-                    decode_float64(snapshot.centroid, population.dim, name="centroid"),
-                    snapshot.mean_distance,
-                    snapshot.variance,
+                    count, snapshot.centroid, snapshot.mean_distance, snapshot.variance
                 )
                 profile.snapped[label] = count
             else:

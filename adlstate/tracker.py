@@ -46,7 +46,7 @@ from adlstate.population import Population
 from adlstate.profile import UserProfile
 from adlstate.state import State
 from adlstate.store import ConcurrentWriteError, Store, Writer
-from adlstate.store.codec import decode, encode
+from adlstate.store.codec import encode
 from adlstate.validation import (
     as_float_array,
     as_stored,
@@ -806,8 +806,9 @@ class Tracker:
                     f"The population already has an ADL {name!r}; choose a new label.", name
                 )
             rows = self.store.rows(candidate.observation_ids)
-            if len(rows) != candidate.size or any(
-                row.user_id != state.id or row.entered is not None for row in rows
+            if len(rows["id"]) != candidate.size or any(
+                user_id != state.id or entered is not None
+                for user_id, entered in zip(rows["user_id"], rows["entered"], strict=True)
             ):
                 raise ParameterError(
                     f"Candidate {candidate.index} no longer matches {user!r}'s unseen pool; "
@@ -815,18 +816,16 @@ class Tracker:
                     candidate.index,
                 )
             with self.store.writing([state.id]) as writer:
-                writer.set_entered([row.id for row in rows], name)
+                writer.set_entered(rows["id"], name)
             # Rebuilt from the log, in the log's order, exactly as a reopen would.
             self._users.pop(user, None)
             self._user(user, create=False)
             if population:
                 labels, embeddings, motions = self.store.seed_data(population_state.seed_id)
-                extra = np.stack([decode(row.embedding) for row in rows])
-                extra_motion = np.stack([decode(row.motion) for row in rows])
                 self.seed(
-                    [*labels, *[name] * len(rows)],
-                    np.concatenate([embeddings, extra]),
-                    np.concatenate([motions, extra_motion]),
+                    [*labels, *[name] * candidate.size],
+                    np.concatenate([embeddings, rows["embedding"]]),
+                    np.concatenate([motions, rows["motion"]]),
                     reseed=True,
                     gate=population_state.gate,
                     note=f"added {name!r} from {user!r}'s discovered candidate",
@@ -837,7 +836,7 @@ class Tracker:
     def history(self, user: str) -> Observations:
         """``user``'s observations, oldest first (by timestamp, then id)."""
         with self._lock:
-            columns = self.store.history_columns(self.store.user_id(user))
+            columns = self.store.history(self.store.user_id(user))
             return Observations(user, columns["id"], columns)
 
     def activity_table(self, user: str | None = None) -> list[dict[str, Any]]:

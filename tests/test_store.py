@@ -152,11 +152,42 @@ def test_every_past_revision_upgrades_without_losing_rows(durable_url, revision)
     with Store(durable_url) as store:
         assert store.revision() == _migrate.head()
         history = store.history(store.user_id("ann"))
-        assert len(history) == 25
-        for row, original in zip(history, rows, strict=True):
+        assert len(history["id"]) == 25
+        for i, original in enumerate(rows):
             for key, value in original.items():
-                if key not in ("user_id", "seed_id"):
-                    assert getattr(row, key) == value, key
+                if key in ("embedding", "motion"):
+                    assert history[key][i].tobytes() == value, key
+                elif key not in ("user_id", "seed_id"):
+                    assert history[key][i] == value, key
+
+
+def test_reads_are_columns_by_name_and_snapshots_by_label(make_tracker, store_url) -> None:
+    tracker = make_tracker(store_url)
+    world = World(dim=16, n_adls=4, seed=5)
+    e, m = world.performances("adl_00", 64)
+    made = tracker.observe_many("ann", e, m, labels=["adl_00"] * 64)
+    ids = [int(i) for i in made.ids]
+    store = tracker.store
+    ann = store.user_id("ann")
+    history = store.history(ann)
+    assert list(history) == [column.name for column in observations.columns]
+    assert history["id"] == ids and history["entered"] == ["adl_00"] * 64
+    assert history["embedding"].dtype == np.float32 and history["embedding"].shape == (64, 16)
+    np.testing.assert_array_equal(history["embedding"], e.astype(np.float32))
+    assert history["motion"].shape == (64, 19)
+    assert store.log(ann, after=ids[9])["id"] == ids[10:]
+    assert store.log(ann, after=ids[-1])["embedding"].shape == (0, 0)
+    assert store.rows([ids[5], ids[2]])["id"] == [ids[2], ids[5]]
+    snapshots = store.class_stats(ann)
+    assert list(snapshots) == ["adl_00"]
+    snapshot = snapshots["adl_00"]
+    assert (snapshot.label, snapshot.n, snapshot.last_observation) == ("adl_00", 64, ids[-1])
+    assert snapshot.centroid.dtype == np.float64 and snapshot.centroid.shape == (16,)
+    np.testing.assert_allclose(
+        snapshot.centroid, history["embedding"].astype(np.float64).mean(axis=0), rtol=1e-12
+    )
+    assert snapshot.mean_distance > 0 and snapshot.variance > 0
+    assert store.class_stats(store.user_id("bob", create=True)) == {}
 
 
 def test_blobs_round_trip_bit_exactly(make_tracker, store_url) -> None:
@@ -165,10 +196,11 @@ def test_blobs_round_trip_bit_exactly(make_tracker, store_url) -> None:
     embedding[3] = np.float32(1e-38)  # subnormal-adjacent values survive too
     motion = np.abs(np.random.default_rng(1).normal(size=19)).astype(np.float32)
     made = tracker.observe("ann", embedding, motion)
-    row = tracker.store.rows([made.id])[0]
-    assert decode(row.embedding).tobytes() == embedding.tobytes()
-    assert decode(row.motion).tobytes() == motion.tobytes()
-    tracker.close()
+    row = tracker.store.rows([made.id])
+    assert row["id"] == [made.id]
+    assert row["embedding"].shape == (1, 16) and row["motion"].shape == (1, 19)
+    assert row["embedding"][0].tobytes() == embedding.tobytes()
+    assert row["motion"][0].tobytes() == motion.tobytes()
 
 
 def test_delete_user_erases_everything_of_theirs_alone(make_tracker, store_url) -> None:
@@ -177,7 +209,7 @@ def test_delete_user_erases_everything_of_theirs_alone(make_tracker, store_url) 
     tracker.flush()
     store = tracker.store
     bob = store.user_id("bob")
-    bob_rows = len(store.history(bob))
+    bob_rows = len(store.history(bob)["id"])
     removed = tracker.delete_user("ann")
     assert removed == 30
     with pytest.raises(UnknownUserError):
@@ -202,18 +234,20 @@ def test_export_and_import_are_lossless(make_tracker, store_url, tmp_path) -> No
     tracker = make_tracker(store_url)
     fill(tracker)
     store = tracker.store
-    before = [row._asdict() for row in store.history(store.user_id("ann"))]
+    before = store.history(store.user_id("ann"))
     path = tmp_path / "ann.jsonl"
     assert store.export_user("ann", path) == 30
     with pytest.raises(ParameterError, match="already has a user 'ann'"):
         store.import_user(path)
     store.delete_user("ann")
     assert store.import_user(path) == ("ann", 30)
-    after = [row._asdict() for row in store.history(store.user_id("ann"))]
-    skip = {"id", "user_id", "seed_id"}
-    assert [{k: v for k, v in r.items() if k not in skip} for r in before] == [
-        {k: v for k, v in r.items() if k not in skip} for r in after
-    ]
+    after = store.history(store.user_id("ann"))
+    assert before.keys() == after.keys()
+    for key in before:
+        if key in ("embedding", "motion"):
+            assert after[key].tobytes() == before[key].tobytes(), key
+        elif key not in ("id", "user_id", "seed_id"):
+            assert after[key] == before[key], key
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"format": "something else"}\n')
     with pytest.raises(StoreError, match="not an adlstate user export"):

@@ -168,10 +168,8 @@ def test_non_adl_is_stored_with_its_motion_but_enters_nothing(tracker, world) ->
     e, m = world.stillness(3)
     for i in range(3):
         assert tracker.observe("ann", e[i], m[i]).entered is None
-    row = tracker.store.history(tracker.store.user_id("ann"))[0]
-    from adlstate.store.codec import decode
-
-    np.testing.assert_array_equal(decode(row.motion), m[0].astype(np.float32))
+    motions = tracker.store.history(tracker.store.user_id("ann"))["motion"]
+    np.testing.assert_array_equal(motions, m.astype(np.float32))
 
 
 def test_a_high_motion_known_performance_is_atypical(tracker, world) -> None:

@@ -216,9 +216,12 @@ class TrackerMachine(RuleBasedStateMachine):
         for user, given in self.model.items():
             # oldest first: by timestamp, then in the order they were given
             order = sorted(range(len(given)), key=lambda i: (given[i][2], i))
+            log = store.history(store.user_id(user))
             stored = [
-                (row.embedding, row.motion, row.ts, row.given_label)
-                for row in store.history(store.user_id(user))
+                (embedding.tobytes(), motion.tobytes(), ts, given_label)
+                for embedding, motion, ts, given_label in zip(
+                    log["embedding"], log["motion"], log["ts"], log["given_label"], strict=True
+                )
             ]
             assert stored == [given[i] for i in order]
             assert len(self.tracker.history(user)) == len(given)

@@ -1,15 +1,22 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from adlstate import ParameterError, Tracker, UnknownLabelError, trends
 from adlstate.simulate import World, history
-from adlstate.store.codec import decode
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
+
+
+def stored(tracker, name):
+    """``name``'s stored observations, oldest first, one namespace of columns per row."""
+    columns = tracker.store.history(tracker.store.user_id(name))
+    rows = zip(*columns.values(), strict=True)
+    return [SimpleNamespace(**dict(zip(columns, row, strict=True))) for row in rows]
 
 
 @pytest.fixture
@@ -33,11 +40,7 @@ def populated(store_url):
 
 
 def by_hand(tracker, name, adl, starts, ends):
-    rows = [
-        r
-        for r in tracker.store.history(tracker.store.user_id(name))
-        if adl is None or r.label == adl
-    ]
+    rows = [r for r in stored(tracker, name) if adl is None or r.label == adl]
     out = []
     for start, end in zip(starts, ends, strict=True):
         # windows are aligned to calendar boundaries; data is that of the period
@@ -104,7 +107,7 @@ def test_cohort_and_all_adls(populated) -> None:
         len(
             [
                 r
-                for r in tracker.store.history(tracker.store.user_id(n))
+                for r in stored(tracker, n)
                 if START.timestamp() <= r.ts < (START + timedelta(days=120)).timestamp()
             ]
         )
@@ -123,14 +126,10 @@ def test_drift_and_change_detection(populated) -> None:
     assert declining.changes and declining.changes[0].direction == "up"
     assert not stable.changes
     # drift by hand: window centroid vs baseline centroid, in baseline D_k units
-    rows = [
-        r
-        for r in tracker.store.history(tracker.store.user_id("declining"))
-        if r.label == "adl_01" and r.state in (1, 3)
-    ]
+    rows = [r for r in stored(tracker, "declining") if r.label == "adl_01" and r.state in (1, 3)]
     base = np.array(
         [
-            decode(r.embedding)
+            r.embedding
             for r in rows
             if declining.baseline[0].timestamp() <= r.ts < declining.baseline[1].timestamp()
         ],
@@ -139,9 +138,7 @@ def test_drift_and_change_detection(populated) -> None:
     centre = base.mean(axis=0)
     spread = np.linalg.norm(base - centre, axis=1).mean()
     last = declining.starts[-1]  # outside the baseline: against the whole baseline
-    window = np.array(
-        [decode(r.embedding) for r in rows if r.ts >= last.timestamp()], dtype=np.float64
-    )
+    window = np.array([r.embedding for r in rows if r.ts >= last.timestamp()], dtype=np.float64)
     assert declining.values("drift")[-1] == pytest.approx(
         np.linalg.norm(window.mean(axis=0) - centre) / spread, rel=1e-9
     )
@@ -167,12 +164,10 @@ def test_similar_episodes_match_brute_force(populated) -> None:
     tracker, world = populated
     query = world.centres[2]
     found = trends.similar_episodes(tracker.store, query, users="stable", k=7)
-    rows = tracker.store.history(tracker.store.user_id("stable"))
+    rows = stored(tracker, "stable")
     distances = sorted(
         (
-            float(
-                np.linalg.norm(decode(r.embedding).astype(np.float64) - query.astype(np.float32))
-            ),
+            float(np.linalg.norm(r.embedding.astype(np.float64) - query.astype(np.float32))),
             r.id,
         )
         for r in rows

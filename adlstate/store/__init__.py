@@ -65,7 +65,7 @@ from adlstate.store.schema import (
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import check_choice, check_name, check_path, check_text
 
-__all__ = ["ConcurrentWriteError", "SeedRecord", "Store", "Writer"]
+__all__ = ["ClassSnapshot", "ConcurrentWriteError", "LogColumns", "SeedRecord", "Store", "Writer"]
 
 _SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -156,6 +156,35 @@ class SeedRecord:
     m_min: float
     m_max: float
     note: str
+
+
+@dataclass(frozen=True)
+class ClassSnapshot:
+    """A user's class ``label`` as last snapshotted: its ``n`` members, their
+    float64 centroid (dim,), mean distance and variance, and the newest
+    observation among them (``last_observation``)."""
+
+    label: str
+    n: int
+    centroid: NDArray[np.float64]
+    mean_distance: float
+    variance: float
+    last_observation: int
+
+
+#: Observations read from the log, one entry per column by name: every
+#: column but ``embedding`` and ``motion`` a list of the rows' values (None
+#: where null), those two (n, width) float32 arrays (``decode_rows``).
+LogColumns = dict[str, Any]
+
+
+def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
+    keys, rows = list(result.keys()), result.all()
+    values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
+    columns: LogColumns = {key: list(column) for key, column in zip(keys, values, strict=True)}
+    for blob in ("embedding", "motion"):
+        columns[blob] = decode_rows(columns[blob], name=blob)
+    return columns
 
 
 def _normalise_url(url: Any) -> tuple[str, bool]:
@@ -645,12 +674,23 @@ class Store:
 
     # -- reads ---------------------------------------------------------------
 
-    def class_stats(self, user_id: int) -> list[sa.Row[Any]]:
-        """A user's class statistics snapshots."""
+    def class_stats(self, user_id: int) -> dict[str, ClassSnapshot]:
+        """A user's class statistics snapshots, by label."""
         with self._reading() as connection:
-            return list(
-                connection.execute(sa.select(class_stats).where(class_stats.c.user_id == user_id))
+            rows = connection.execute(
+                sa.select(class_stats).where(class_stats.c.user_id == user_id)
+            ).all()
+        return {
+            row.label: ClassSnapshot(
+                label=row.label,
+                n=int(row.n),
+                centroid=decode_float64(row.centroid, name="centroid"),
+                mean_distance=float(row.mean_distance),
+                variance=float(row.variance),
+                last_observation=int(row.last_observation),
             )
+            for row in rows
+        }
 
     def members(
         self, user_id: int, label: str, dim: int
@@ -711,10 +751,10 @@ class Store:
         ids = np.array([row.id for row in rows], dtype=np.intp)
         return ids, decode_rows([row.embedding for row in rows], dim, name="embedding")
 
-    def rows(self, ids: Sequence[int]) -> list[sa.Row[Any]]:
-        """Observation rows by id, in id order."""
+    def rows(self, ids: Sequence[int]) -> LogColumns:
+        """Observations by id, in id order, as :data:`LogColumns`."""
         with self._reading() as connection:
-            return list(
+            return _log_columns(
                 connection.execute(
                     sa.select(observations)
                     .where(observations.c.id.in_([int(i) for i in ids]))
@@ -722,10 +762,11 @@ class Store:
                 )
             )
 
-    def log(self, user_id: int, *, after: int = 0) -> list[sa.Row[Any]]:
-        """A user's observations with id > ``after``, in the order they were made."""
+    def log(self, user_id: int, *, after: int = 0) -> LogColumns:
+        """A user's observations with id > ``after``, in the order they were made,
+        as :data:`LogColumns`."""
         with self._reading() as connection:
-            return list(
+            return _log_columns(
                 connection.execute(
                     sa.select(observations)
                     .where(observations.c.user_id == user_id, observations.c.id > after)
@@ -733,18 +774,11 @@ class Store:
                 )
             )
 
-    def history(self, user_id: int) -> list[sa.Row[Any]]:
-        """A user's observations, oldest first (by timestamp, then id)."""
+    def history(self, user_id: int) -> LogColumns:
+        """A user's observations, oldest first (by timestamp, then id), as
+        :data:`LogColumns`."""
         with self._reading() as connection:
-            return list(connection.execute(_history(user_id)))
-
-    def history_columns(self, user_id: int) -> dict[str, list[Any]]:
-        """:meth:`history` as one list per column, by column name."""
-        with self._reading() as connection:
-            result = connection.execute(_history(user_id))
-            keys, rows = list(result.keys()), result.all()
-        values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
-        return {key: list(column) for key, column in zip(keys, values, strict=True)}
+            return _log_columns(connection.execute(_history(user_id)))
 
     def state_counts(self) -> dict[str, dict[State, int]]:
         """Each user's observations counted by decision, every state present (0 if none)."""
