@@ -67,7 +67,11 @@ def _cli_message(exc: BaseException) -> str:
         return f"unknown user {exc.value!r}; `adlstate users` lists the store's users"
     if isinstance(exc, AdlStateError):
         # "The 'embedding' parameter must ..." is Python's wording: a field or option here
-        return re.sub(r"\bThe '(\w+)' parameter\b", r"'\1'", str(exc))
+        text = re.sub(r"\bThe '(\w+)' parameter\b", r"'\1'", str(exc))
+        # a sentence of the library ("Unknown ADL 'x'; ...") as a line of the command's
+        if re.match(r"[A-Z][a-z]", text):
+            text = text[0].lower() + text[1:].removesuffix(".")
+        return text
     if isinstance(exc, OSError):
         return str(exc)
     if isinstance(exc, KeyError):  # str(KeyError) is the repr of its key
@@ -680,39 +684,20 @@ def trend(
     if unknown:
         _fail(f"unknown metric {unknown[0]!r}; choose from {', '.join(trends_module.METRICS)}")
     period = {"start": _moment("--start", start), "end": _moment("--end", end)}
-    with _open_tracker(url) as tracker:
-        known_users = tracker.users
-        cohort = known_users if users == ("all",) else list(users)
-        missing = [name for name in cohort if name not in known_users]
-        if missing:
-            _fail(
-                f"unknown user {missing[0]!r}; the store's users: "
-                f"{', '.join(known_users) or 'none'}"
-            )
-        population = set(tracker.labels)
-        for adl in adls:
-            if adl in population:
-                continue
-            known = population.union(*(tracker.activities(name) for name in cohort))
-            if adl not in known:
-                _fail(
-                    f"unknown ADL {adl!r}; the ADLs of {', '.join(cohort)}: "
-                    f"{', '.join(repr(x) for x in sorted(known))}"
-                )
-        if per_user and len(cohort) < 2:
-            _fail("--per-user breaks a cohort down: give several users, or 'all'")
-        options: dict[str, Any] = {"by": by, "detect": shown if detect else (), **period}
-        results: list[tuple[str | None, Any]] = []
-        asked: list[str | None] = list(adls) or [None]
+    cohort = None if users == ("all",) else list(users)
+    options: dict[str, Any] = {"by": by, "detect": shown if detect else (), **period}
+    results: list[tuple[str | None, Any]] = []
+    asked: list[str | None] = list(adls) or [None]
+    # the library refuses an unknown user or ADL (naming the ADLs it knows)
+    with _open_store(url) as store:
         for one in asked:
             if per_user:
-                each = trends_module.trend_per_user(tracker.store, cohort, adl=one, **options)
+                each = trends_module.trend_per_user(store, cohort, adl=one, **options)
+                if len(each) < 2:
+                    _fail("--per-user breaks a cohort down: give several users, or 'all'")
                 results += list(each.items())
             else:
-                scope = None if users == ("all",) else cohort
-                results.append(
-                    (None, trends_module.trend(tracker.store, scope, adl=one, **options))
-                )
+                results.append((None, trends_module.trend(store, cohort, adl=one, **options)))
     if output == "json":
         for _, result in results:
             click.echo(_json_line(result.to_dict()))
@@ -862,8 +847,7 @@ def import_user(path: str, name: str | None, url: str, as_json: bool) -> None:
 def delete_user(user: str, yes: bool, url: str, as_json: bool) -> None:
     """Erase a user and all their data, atomically."""
     with _open_store(url) as store:
-        if user not in store.users():
-            raise UnknownUserError(f"Unknown user {user!r}.", user)
+        store.user_id(user)  # an unknown user is refused before the question
         if not yes and not click.confirm(f"Erase all data of {user!r}?", default=False):
             _fail("not confirmed; nothing was deleted")
         count = store.delete_user(user)

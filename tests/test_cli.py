@@ -164,7 +164,8 @@ def test_errors_speak_the_command_line(seeded_db, tmp_path) -> None:
         (["trend", "ann", "--adl", "wash hnds"], None, "unknown ADL 'wash hnds'; the ADLs of ann:"),
         (["trend", "ann", "--start", "yesterday"], None, "--start must be an ISO 8601 date"),
         (["trend", "ann", "--metric", "mood"], None, "unknown metric 'mood'"),
-        (["trend", "nobody"], None, "unknown user 'nobody'; the store's users: ann"),
+        (["trend", "nobody"], None, "unknown user 'nobody'; `adlstate users` lists"),
+        (["trend", "ann", "nobody"], None, "unknown user 'nobody'; `adlstate users` lists"),
         (["trend", "ann", "--per-user"], None, "--per-user breaks a cohort down"),
         (["history", "ann", "--json", "--csv"], None, "--json and --csv exclude each other"),
     ]

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from adlstate import ParameterError, Tracker, UnknownLabelError, trends
+from adlstate import ParameterError, Tracker, UnknownLabelError, UnknownUserError, trends
 from adlstate.simulate import World, history
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
@@ -187,8 +187,51 @@ def test_records_numpy_and_bad_arguments(populated) -> None:
         result.values("happiness")
     with pytest.raises(ParameterError, match="'by'"):
         trends.trend(tracker.store, "stable", by="fortnight")
+    with pytest.raises(UnknownLabelError, match="atypical_rate") as caught:
+        trends.trend(tracker.store, "stable", detect=["happiness"])
+    assert caught.value.value == "happiness"
+
+
+def test_an_unknown_user_or_adl_is_refused_naming_what_is_known(populated) -> None:
+    tracker, world = populated
+    store = tracker.store
+    known = ", ".join(repr(label) for label in world.labels)
+    for options in ({}, {"start": START, "end": START + timedelta(days=30)}):
+        with pytest.raises(UnknownLabelError) as caught:
+            trends.trend(store, "stable", adl="wash hnds", **options)
+        assert str(caught.value) == f"Unknown ADL 'wash hnds'; the ADLs of stable: {known}."
+        assert caught.value.value == "wash hnds"
+        with pytest.raises(UnknownLabelError, match="the ADLs of stable, declining: "):
+            trends.trend_per_user(store, ["stable", "declining"], adl="wash hnds", **options)
+        with pytest.raises(UnknownLabelError, match="the ADLs of every user: "):
+            trends.trend(store, None, adl="wash hnds", **options)
+    with pytest.raises(UnknownUserError) as missing:
+        trends.trend(store, ["stable", "nobody"], adl="adl_00")
+    assert missing.value.value == "nobody"
+    with pytest.raises(UnknownUserError, match="'nobody'"):
+        trends.trend_per_user(store, ["nobody", "stable"])
+    # a known ADL without observations is no typo: there is just nothing to show
+    store.user_id("newcomer", create=True)
+    with pytest.raises(ParameterError, match="No observations for users \\('newcomer',\\)"):
+        trends.trend(store, "newcomer", adl="adl_00")
+    empty = trends.trend(store, "newcomer", adl="adl_00", start=START, end=START + timedelta(7))
+    assert empty.values("count").tolist() == [0.0, 0.0]  # the weeks of Dec 29 and Jan 5
+
+
+def test_a_users_own_adl_is_known_to_the_cohort_not_to_each_user(populated) -> None:
+    tracker, world = populated
+    e, m = world.performances("adl_02", 6)
+    stamps = [START.timestamp() + 86400 * (3 + i) for i in range(6)]
+    tracker.observe_many("declining", e, m, labels=["tai chi"] * 6, timestamps=stamps,
+                         new_activity=True)  # fmt: skip
+    # known to declining (their own class), though no performance was decided nearest to it yet
     with pytest.raises(ParameterError, match="No observations"):
-        trends.trend(tracker.store, "stable", adl="no such ADL")
+        trends.trend(tracker.store, "declining", adl="tai chi")
+    period = {"start": START, "end": START + timedelta(days=14)}
+    each = trends.trend_per_user(tracker.store, ["stable", "declining"], adl="tai chi", **period)
+    assert [result.values("count").tolist() for result in each.values()] == [[0.0] * 3] * 2
+    with pytest.raises(UnknownLabelError, match="'tai chi'; the ADLs of stable: 'adl_00'"):
+        trends.trend(tracker.store, "stable", adl="tai chi")
 
 
 def test_plot_has_the_panels_asked_for(populated, tmp_path) -> None:

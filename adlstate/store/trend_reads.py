@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
 from adlstate.store.codec import decode_rows
-from adlstate.store.schema import STATE_CODES, observations, users
+from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
 from adlstate.validation import check_name
 
 __all__ = ["Scope", "TrendReads", "Windows", "open_trend_reads"]
@@ -189,6 +189,22 @@ class TrendReads:
     def user_names(self) -> tuple[str, ...]:
         """Every user's name, sorted."""
         return tuple(sorted(self._connection.execute(sa.select(users.c.name)).scalars()))
+
+    def seed_adls(self) -> set[str]:
+        """The ADLs of the newest population seed."""
+        newest = sa.select(sa.func.max(seeds.c.id)).scalar_subquery()
+        return set(
+            self._connection.execute(
+                sa.select(seed_embeddings.c.label).where(seed_embeddings.c.seed_id == newest)
+            ).scalars()
+        )
+
+    def own_adls(self, user_ids: Sequence[int] | None) -> set[str]:
+        """The classes the users' observations joined (None: every user's)."""
+        query = sa.select(observations.c.entered).where(observations.c.entered.is_not(None))
+        if user_ids is not None:
+            query = query.where(observations.c.user_id.in_(list(user_ids)))
+        return set(self._connection.execute(query.distinct()).scalars())
 
     # -- reads ---------------------------------------------------------------
 

@@ -286,10 +286,19 @@ def trend(
         every row in scope, from the index).
     detect:
         Metrics to run :func:`~adlstate.trends.detect_changes` on.
+
+    Raises
+    ------
+    UnknownUserError
+        A user is not in the store.
+    UnknownLabelError
+        ``adl`` is none of the users' ADLs (the population's or their own,
+        listed in the message), or a metric of ``detect`` is unknown.
+    ParameterError
+        No observations to take the period from, or a bad period, window
+        or baseline.
     """
-    for metric in detect:
-        if metric not in METRICS:
-            raise _unknown_metric(metric)
+    _check_metrics(detect)
     names = _names(users)
     # one connection and one read transaction (one snapshot) for every query
     with store.trend_reads() as reads:
@@ -297,36 +306,97 @@ def trend(
             user_names, scope = reads.user_names(), Scope(None, adl)
         else:
             user_names, scope = tuple(names), Scope(reads.user_ids(names), adl)
-        oldest = newest = 0.0
-        if start is None or end is None:
-            found = reads.period(scope)
-            if found is None:
-                raise ParameterError(
-                    f"No observations for users {user_names} and ADL {adl!r}.", adl
-                )
-            oldest, newest = found
-        first = as_datetime(oldest if start is None else start, "start")
-        last = as_datetime(newest + 1e-6 if end is None else end, "end")
-        if not first < last:
-            raise ParameterError(
-                f"The period must have start < end; got {first} and {last}.", (first, last)
-            )
-        starts = window_starts(first, last, by)
-        windows = windows_of(starts, first, last, by)
-        n = len(starts)
-        series = _aggregate_series(reads, scope, windows, n)
-        if percentiles:
-            index, s = reads.s_by_window(scope, windows)
-            for q in _PERCENTILES:
-                series[f"s_p{q}"] = window_percentiles(index, s, n, q)
-        joint_motion = _per_joint(reads, scope, windows, n) if per_joint else None
-        if baseline is None:
-            base = default_baseline(starts, last, baseline_windows)
-        else:
-            base = (as_datetime(baseline[0], "baseline"), as_datetime(baseline[1], "baseline"))
-        baseline_distance = None
-        if adl is not None and drift:
-            series["drift"], baseline_distance = _drift(reads, scope, windows, n, base)
+        _check_adl(reads, scope, "every user" if names is None else ", ".join(names))
+        return _trend(
+            reads,
+            user_names,
+            scope,
+            start=start,
+            end=end,
+            by=by,
+            baseline=baseline,
+            baseline_windows=baseline_windows,
+            per_joint=per_joint,
+            drift=drift,
+            percentiles=percentiles,
+            detect=detect,
+            cusum_k=cusum_k,
+            cusum_h=cusum_h,
+        )
+
+
+def _check_metrics(detect: Sequence[str]) -> None:
+    for metric in detect:
+        if metric not in METRICS:
+            raise _unknown_metric(metric)
+
+
+def _check_adl(reads: TrendReads, scope: Scope, whose: str) -> None:
+    """UnknownLabelError unless the scope's ADL is one of its users' ADLs: the
+    population's, one of their own, or one their observations are nearest to
+    (an older seed's). The cheap questions first: most ADLs asked are the seed's."""
+    adl = scope.adl
+    if adl is None:
+        return
+    population = reads.seed_adls()
+    if adl in population or reads.period(scope) is not None:
+        return
+    known = population | reads.own_adls(scope.user_ids)
+    if adl not in known:
+        raise UnknownLabelError(
+            f"Unknown ADL {adl!r}; the ADLs of {whose}: "
+            f"{', '.join(repr(label) for label in sorted(known)) or 'none'}.",
+            adl,
+        )
+
+
+def _trend(
+    reads: TrendReads,
+    user_names: tuple[str, ...],
+    scope: Scope,
+    *,
+    start: Any = None,
+    end: Any = None,
+    by: str | timedelta = "week",
+    baseline: tuple[Any, Any] | None = None,
+    baseline_windows: int = 8,
+    per_joint: bool = False,
+    drift: bool = True,
+    percentiles: bool = True,
+    detect: Sequence[str] = (),
+    cusum_k: float = 0.75,
+    cusum_h: float = 6.0,
+) -> Trend:
+    """:func:`trend` of ``scope`` on ``reads``, its ADL and metrics checked."""
+    adl = scope.adl
+    oldest = newest = 0.0
+    if start is None or end is None:
+        found = reads.period(scope)
+        if found is None:
+            raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
+        oldest, newest = found
+    first = as_datetime(oldest if start is None else start, "start")
+    last = as_datetime(newest + 1e-6 if end is None else end, "end")
+    if not first < last:
+        raise ParameterError(
+            f"The period must have start < end; got {first} and {last}.", (first, last)
+        )
+    starts = window_starts(first, last, by)
+    windows = windows_of(starts, first, last, by)
+    n = len(starts)
+    series = _aggregate_series(reads, scope, windows, n)
+    if percentiles:
+        index, s = reads.s_by_window(scope, windows)
+        for q in _PERCENTILES:
+            series[f"s_p{q}"] = window_percentiles(index, s, n, q)
+    joint_motion = _per_joint(reads, scope, windows, n) if per_joint else None
+    if baseline is None:
+        base = default_baseline(starts, last, baseline_windows)
+    else:
+        base = (as_datetime(baseline[0], "baseline"), as_datetime(baseline[1], "baseline"))
+    baseline_distance = None
+    if adl is not None and drift:
+        series["drift"], baseline_distance = _drift(reads, scope, windows, n, base)
     in_base = in_period(starts, base)
     changes: list[Change] = []
     for metric in detect:
@@ -356,7 +426,9 @@ def trend_per_user(
     ``start`` and ``end`` are given, the period is that of the cohort's data
     (of ``adl``, when given), so that every user's windows start on the
     same dates and can be compared side by side; a user without data then
-    has windows of count 0.
+    has windows of count 0. ``adl`` must be an ADL of the cohort (the
+    population's or one user's own), not of each user; every trend is read
+    in one read transaction. Raises as :func:`trend` does.
 
     Example
     -------
@@ -379,20 +451,28 @@ def trend_per_user(
             f"{users!r} (use trend() for one user).",
             users,
         )
+    _check_metrics(options.get("detect", ()))
     start, end = options.pop("start", None), options.pop("end", None)
+    adl = options.pop("adl", None)
+    # one read transaction: every user's windows from one snapshot of the log
     with store.trend_reads() as reads:
         names = list(reads.user_names()) if users is None else list(users)
         if not names:
             raise ParameterError(
                 "trend_per_user needs at least one user; the store has none.", names
             )
+        ids = reads.user_ids(names)
+        # the cohort's ADL: a user without data of it gets windows of count 0
+        _check_adl(reads, Scope(ids, adl), "every user" if users is None else ", ".join(names))
         if start is None or end is None:
-            found = reads.period(Scope(reads.user_ids(names), options.get("adl")))
+            found = reads.period(Scope(ids, adl))
             if found is None:
                 raise ParameterError(
-                    f"No observations for users {tuple(names)} and ADL {options.get('adl')!r}.",
-                    options.get("adl"),
+                    f"No observations for users {tuple(names)} and ADL {adl!r}.", adl
                 )
             start = found[0] if start is None else start
             end = found[1] + 1e-6 if end is None else end
-    return {name: trend(store, name, start=start, end=end, **options) for name in names}
+        return {
+            name: _trend(reads, (name,), Scope((uid,), adl), start=start, end=end, **options)
+            for name, uid in zip(names, ids, strict=True)
+        }
