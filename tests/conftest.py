@@ -19,24 +19,37 @@ CITI_DIR = Path(os.environ.get("ADLSTATE_CITI_DIR", REPO.parent / "shared" / "da
 
 
 @pytest.fixture
-def make_tracker():
-    """Seeded trackers, each closed at teardown: ``make_tracker(url, world=..., per_class=20,
-    **tracker_options)`` (the world defaults to 4 ADLs in 16 dimensions). Closing a
-    tracker the test closed already is harmless."""
+def make_tracker(request):
+    """Trackers, each closed at teardown: ``make_tracker(url, world=..., per_class=20,
+    seed=True, **tracker_options)``. ``seed`` True seeds with the world's seed set (the
+    world defaults to 4 ADLs in 16 dimensions), a ``(labels, embeddings, motions)``
+    tuple seeds with it (trackers to compare on one seed), False seeds nothing (a new
+    store to seed by hand, or a reopened one). Closing a tracker the test closed
+    already is harmless."""
     from adlstate import Tracker
     from adlstate.simulate import World
 
     made = []
 
-    def make(url=":memory:", *, world=None, per_class=20, **options):
+    def close_all():
+        for tracker in made:
+            tracker.close()
+
+    def make(url=":memory:", *, world=None, per_class=20, seed=True, **options):
         tracker = Tracker(url, **options)
+        if not made:
+            # Finalisers run last in, first out: registered now, after the fixture
+            # giving ``url`` (a PostgreSQL schema dropped at its teardown), the
+            # trackers close while their database is still there.
+            request.node.addfinalizer(close_all)
         made.append(tracker)
-        tracker.seed(*(world or World(dim=16, n_adls=4, seed=5)).seed_set(per_class=per_class))
+        if seed is True:
+            seed = (world or World(dim=16, n_adls=4, seed=5)).seed_set(per_class=per_class)
+        if seed is not False:
+            tracker.seed(*seed)
         return tracker
 
-    yield make
-    for tracker in made:
-        tracker.close()
+    return make
 
 
 @pytest.fixture

@@ -81,7 +81,7 @@ def test_an_out_of_range_timestamp_is_refused_before_the_write(tracker, bad) -> 
     e, m = performances(1)
     with pytest.raises(ParameterError, match="timestamp") as raised:
         tracker.observe("ann", e[0], m[0], timestamp=bad)
-    assert raised.value.value is bad or raised.value.value == bad
+    assert raised.value.value is bad  # the very value given, NaN and True included
     with pytest.raises(ParameterError, match=r"timestamps\[1\]"):
         tracker.observe_many(
             "ann", np.stack([e[0]] * 2), np.stack([m[0]] * 2), timestamps=[1e9, bad]
@@ -195,21 +195,21 @@ def test_labels_and_users_must_be_sequences_not_strings(tracker) -> None:
 
 
 @pytest.mark.parametrize(
-    ("embedding", "says"),
+    ("embedding", "error", "says"),
     [
-        (np.ones(DIM) + 1j, "complex"),
-        (1.0, "1-d"),
-        (["1.0"] * DIM, "str"),
-        (np.full(DIM, 1e200), "float32"),
-        ([object()] * DIM, "numeric"),
+        (np.ones(DIM) + 1j, ShapeError, "complex"),
+        (1.0, ShapeError, "1-d"),
+        (["1.0"] * DIM, ShapeError, "str"),
+        (np.full(DIM, 1e200), NonFiniteError, "float32"),
+        ([object()] * DIM, ShapeError, "numeric"),
     ],
     ids=["complex", "0-d", "strings", "1e200", "objects"],
 )
-def test_arrays_that_are_not_real_vectors_are_refused(tracker, embedding, says) -> None:
+def test_arrays_that_are_not_real_vectors_are_refused(tracker, embedding, error, says) -> None:
     # was: complex lost its imaginary part silently; 0-d was taken as length 1
     before = dump(tracker.store)
     _, m = performances(1)
-    with pytest.raises((ShapeError, NonFiniteError), match=says):
+    with pytest.raises(error, match=says):
         tracker.observe("ann", embedding, m[0])
     assert dump(tracker.store) == before
 

@@ -8,7 +8,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import UnknownLabelError  # noqa: E402
+from adlstate import ParameterError, UnknownLabelError  # noqa: E402
 from adlstate_models.fusion import position_matrices  # noqa: E402
 
 
@@ -79,7 +79,7 @@ def test_position_matrices_place_points_on_the_grid() -> None:
 def test_registry_names_the_valid_choices() -> None:
     with pytest.raises(UnknownLabelError, match="povnet_plus_pose"):
         am.create_model("resnet50")
-    with pytest.raises(Exception, match="gcn_hidden"):
+    with pytest.raises(ParameterError, match=r"'gcn_hidden' \(15\) must be a multiple"):
         am.create_model("povnet_plus_tiny", gcn_hidden=15, attention_heads=2)
 
 

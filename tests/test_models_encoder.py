@@ -8,7 +8,14 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import Encoder, ShapeError, Tracker, motion_embedding, skeleton  # noqa: E402
+from adlstate import (  # noqa: E402
+    Encoder,
+    ParameterError,
+    ShapeError,
+    Tracker,
+    motion_embedding,
+    skeleton,
+)
 
 
 def test_embeddings_feed_tracker_observe_end_to_end(citi_clips) -> None:
@@ -85,5 +92,5 @@ def test_precomputed_detections_become_centroids() -> None:
     assert table.shape == (38, 2)
     np.testing.assert_allclose(table[am.detect.HOUSEHOLD_OBJECTS.index("cup")], [0.3, 0.5])
     assert np.isnan(table[0]).all()
-    with pytest.raises(Exception, match="outside"):
+    with pytest.raises(ParameterError, match=r"centroid \(1.5, 0.2\) outside"):
         am.centroids([("cup", 1.5, 0.2)])

@@ -212,5 +212,5 @@ def test_etri_layout_loader_reads_generated_csvs(tmp_path) -> None:
     assert sorted(data.labels.tolist()) == [0, 0, 4] and sorted(data.subjects.tolist()) == [1, 2, 3]
     train, test = am.cross_subject_split(data, {1, 2})
     assert len(train) == 2 and len(test) == 1
-    with pytest.raises(Exception, match="No ETRI"):
+    with pytest.raises(ParameterError, match="No ETRI-Activity3D skeleton CSVs under"):
         am.load_etri(tmp_path / "P001" / "missing")

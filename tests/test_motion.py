@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -93,9 +95,17 @@ def test_gate_is_strict_eq_3() -> None:
     )
 
 
-@pytest.mark.parametrize(("low", "high"), [(1.0, 1.0), (2.0, 1.0), (-1.0, 1.0), (0.0, np.inf)])
-def test_gate_rejects_bad_thresholds(low, high) -> None:
-    with pytest.raises((ParameterError, NonFiniteError)):
+@pytest.mark.parametrize(
+    ("low", "high", "error", "says"),
+    [
+        (1.0, 1.0, ParameterError, "got m_min=1.0, m_max=1.0"),
+        (2.0, 1.0, ParameterError, "got m_min=2.0, m_max=1.0"),
+        (-1.0, 1.0, ParameterError, "got m_min=-1.0, m_max=1.0"),
+        (0.0, np.inf, NonFiniteError, "'m_max' parameter must be finite; got inf"),
+    ],
+)
+def test_gate_rejects_bad_thresholds(low, high, error, says) -> None:
+    with pytest.raises(error, match=re.escape(says)):
         MotionGate(low, high)
 
 

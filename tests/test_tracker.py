@@ -11,6 +11,7 @@ from adlstate import (
     NonFiniteError,
     NotSeededError,
     ParameterError,
+    ShapeError,
     UnknownUserError,
 )
 from adlstate.calibration import calibration_size
@@ -26,11 +27,8 @@ def world():
 
 
 @pytest.fixture
-def tracker(store_url, world):
-    tracker = Tracker(store_url)
-    tracker.seed(*world.seed_set(per_class=40))
-    yield tracker
-    tracker.close()
+def tracker(make_tracker, store_url, world):
+    return make_tracker(store_url, world=world, per_class=40)
 
 
 def test_typical_known_and_still_performances(tracker, world) -> None:
@@ -65,8 +63,8 @@ def test_observation_fields_and_history(tracker, world) -> None:
     assert len({o.id for o in made}) == 3
 
 
-def test_observe_before_seed_and_bad_input_store_nothing(store_url, world) -> None:
-    tracker = Tracker(store_url)
+def test_observe_before_seed_and_bad_input_store_nothing(make_tracker, store_url, world) -> None:
+    tracker = make_tracker(store_url, seed=False)
     with pytest.raises(NotSeededError):
         tracker.observe("ann", np.zeros(DIM), np.ones(19))
     labels, seed_embeddings, seed_motions = world.seed_set(per_class=10)
@@ -88,27 +86,24 @@ def test_observe_before_seed_and_bad_input_store_nothing(store_url, world) -> No
         (lambda: tracker.observe("ann", e[0], m[0], label=7), ParameterError, "'label'"),
         (lambda: tracker.observe("ann", e[0], m[0], timestamp="noon"), ParameterError, "timestamp"),
         (lambda: tracker.observe("", e[0], m[0]), ParameterError, "user"),
-        (lambda: tracker.observe_many("ann", e, m, labels=[None, None]), Exception, "one entry"),
+        (lambda: tracker.observe_many("ann", e, m, labels=[None, None]), ShapeError, "one entry"),
     ]
     for call, error, fragment in bad:
         with pytest.raises(error) as caught:
             call()
         assert fragment in str(caught.value)
     assert tracker.store.count() == 0
-    tracker.close()
 
 
-def test_unregistered_users_are_refused_when_asked(store_url, world) -> None:
-    tracker = Tracker(store_url, register_users=False)
-    tracker.seed(*world.seed_set(per_class=10))
+def test_unregistered_users_are_refused_when_asked(make_tracker, store_url, world) -> None:
+    tracker = make_tracker(store_url, world=world, per_class=10, register_users=False)
     e, m = world.performances("adl_00", 1)
     with pytest.raises(UnknownUserError, match="'bob'"):
         tracker.observe("bob", e[0], m[0])
     tracker.register("bob")
     assert tracker.observe("bob", e[0], m[0]).user == "bob"
-    with pytest.raises(UnknownUserError):
+    with pytest.raises(UnknownUserError, match="'carol'"):
         tracker.history("carol")
-    tracker.close()
 
 
 def test_seeding_again_is_explicit_and_versioned(tracker, world) -> None:
@@ -146,13 +141,12 @@ def test_a_user_with_a_personal_style_is_adapted_to(tracker, world) -> None:
     assert states[-10:].count(State.SEEN) >= 8, states
 
 
-def test_users_never_touch_each_other(store_url, world) -> None:
+def test_users_never_touch_each_other(make_tracker, world) -> None:
     stream_e, stream_m = world.performances("adl_01", 15)
     noise_e, noise_m = world.performances("adl_01", 30, world.style(offset=0.4, spread=0.5))
 
     def decisions(with_other: bool):
-        tracker = Tracker(":memory:")
-        tracker.seed(*World(dim=DIM, n_adls=5, seed=11).seed_set(per_class=40))
+        tracker = make_tracker(world=World(dim=DIM, n_adls=5, seed=11), per_class=40)
         out = []
         for i in range(15):
             if with_other:
@@ -189,7 +183,9 @@ def test_an_empty_batch_stores_nothing_and_comes_back_empty(tracker, world) -> N
     assert tracker.store.count() == 1
 
 
-def test_observe_many_decides_against_the_space_at_batch_start(store_url, world) -> None:
+def test_observe_many_decides_against_the_space_at_batch_start(
+    make_tracker, store_url, world
+) -> None:
     # With no updates, deciding against the batch's starting space is deciding
     # one by one.
     seed = world.seed_set(per_class=40)
@@ -199,10 +195,8 @@ def test_observe_many_decides_against_the_space_at_batch_start(store_url, world)
     m[3] *= 50.0  # past M_max: atypical
     order = np.random.default_rng(3).permutation(12)  # gated rows among the others
     e, m = e[order], m[order]
-    one = Tracker(":memory:", update_on=(), adapt=False)
-    many = Tracker(store_url, update_on=(), adapt=False)
-    one.seed(*seed)
-    many.seed(*seed)
+    one = make_tracker(seed=seed, update_on=(), adapt=False)
+    many = make_tracker(store_url, seed=seed, update_on=(), adapt=False)
     one_by_one = [one.observe("ann", e[i], m[i], timestamp=1000.0 + i) for i in range(12)]
     batch = many.observe_many("ann", e, m, timestamps=1000.0 + np.arange(12))
     assert len(batch) == 12
@@ -221,11 +215,9 @@ def test_observe_many_decides_against_the_space_at_batch_start(store_url, world)
     with pytest.raises(ParameterError, match="nan"):
         many.observe_many("ann", e[:2], m[:2], timestamps=np.array([1.0, np.nan]))
     assert len(many.history("ann")) == 12
-    one.close()
-    many.close()
 
 
-def test_reopened_tracker_decides_exactly_as_the_writer(durable_url, world) -> None:
+def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_url, world) -> None:
     style = world.style(offset=0.5, spread=0.6)
     streams = []
     for label in world.labels:
@@ -235,13 +227,13 @@ def test_reopened_tracker_decides_exactly_as_the_writer(durable_url, world) -> N
     plan = [streams[i] for i in order]
     seed = world.seed_set(per_class=40)
 
-    reference = Tracker(":memory:")
-    reference.seed(*seed)
+    reference = make_tracker(seed=seed)
     expected = []
     for i, (label, e, m) in enumerate(plan):
         given = label if i < 25 else None
         expected.append(reference.observe("ann", e, m, label=given, timestamp=float(i)))
 
+    # not from make_tracker: its store is closed without the flush a close would do
     first = Tracker(durable_url)
     first.seed(*seed)
     got = [
@@ -249,7 +241,7 @@ def test_reopened_tracker_decides_exactly_as_the_writer(durable_url, world) -> N
         for i, (label, e, m) in enumerate(plan[:40])
     ]
     first.store.close()  # no flush: the next tracker must cope with stale snapshots
-    second = Tracker(durable_url)
+    second = make_tracker(durable_url, seed=False)
     got += [
         second.observe("ann", e, m, label=None, timestamp=float(i + 40))
         for i, (label, e, m) in enumerate(plan[40:])
@@ -267,10 +259,9 @@ def test_reopened_tracker_decides_exactly_as_the_writer(durable_url, world) -> N
             b.t_unseen,
         )
     second.close()
-    third = Tracker(durable_url)  # from flushed snapshots
+    third = make_tracker(durable_url, seed=False)  # from flushed snapshots
     e, m = world.performances("adl_01", 1, style)
     assert third.observe("ann", e[0], m[0]).score == reference.observe("ann", e[0], m[0]).score
-    third.close()
 
 
 def test_discovery_and_naming_a_new_activity(tracker, world) -> None:
@@ -305,23 +296,20 @@ def test_naming_for_the_population_adds_a_seed_version(tracker, world) -> None:
     assert tracker.observe("bob", probe, novel_m[0]).label == "stretching"
 
 
-def test_small_seed_classes_pool_their_calibration(world) -> None:
+def test_small_seed_classes_pool_their_calibration(make_tracker, world) -> None:
     # 12 members give 12 leave-one-out scores: no finite threshold at 0.05.
     labels, embeddings, motions = world.seed_set(per_class=12)
     novel_e, novel_m = world.novel(1)
-    by_class = Tracker(":memory:", calibration="class")
-    by_class.seed(labels, embeddings, motions)
+    by_class = make_tracker(seed=(labels, embeddings, motions), calibration="class")
     alone = by_class.observe("ann", novel_e[0], novel_m[0])
     assert alone.state is State.SEEN and alone.n_calibration == 12
     assert alone.t_unseen == float("inf")
-    pooled = Tracker(":memory:")  # "auto" pools these classes
-    pooled.seed(labels, embeddings, motions)
+    pooled = make_tracker(seed=(labels, embeddings, motions))  # "auto" pools these classes
     made = pooled.observe("ann", novel_e[0], novel_m[0])
     assert made.state is State.UNSEEN
     assert made.n_calibration == 12 * world.n_adls and made.t_unseen < float("inf")
     # classes large enough to calibrate themselves are not pooled under "auto"
-    large = Tracker(":memory:")
-    large.seed(*world.seed_set(per_class=40))
+    large = make_tracker(world=world, per_class=40)
     e, m = world.performances("adl_01", 1)
     assert large.observe("ann", e[0], m[0]).n_calibration == calibration_size(40, 40)
 
@@ -331,9 +319,8 @@ def test_calibration_mode_is_checked() -> None:
         Tracker(":memory:", calibration="per-class")
 
 
-def test_closing_twice_does_nothing_the_second_time(world) -> None:
-    tracker = Tracker()
-    tracker.seed(*world.seed_set(per_class=20))
+def test_closing_twice_does_nothing_the_second_time(make_tracker, world) -> None:
+    tracker = make_tracker(world=world)
     e, m = world.performances("adl_00", 3)
     tracker.observe_many("ann", e, m)
     tracker.store.delete_user("ann")  # behind the tracker's back: its snapshot is left stale

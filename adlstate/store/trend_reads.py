@@ -195,7 +195,9 @@ class TrendReads:
         newest = sa.select(sa.func.max(seeds.c.id)).scalar_subquery()
         return set(
             self._connection.execute(
-                sa.select(seed_embeddings.c.label).where(seed_embeddings.c.seed_id == newest)
+                sa.select(seed_embeddings.c.label)
+                .where(seed_embeddings.c.seed_id == newest)
+                .distinct()
             ).scalars()
         )
 
