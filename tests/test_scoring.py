@@ -117,10 +117,16 @@ def test_scores_are_non_negative_and_zero_on_the_centroid(rule, space, data) -> 
     label = data.draw(st.sampled_from(space.labels))
     query = data.draw(adl_st.embeddings(dim=space.dim))
     score = space.score(query)
-    assert np.isnan(score.s) or score.s >= 0
+    # undefined exactly where the nearest class has no spread to divide by
+    assert score.defined == (score.d_k > 0), score
+    if score.defined:
+        assert score.s >= 0
     stats = space.statistics(label)
     at_centre = rule.score_one(stats.centroid, 0.0, stats)
-    assert np.isnan(at_centre) or at_centre == pytest.approx(0.0, abs=1e-9)
+    if stats.mean_distance > 0:
+        assert at_centre == pytest.approx(0.0, abs=1e-9)
+    else:
+        assert np.isnan(at_centre)
 
 
 def test_ratio_and_paper_agree_within_a_class() -> None:

@@ -5,12 +5,13 @@ The model is a dict: user -> the observations given for them, in order
 in-memory store gets the same observations and nothing else: reopening,
 rebuilding the snapshots, or moving a user out and back in through an
 export must never change a decision, so every decision of the tracker
-under test must equal the twin's. Hostile calls must raise an
-AdlStateError and change nothing. Runs on a SQLite file and on PostgreSQL.
+under test must equal the twin's. Hostile calls must raise the error
+their bad value calls for, naming it, and change nothing. Runs on a SQLite file and on PostgreSQL.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import tempfile
 import uuid
@@ -29,7 +30,13 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
-from adlstate import AdlStateError, Tracker
+from adlstate import (
+    NonFiniteError,
+    ParameterError,
+    ShapeError,
+    Tracker,
+    UnknownUserError,
+)
 from adlstate.simulate import World
 from adlstate.store.integrity import rebuild, verify
 
@@ -149,27 +156,28 @@ class TrackerMachine(RuleBasedStateMachine):
         user=st.sampled_from(USERS),
         hostile=st.sampled_from(
             [
-                {"timestamp": 1e12},
-                {"timestamp": -1.0},
-                {"timestamp": float("nan")},
-                {"label": ""},
-                {"label": "a\x00"},
-                {"label": "\ud800"},
-                {"label": "x" * 201},
-                {"user": ""},
-                {"user": "n\x00"},
-                {"embedding": np.full(DIM, 1e39)},
-                {"embedding": np.ones(DIM) * 1j},
-                {"embedding": 1.0},
-                {"motion": -np.ones(19)},
+                ({"timestamp": 1e12}, ParameterError, "'timestamp'"),
+                ({"timestamp": -1.0}, ParameterError, "'timestamp'"),
+                ({"timestamp": float("nan")}, ParameterError, "'timestamp'"),
+                ({"label": ""}, ParameterError, "'label' parameter must not be empty"),
+                ({"label": "a\x00"}, ParameterError, "'label' parameter must hold no control"),
+                ({"label": "\ud800"}, ParameterError, "'label' parameter must be valid UTF-8"),
+                ({"label": "x" * 201}, ParameterError, "'label' parameter must have at most 200"),
+                ({"user": ""}, ParameterError, "'user' parameter must not be empty"),
+                ({"user": "n\x00"}, ParameterError, "'user' parameter must hold no control"),
+                ({"embedding": np.full(DIM, 1e39)}, NonFiniteError, "fit float32 storage"),
+                ({"embedding": np.ones(DIM) * 1j}, ShapeError, "real numeric array"),
+                ({"embedding": 1.0}, ShapeError, "must be a 1-d array"),
+                ({"motion": -np.ones(19)}, ParameterError, "cannot be negative"),
             ]
         ),
         item=performance,
     )
     def hostile_observe(self, user, hostile, item) -> None:
         embedding, motion = _make(item)
-        arguments = {"user": user, "embedding": embedding, "motion": motion, **hostile}
-        with pytest.raises(AdlStateError):
+        given, error, says = hostile
+        arguments = {"user": user, "embedding": embedding, "motion": motion, **given}
+        with pytest.raises(error, match=re.escape(says)):
             self.tracker.observe(
                 arguments.pop("user"),
                 arguments.pop("embedding"),
@@ -192,8 +200,9 @@ class TrackerMachine(RuleBasedStateMachine):
     @rule(user=st.sampled_from(USERS))
     def delete_user(self, user) -> None:
         if user not in self.model:
-            with pytest.raises(AdlStateError):
+            with pytest.raises(UnknownUserError) as caught:
                 self.tracker.delete_user(user)
+            assert caught.value.value == user
             return
         assert self.tracker.delete_user(user) == len(self.model.pop(user))
         self.twin.delete_user(user)
