@@ -284,6 +284,8 @@ def test_trend_per_user_breaks_the_cohort_down_on_common_windows(populated) -> N
     assert list(trends.trend_per_user(tracker.store, by="month")) == ["declining", "stable"]
     with pytest.raises(ParameterError, match="list of users"):
         trends.trend_per_user(tracker.store, "stable")
+    with pytest.raises(TypeError, match="unexpected keyword argument 'users_'"):
+        trends.trend_per_user(tracker.store, ["stable"], users_=["declining"])
 
 
 def test_the_default_baseline_is_at_most_half_the_windows(populated) -> None:

@@ -9,6 +9,7 @@ by name.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -325,6 +326,15 @@ def trend(
         )
 
 
+#: The options of :func:`trend` besides ``adl``, with their defaults (read
+#: from its signature, so that :func:`trend_per_user` cannot drift from it).
+_OPTIONS = {
+    name: parameter.default
+    for name, parameter in inspect.signature(trend).parameters.items()
+    if parameter.kind is inspect.Parameter.KEYWORD_ONLY and name != "adl"
+}
+
+
 def _check_metrics(detect: Sequence[str]) -> None:
     for metric in detect:
         if metric not in METRICS:
@@ -355,19 +365,20 @@ def _trend(
     user_names: tuple[str, ...],
     scope: Scope,
     *,
-    start: Any = None,
-    end: Any = None,
-    by: str | timedelta = "week",
-    baseline: tuple[Any, Any] | None = None,
-    baseline_windows: int = 8,
-    per_joint: bool = False,
-    drift: bool = True,
-    percentiles: bool = True,
-    detect: Sequence[str] = (),
-    cusum_k: float = 0.75,
-    cusum_h: float = 6.0,
+    start: Any,
+    end: Any,
+    by: str | timedelta,
+    baseline: tuple[Any, Any] | None,
+    baseline_windows: int,
+    per_joint: bool,
+    drift: bool,
+    percentiles: bool,
+    detect: Sequence[str],
+    cusum_k: float,
+    cusum_h: float,
 ) -> Trend:
-    """:func:`trend` of ``scope`` on ``reads``, its ADL and metrics checked."""
+    """:func:`trend` of ``scope`` on ``reads``, its ADL and metrics checked
+    (every option as :func:`trend` has it, defaults applied)."""
     adl = scope.adl
     oldest = newest = 0.0
     if start is None or end is None:
@@ -451,9 +462,13 @@ def trend_per_user(
             f"{users!r} (use trend() for one user).",
             users,
         )
-    _check_metrics(options.get("detect", ()))
-    start, end = options.pop("start", None), options.pop("end", None)
     adl = options.pop("adl", None)
+    unknown = sorted(set(options) - set(_OPTIONS))
+    if unknown:
+        raise TypeError(f"trend_per_user() got an unexpected keyword argument {unknown[0]!r}")
+    settings = {**_OPTIONS, **options}
+    _check_metrics(settings["detect"])
+    start, end = settings.pop("start"), settings.pop("end")
     # one read transaction: every user's windows from one snapshot of the log
     with store.trend_reads() as reads:
         names = list(reads.user_names()) if users is None else list(users)
@@ -473,6 +488,6 @@ def trend_per_user(
             start = found[0] if start is None else start
             end = found[1] + 1e-6 if end is None else end
         return {
-            name: _trend(reads, (name,), Scope((uid,), adl), start=start, end=end, **options)
+            name: _trend(reads, (name,), Scope((uid,), adl), start=start, end=end, **settings)
             for name, uid in zip(names, ids, strict=True)
         }
