@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from adlstate import Observation, State, Tracker
+from adlstate import Observation, State
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.simulate import World
 from adlstate.store.schema import observations
@@ -15,11 +15,8 @@ WORLD = World(dim=6, n_adls=2, seed=3)
 
 
 @pytest.fixture
-def tracker(tmp_path):
-    tracker = Tracker(tmp_path / "o.db")
-    tracker.seed(*WORLD.seed_set(per_class=20))
-    yield tracker
-    tracker.close()
+def tracker(make_tracker, tmp_path):
+    return make_tracker(tmp_path / "o.db", world=WORLD)
 
 
 def test_every_decision_column_and_field_is_a_stored_column() -> None:

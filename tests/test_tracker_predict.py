@@ -10,7 +10,6 @@ import pytest
 
 from adlstate import UnknownLabelError
 from adlstate.simulate import World
-from adlstate.tracker import Tracker
 
 DECISION = ("state", "label", "s", "d_min", "d_k", "var_k", "n_k", "score", "p_value")
 THRESHOLDS = ("t_unseen", "t_atypical", "n_calibration", "personal", "mean_motion")
@@ -19,12 +18,6 @@ THRESHOLDS = ("t_unseen", "t_atypical", "n_calibration", "personal", "mean_motio
 @pytest.fixture
 def world():
     return World(dim=12, n_adls=4, seed=23)
-
-
-def _tracker(url, world, seed_set=None) -> Tracker:
-    tracker = Tracker(url)
-    tracker.seed(*(seed_set or world.seed_set(per_class=30)))
-    return tracker
 
 
 def _mixed(world, n_each: int = 4):
@@ -42,10 +35,12 @@ def _decision(observation):
     return tuple(getattr(observation, name) for name in DECISION + THRESHOLDS)
 
 
-def test_predict_is_what_observe_then_decides_and_stores_nothing(store_url, world) -> None:
+def test_predict_is_what_observe_then_decides_and_stores_nothing(
+    store_url, make_tracker, world
+) -> None:
     seed_set = world.seed_set(per_class=30)
-    tracker = _tracker(store_url, world, seed_set)
-    reference = _tracker(":memory:", world, seed_set)
+    tracker = make_tracker(store_url, seed=seed_set)
+    reference = make_tracker(seed=seed_set)
     embeddings, motions = _mixed(world)
     for i, (e, m) in enumerate(zip(embeddings, motions, strict=True)):
         before = tracker.store.count()
@@ -56,22 +51,20 @@ def test_predict_is_what_observe_then_decides_and_stores_nothing(store_url, worl
         assert _decision(predicted) == _decision(made), i
         # predicting changed nothing: a tracker that never predicted decides the same
         assert _decision(reference.observe("ann", e, m, timestamp=float(i))) == _decision(made)
-    tracker.close()
-    reference.close()
 
 
-def test_predict_for_an_unknown_user_creates_nobody(world) -> None:
-    tracker = _tracker(":memory:", world)
+def test_predict_for_an_unknown_user_creates_nobody(make_tracker, world) -> None:
+    tracker = make_tracker(world=world, per_class=30)
     e, m = world.performances("adl_02", 1)
     predicted = tracker.predict("newcomer", e[0], m[0])
     assert tracker.users == [] and tracker.store.count() == 0
     assert _decision(predicted) == _decision(tracker.observe("newcomer", e[0], m[0]))
 
 
-def test_predict_sees_what_another_tracker_stored(tmp_path, world) -> None:
+def test_predict_sees_what_another_tracker_stored(tmp_path, make_tracker, world) -> None:
     url = str(tmp_path / "shared.db")
-    first = _tracker(url, world)
-    second = Tracker(url)
+    first = make_tracker(url, world=world, per_class=30)
+    second = make_tracker(url, seed=False)
     e, m = world.performances("adl_00", 8)
     second.predict("ann", e[0], m[0])  # loads ann's (empty) space
     for i in range(7):
@@ -79,12 +72,12 @@ def test_predict_sees_what_another_tracker_stored(tmp_path, world) -> None:
     assert _decision(second.predict("ann", e[7], m[7])) == _decision(
         first.predict("ann", e[7], m[7])
     )
-    first.close()
-    second.close()
 
 
-def test_an_unknown_enrolment_label_is_refused_and_nothing_stored(store_url, world) -> None:
-    tracker = _tracker(store_url, world)
+def test_an_unknown_enrolment_label_is_refused_and_nothing_stored(
+    store_url, make_tracker, world
+) -> None:
+    tracker = make_tracker(store_url, world=world, per_class=30)
     e, m = world.performances("adl_01", 3)
     with pytest.raises(UnknownLabelError, match=r"'adl_1'.*adl_00, adl_01.*new_activity=True"):
         tracker.observe("ann", e[0], m[0], label="adl_1")
@@ -100,12 +93,11 @@ def test_an_unknown_enrolment_label_is_refused_and_nothing_stored(store_url, wor
     with pytest.raises(UnknownLabelError, match="'arm exercises' for user 'bob'"):
         tracker.observe_many(["ann", "bob"], e[:2], m[:2], labels=["arm exercises"] * 2)
     assert tracker.store.count() == 2
-    tracker.close()
 
 
-def test_observations_to_dataframe_holds_every_attribute(world) -> None:
+def test_observations_to_dataframe_holds_every_attribute(make_tracker, world) -> None:
     pytest.importorskip("pandas")
-    tracker = _tracker(":memory:", world)
+    tracker = make_tracker(world=world, per_class=30)
     embeddings, motions = _mixed(world, 2)
     users = ["ann", "bob"] * (embeddings.shape[0] // 2)
     batch = tracker.observe_many(users, embeddings, motions, timestamps=range(len(users)))

@@ -20,10 +20,9 @@ def stored(tracker, name):
 
 
 @pytest.fixture
-def populated(store_url):
+def populated(store_url, make_tracker):
     world = World(dim=12, n_adls=4, seed=21)
-    tracker = Tracker(store_url)
-    tracker.seed(*world.seed_set(per_class=60))
+    tracker = make_tracker(store_url, world=world, per_class=60)
     for name, decline in (("stable", None), ("declining", {"adl_01": 2.5})):
         style = world.style(offset=0.5, spread=0.6)
         for label in world.labels:
@@ -35,8 +34,7 @@ def populated(store_url):
             world, style, days=120, per_day=4, start=START.timestamp(), decline=decline
         )
         tracker.observe_many(name, e, m, timestamps=stamps)
-    yield tracker, world
-    tracker.close()
+    return tracker, world
 
 
 def by_hand(tracker, name, adl, starts, ends):
@@ -320,7 +318,6 @@ def test_window_percentiles_are_np_percentile_bit_for_bit() -> None:
 def test_to_dict_is_json_ready_and_holds_the_windows_and_changes(tmp_path) -> None:
     import json
 
-    from adlstate import Tracker
     from adlstate.simulate import World
 
     world = World(dim=4, n_adls=2, seed=0)
