@@ -1,22 +1,28 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from adlstate import ParameterError, Tracker, UnknownLabelError, trends
+from adlstate import ParameterError, Tracker, UnknownLabelError, UnknownUserError, trends
 from adlstate.simulate import World, history
-from adlstate.store import decode
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
 
 
+def stored(tracker, name):
+    """``name``'s stored observations, oldest first, one namespace of columns per row."""
+    columns = tracker.store.history(tracker.store.user_id(name))
+    rows = zip(*columns.values(), strict=True)
+    return [SimpleNamespace(**dict(zip(columns, row, strict=True))) for row in rows]
+
+
 @pytest.fixture
-def populated(store_url):
+def populated(store_url, make_tracker):
     world = World(dim=12, n_adls=4, seed=21)
-    tracker = Tracker(store_url)
-    tracker.seed(*world.seed_set(per_class=60))
+    tracker = make_tracker(store_url, world=world, per_class=60)
     for name, decline in (("stable", None), ("declining", {"adl_01": 2.5})):
         style = world.style(offset=0.5, spread=0.6)
         for label in world.labels:
@@ -28,16 +34,11 @@ def populated(store_url):
             world, style, days=120, per_day=4, start=START.timestamp(), decline=decline
         )
         tracker.observe_many(name, e, m, timestamps=stamps)
-    yield tracker, world
-    tracker.close()
+    return tracker, world
 
 
 def by_hand(tracker, name, adl, starts, ends):
-    rows = [
-        r
-        for r in tracker.store.history(tracker.store.user_id(name))
-        if adl is None or r.label == adl
-    ]
+    rows = [r for r in stored(tracker, name) if adl is None or r.label == adl]
     out = []
     for start, end in zip(starts, ends, strict=True):
         # windows are aligned to calendar boundaries; data is that of the period
@@ -104,7 +105,7 @@ def test_cohort_and_all_adls(populated) -> None:
         len(
             [
                 r
-                for r in tracker.store.history(tracker.store.user_id(n))
+                for r in stored(tracker, n)
                 if START.timestamp() <= r.ts < (START + timedelta(days=120)).timestamp()
             ]
         )
@@ -123,14 +124,10 @@ def test_drift_and_change_detection(populated) -> None:
     assert declining.changes and declining.changes[0].direction == "up"
     assert not stable.changes
     # drift by hand: window centroid vs baseline centroid, in baseline D_k units
-    rows = [
-        r
-        for r in tracker.store.history(tracker.store.user_id("declining"))
-        if r.label == "adl_01" and r.state in (1, 3)
-    ]
+    rows = [r for r in stored(tracker, "declining") if r.label == "adl_01" and r.state in (1, 3)]
     base = np.array(
         [
-            decode(r.embedding)
+            r.embedding
             for r in rows
             if declining.baseline[0].timestamp() <= r.ts < declining.baseline[1].timestamp()
         ],
@@ -139,9 +136,7 @@ def test_drift_and_change_detection(populated) -> None:
     centre = base.mean(axis=0)
     spread = np.linalg.norm(base - centre, axis=1).mean()
     last = declining.starts[-1]  # outside the baseline: against the whole baseline
-    window = np.array(
-        [decode(r.embedding) for r in rows if r.ts >= last.timestamp()], dtype=np.float64
-    )
+    window = np.array([r.embedding for r in rows if r.ts >= last.timestamp()], dtype=np.float64)
     assert declining.values("drift")[-1] == pytest.approx(
         np.linalg.norm(window.mean(axis=0) - centre) / spread, rel=1e-9
     )
@@ -167,12 +162,10 @@ def test_similar_episodes_match_brute_force(populated) -> None:
     tracker, world = populated
     query = world.centres[2]
     found = trends.similar_episodes(tracker.store, query, users="stable", k=7)
-    rows = tracker.store.history(tracker.store.user_id("stable"))
+    rows = stored(tracker, "stable")
     distances = sorted(
         (
-            float(
-                np.linalg.norm(decode(r.embedding).astype(np.float64) - query.astype(np.float32))
-            ),
+            float(np.linalg.norm(r.embedding.astype(np.float64) - query.astype(np.float32))),
             r.id,
         )
         for r in rows
@@ -192,8 +185,51 @@ def test_records_numpy_and_bad_arguments(populated) -> None:
         result.values("happiness")
     with pytest.raises(ParameterError, match="'by'"):
         trends.trend(tracker.store, "stable", by="fortnight")
+    with pytest.raises(UnknownLabelError, match="atypical_rate") as caught:
+        trends.trend(tracker.store, "stable", detect=["happiness"])
+    assert caught.value.value == "happiness"
+
+
+def test_an_unknown_user_or_adl_is_refused_naming_what_is_known(populated) -> None:
+    tracker, world = populated
+    store = tracker.store
+    known = ", ".join(repr(label) for label in world.labels)
+    for options in ({}, {"start": START, "end": START + timedelta(days=30)}):
+        with pytest.raises(UnknownLabelError) as caught:
+            trends.trend(store, "stable", adl="wash hnds", **options)
+        assert str(caught.value) == f"Unknown ADL 'wash hnds'; the ADLs of stable: {known}."
+        assert caught.value.value == "wash hnds"
+        with pytest.raises(UnknownLabelError, match="the ADLs of stable, declining: "):
+            trends.trend_per_user(store, ["stable", "declining"], adl="wash hnds", **options)
+        with pytest.raises(UnknownLabelError, match="the ADLs of every user: "):
+            trends.trend(store, None, adl="wash hnds", **options)
+    with pytest.raises(UnknownUserError) as missing:
+        trends.trend(store, ["stable", "nobody"], adl="adl_00")
+    assert missing.value.value == "nobody"
+    with pytest.raises(UnknownUserError, match="'nobody'"):
+        trends.trend_per_user(store, ["nobody", "stable"])
+    # a known ADL without observations is no typo: there is just nothing to show
+    store.user_id("newcomer", create=True)
+    with pytest.raises(ParameterError, match="No observations for users \\('newcomer',\\)"):
+        trends.trend(store, "newcomer", adl="adl_00")
+    empty = trends.trend(store, "newcomer", adl="adl_00", start=START, end=START + timedelta(7))
+    assert empty.values("count").tolist() == [0.0, 0.0]  # the weeks of Dec 29 and Jan 5
+
+
+def test_a_users_own_adl_is_known_to_the_cohort_not_to_each_user(populated) -> None:
+    tracker, world = populated
+    e, m = world.performances("adl_02", 6)
+    stamps = [START.timestamp() + 86400 * (3 + i) for i in range(6)]
+    tracker.observe_many("declining", e, m, labels=["tai chi"] * 6, timestamps=stamps,
+                         new_activity=True)  # fmt: skip
+    # known to declining (their own class), though no performance was decided nearest to it yet
     with pytest.raises(ParameterError, match="No observations"):
-        trends.trend(tracker.store, "stable", adl="no such ADL")
+        trends.trend(tracker.store, "declining", adl="tai chi")
+    period = {"start": START, "end": START + timedelta(days=14)}
+    each = trends.trend_per_user(tracker.store, ["stable", "declining"], adl="tai chi", **period)
+    assert [result.values("count").tolist() for result in each.values()] == [[0.0] * 3] * 2
+    with pytest.raises(UnknownLabelError, match="'tai chi'; the ADLs of stable: 'adl_00'"):
+        trends.trend(tracker.store, "stable", adl="tai chi")
 
 
 def test_plot_has_the_panels_asked_for(populated, tmp_path) -> None:
@@ -246,6 +282,8 @@ def test_trend_per_user_breaks_the_cohort_down_on_common_windows(populated) -> N
     assert list(trends.trend_per_user(tracker.store, by="month")) == ["declining", "stable"]
     with pytest.raises(ParameterError, match="list of users"):
         trends.trend_per_user(tracker.store, "stable")
+    with pytest.raises(TypeError, match="unexpected keyword argument 'users_'"):
+        trends.trend_per_user(tracker.store, ["stable"], users_=["declining"])
 
 
 def test_the_default_baseline_is_at_most_half_the_windows(populated) -> None:
@@ -280,7 +318,6 @@ def test_window_percentiles_are_np_percentile_bit_for_bit() -> None:
 def test_to_dict_is_json_ready_and_holds_the_windows_and_changes(tmp_path) -> None:
     import json
 
-    from adlstate import Tracker
     from adlstate.simulate import World
 
     world = World(dim=4, n_adls=2, seed=0)

@@ -22,7 +22,8 @@ import sqlalchemy as sa
 from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
-from adlstate.store.schema import STATE_CODES, observations, users
+from adlstate.store.codec import decode_rows
+from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
 from adlstate.validation import check_name
 
 __all__ = ["Scope", "TrendReads", "Windows", "open_trend_reads"]
@@ -189,6 +190,24 @@ class TrendReads:
         """Every user's name, sorted."""
         return tuple(sorted(self._connection.execute(sa.select(users.c.name)).scalars()))
 
+    def seed_adls(self) -> set[str]:
+        """The ADLs of the newest population seed."""
+        newest = sa.select(sa.func.max(seeds.c.id)).scalar_subquery()
+        return set(
+            self._connection.execute(
+                sa.select(seed_embeddings.c.label)
+                .where(seed_embeddings.c.seed_id == newest)
+                .distinct()
+            ).scalars()
+        )
+
+    def own_adls(self, user_ids: Sequence[int] | None) -> set[str]:
+        """The classes the users' observations joined (None: every user's)."""
+        query = sa.select(observations.c.entered).where(observations.c.entered.is_not(None))
+        if user_ids is not None:
+            query = query.where(observations.c.user_id.in_(list(user_ids)))
+        return set(self._connection.execute(query.distinct()).scalars())
+
     # -- reads ---------------------------------------------------------------
 
     def period(self, scope: Scope) -> tuple[float, float] | None:
@@ -267,8 +286,7 @@ class TrendReads:
             return np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 0), np.float32)
         index = np.fromiter((row[0] for row in rows), np.intp, len(rows))
         stamps = np.fromiter((row[1] for row in rows), np.float64, len(rows))
-        matrix = np.frombuffer(b"".join(bytes(row[2]) for row in rows), dtype="<f4")
-        return index, stamps, matrix.reshape(len(rows), -1)
+        return index, stamps, decode_rows([row[2] for row in rows], name=column)
 
     def episodes(self, scope: Scope) -> tuple[list[dict[str, Any]], NDArray[np.float32]]:
         """Every observation in scope, by id: records (``id``, ``user``, ``ts``,
@@ -293,8 +311,7 @@ class TrendReads:
         records = [{"id": r[0], "user": r[1], "ts": r[2], "label": r[3]} for r in rows]
         if not rows:
             return records, np.zeros((0, 0), np.float32)
-        matrix = np.frombuffer(b"".join(bytes(r[4]) for r in rows), dtype="<f4")
-        return records, matrix.reshape(len(rows), -1)
+        return records, decode_rows([r[4] for r in rows], name="embedding")
 
 
 @contextmanager

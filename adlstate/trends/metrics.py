@@ -9,6 +9,7 @@ by name.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -286,10 +287,19 @@ def trend(
         every row in scope, from the index).
     detect:
         Metrics to run :func:`~adlstate.trends.detect_changes` on.
+
+    Raises
+    ------
+    UnknownUserError
+        A user is not in the store.
+    UnknownLabelError
+        ``adl`` is none of the users' ADLs (the population's or their own,
+        listed in the message), or a metric of ``detect`` is unknown.
+    ParameterError
+        No observations to take the period from, or a bad period, window
+        or baseline.
     """
-    for metric in detect:
-        if metric not in METRICS:
-            raise _unknown_metric(metric)
+    _check_metrics(detect)
     names = _names(users)
     # one connection and one read transaction (one snapshot) for every query
     with store.trend_reads() as reads:
@@ -297,36 +307,107 @@ def trend(
             user_names, scope = reads.user_names(), Scope(None, adl)
         else:
             user_names, scope = tuple(names), Scope(reads.user_ids(names), adl)
-        oldest = newest = 0.0
-        if start is None or end is None:
-            found = reads.period(scope)
-            if found is None:
-                raise ParameterError(
-                    f"No observations for users {user_names} and ADL {adl!r}.", adl
-                )
-            oldest, newest = found
-        first = as_datetime(oldest if start is None else start, "start")
-        last = as_datetime(newest + 1e-6 if end is None else end, "end")
-        if not first < last:
-            raise ParameterError(
-                f"The period must have start < end; got {first} and {last}.", (first, last)
-            )
-        starts = window_starts(first, last, by)
-        windows = windows_of(starts, first, last, by)
-        n = len(starts)
-        series = _aggregate_series(reads, scope, windows, n)
-        if percentiles:
-            index, s = reads.s_by_window(scope, windows)
-            for q in _PERCENTILES:
-                series[f"s_p{q}"] = window_percentiles(index, s, n, q)
-        joint_motion = _per_joint(reads, scope, windows, n) if per_joint else None
-        if baseline is None:
-            base = default_baseline(starts, last, baseline_windows)
-        else:
-            base = (as_datetime(baseline[0], "baseline"), as_datetime(baseline[1], "baseline"))
-        baseline_distance = None
-        if adl is not None and drift:
-            series["drift"], baseline_distance = _drift(reads, scope, windows, n, base)
+        _check_adl(reads, scope, "every user" if names is None else ", ".join(names))
+        return _trend(
+            reads,
+            user_names,
+            scope,
+            start=start,
+            end=end,
+            by=by,
+            baseline=baseline,
+            baseline_windows=baseline_windows,
+            per_joint=per_joint,
+            drift=drift,
+            percentiles=percentiles,
+            detect=detect,
+            cusum_k=cusum_k,
+            cusum_h=cusum_h,
+        )
+
+
+#: The options of :func:`trend` besides ``adl``, with their defaults (read
+#: from its signature, so that :func:`trend_per_user` cannot drift from it).
+_OPTIONS = {
+    name: parameter.default
+    for name, parameter in inspect.signature(trend).parameters.items()
+    if parameter.kind is inspect.Parameter.KEYWORD_ONLY and name != "adl"
+}
+
+
+def _check_metrics(detect: Sequence[str]) -> None:
+    for metric in detect:
+        if metric not in METRICS:
+            raise _unknown_metric(metric)
+
+
+def _check_adl(reads: TrendReads, scope: Scope, whose: str) -> None:
+    """UnknownLabelError unless the scope's ADL is one of its users' ADLs: the
+    population's, one of their own, or one their observations are nearest to
+    (an older seed's). The cheap questions first: most ADLs asked are the seed's."""
+    adl = scope.adl
+    if adl is None:
+        return
+    population = reads.seed_adls()
+    if adl in population or reads.period(scope) is not None:
+        return
+    known = population | reads.own_adls(scope.user_ids)
+    if adl not in known:
+        raise UnknownLabelError(
+            f"Unknown ADL {adl!r}; the ADLs of {whose}: "
+            f"{', '.join(repr(label) for label in sorted(known)) or 'none'}.",
+            adl,
+        )
+
+
+def _trend(
+    reads: TrendReads,
+    user_names: tuple[str, ...],
+    scope: Scope,
+    *,
+    start: Any,
+    end: Any,
+    by: str | timedelta,
+    baseline: tuple[Any, Any] | None,
+    baseline_windows: int,
+    per_joint: bool,
+    drift: bool,
+    percentiles: bool,
+    detect: Sequence[str],
+    cusum_k: float,
+    cusum_h: float,
+) -> Trend:
+    """:func:`trend` of ``scope`` on ``reads``, its ADL and metrics checked
+    (every option as :func:`trend` has it, defaults applied)."""
+    adl = scope.adl
+    oldest = newest = 0.0
+    if start is None or end is None:
+        found = reads.period(scope)
+        if found is None:
+            raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
+        oldest, newest = found
+    first = as_datetime(oldest if start is None else start, "start")
+    last = as_datetime(newest + 1e-6 if end is None else end, "end")
+    if not first < last:
+        raise ParameterError(
+            f"The period must have start < end; got {first} and {last}.", (first, last)
+        )
+    starts = window_starts(first, last, by)
+    windows = windows_of(starts, first, last, by)
+    n = len(starts)
+    series = _aggregate_series(reads, scope, windows, n)
+    if percentiles:
+        index, s = reads.s_by_window(scope, windows)
+        for q in _PERCENTILES:
+            series[f"s_p{q}"] = window_percentiles(index, s, n, q)
+    joint_motion = _per_joint(reads, scope, windows, n) if per_joint else None
+    if baseline is None:
+        base = default_baseline(starts, last, baseline_windows)
+    else:
+        base = (as_datetime(baseline[0], "baseline"), as_datetime(baseline[1], "baseline"))
+    baseline_distance = None
+    if adl is not None and drift:
+        series["drift"], baseline_distance = _drift(reads, scope, windows, n, base)
     in_base = in_period(starts, base)
     changes: list[Change] = []
     for metric in detect:
@@ -356,7 +437,9 @@ def trend_per_user(
     ``start`` and ``end`` are given, the period is that of the cohort's data
     (of ``adl``, when given), so that every user's windows start on the
     same dates and can be compared side by side; a user without data then
-    has windows of count 0.
+    has windows of count 0. ``adl`` must be an ADL of the cohort (the
+    population's or one user's own), not of each user; every trend is read
+    in one read transaction. Raises as :func:`trend` does.
 
     Example
     -------
@@ -379,20 +462,32 @@ def trend_per_user(
             f"{users!r} (use trend() for one user).",
             users,
         )
-    start, end = options.pop("start", None), options.pop("end", None)
+    adl = options.pop("adl", None)
+    unknown = sorted(set(options) - set(_OPTIONS))
+    if unknown:
+        raise TypeError(f"trend_per_user() got an unexpected keyword argument {unknown[0]!r}")
+    settings = {**_OPTIONS, **options}
+    _check_metrics(settings["detect"])
+    start, end = settings.pop("start"), settings.pop("end")
+    # one read transaction: every user's windows from one snapshot of the log
     with store.trend_reads() as reads:
         names = list(reads.user_names()) if users is None else list(users)
         if not names:
             raise ParameterError(
                 "trend_per_user needs at least one user; the store has none.", names
             )
+        ids = reads.user_ids(names)
+        # the cohort's ADL: a user without data of it gets windows of count 0
+        _check_adl(reads, Scope(ids, adl), "every user" if users is None else ", ".join(names))
         if start is None or end is None:
-            found = reads.period(Scope(reads.user_ids(names), options.get("adl")))
+            found = reads.period(Scope(ids, adl))
             if found is None:
                 raise ParameterError(
-                    f"No observations for users {tuple(names)} and ADL {options.get('adl')!r}.",
-                    options.get("adl"),
+                    f"No observations for users {tuple(names)} and ADL {adl!r}.", adl
                 )
             start = found[0] if start is None else start
             end = found[1] + 1e-6 if end is None else end
-    return {name: trend(store, name, start=start, end=end, **options) for name in names}
+        return {
+            name: _trend(reads, (name,), Scope((uid,), adl), start=start, end=end, **settings)
+            for name, uid in zip(names, ids, strict=True)
+        }
