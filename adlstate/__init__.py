@@ -16,6 +16,7 @@ from adlstate.discovery import Candidate
 from adlstate.encoder import Encoder
 from adlstate.errors import (
     AdlStateError,
+    AlreadySeededError,
     DimensionMismatchError,
     EmptySpaceError,
     NonFiniteError,
@@ -43,6 +44,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AdlStateError",
+    "AlreadySeededError",
     "Candidate",
     "ClassStatistics",
     "DimensionMismatchError",

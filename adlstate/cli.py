@@ -38,6 +38,7 @@ import sqlalchemy as sa
 
 from adlstate.errors import (
     AdlStateError,
+    AlreadySeededError,
     NotSeededError,
     UnknownLabelError,
     UnknownUserError,
@@ -351,12 +352,13 @@ def seed(data: str, reseed: bool, url: str, as_json: bool) -> None:
     """
     labels, embeddings, motions = _load_seed_file(data)
     with _open_tracker(url, create=True) as tracker:
-        if tracker.seed_version is not None and not reseed:
+        try:
+            version = tracker.seed(labels, embeddings, motions, reseed=reseed)
+        except AlreadySeededError as error:
             _fail(
-                f"the store already has seed version {tracker.seed_version}; use --reseed to "
-                "add a new version"
+                f"the store already has seed version {error.value}; use --reseed to add a new "
+                "version"
             )
-        version = tracker.seed(labels, embeddings, motions, reseed=reseed)
         text = (
             f"seed version {version}: {len(labels)} embeddings of {len(set(labels))} ADLs; "
             f"{_gate_text(tracker)}"

@@ -13,6 +13,7 @@ from typing import Any
 
 __all__ = [
     "AdlStateError",
+    "AlreadySeededError",
     "DimensionMismatchError",
     "EmptySpaceError",
     "NonFiniteError",
@@ -48,6 +49,10 @@ class AdlStateError(Exception):
 
 class ParameterError(AdlStateError, ValueError):
     """A parameter has a value outside its documented domain."""
+
+
+class AlreadySeededError(ParameterError):
+    """The store has a seed and a new version was not asked for; ``.value`` is its version."""
 
 
 class ShapeError(AdlStateError, ValueError):

@@ -31,6 +31,7 @@ from adlstate._members import ClassMembers
 from adlstate.decider import Decider
 from adlstate.discovery import Candidate
 from adlstate.errors import (
+    AlreadySeededError,
     DimensionMismatchError,
     NotSeededError,
     ParameterError,
@@ -350,7 +351,7 @@ class Tracker:
             current = self.store.latest_seed()
             if current is not None:
                 if not reseed:
-                    raise ParameterError(
+                    raise AlreadySeededError(
                         f"The store already has seed version {current.id}; pass reseed=True to "
                         "add a new version.",
                         current.id,

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from adlstate import (
+    AlreadySeededError,
     DimensionMismatchError,
     NonFiniteError,
     NotSeededError,
@@ -108,8 +109,9 @@ def test_unregistered_users_are_refused_when_asked(make_tracker, store_url, worl
 
 def test_seeding_again_is_explicit_and_versioned(tracker, world) -> None:
     first = tracker.seed_version
-    with pytest.raises(ParameterError, match="reseed=True"):
+    with pytest.raises(AlreadySeededError, match="reseed=True") as refused:
         tracker.seed(*world.seed_set(per_class=10))
+    assert refused.value.value == first and tracker.seed_version == first
     second = tracker.seed(*world.seed_set(per_class=10), reseed=True)
     assert second > first and tracker.seed_version == second
     with pytest.raises(DimensionMismatchError):
