@@ -82,13 +82,15 @@ class Decider:
                 t_shape, error = math.inf, 1.0
             else:
                 t_shape, error = equal_error_split(population.b_scores(label), unrelated)
-            self.t_shape[label] = t_shape
+            shapeless = error > SHAPELESS_ERROR
+            # where b cannot tell, it does not decide: only the range does
+            self.t_shape[label] = math.inf if shapeless else t_shape
             t_population = calibration.conformal_thresholds(
                 population.r_scores(label, calibration.size_bucket(shared.count)),
                 alpha,
                 alpha,
             )[0]
-            self._range[label] = (error > SHAPELESS_ERROR, shared.statistics()[0], t_population)
+            self._range[label] = (shapeless, shared.statistics()[0], t_population)
         rule = self.policy.rule
         if rule is not None:
             parts = {
@@ -145,15 +147,25 @@ class Decider:
             return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf
         shapeless, mean_distance, t_population = self._range[label]
         shared = self.population.classes[label]
-        # The population's range is around the population's centre: a performance
+        n = distances.shape[0]
+        # The population's range around the population's centre: a performance that
         # other people's performances of this ADL cover is this ADL, however far
         # from this user's own centre (then atypical, not unseen).
         from_population = np.linalg.norm(vectors - shared.centroid(), axis=1)
         population_ratio = calibration.normalised_ratio(
-            from_population,
-            np.full(distances.shape[0], mean_distance),
-            np.full(distances.shape[0], shared.count),
+            from_population, np.full(n, mean_distance), np.full(n, shared.count)
         )
+        own = profile.own.get(label)
+        if label in profile.active and own is not None:
+            # Around the centre of a class of the user's own as well, at the population's
+            # spread: their habit, as widely as people vary. (Around a few-shot centre
+            # this is r itself, which already takes the population's spread there.)
+            population_ratio = np.minimum(
+                population_ratio,
+                calibration.few_shot_ratio(
+                    distances, np.full(n, mean_distance), np.full(n, own.count)
+                ),
+            )
         unlike = unlike_known(
             off_span, self.t_shape[label], shapeless, population_ratio, t_population
         )
