@@ -53,6 +53,7 @@ the one that wrote the log, and decides exactly as it would have.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -184,6 +185,14 @@ class ClassMembers:
             return self
         if self.count == 0:
             self._anchor = embeddings[0].copy()
+        if embeddings.shape[0] == 1 and self._pivot is not None:
+            # The observe path: the general loop's arithmetic for one row, in floats.
+            if self.count == self._centred.shape[0]:
+                self._grow()
+            self._append_tracked_one(embeddings)
+            self._stats = None
+            self.cache.clear()
+            return self
         start = 0
         while start < embeddings.shape[0]:
             if self.count == self._centred.shape[0]:
@@ -259,6 +268,44 @@ class ClassMembers:
         if due.size:
             self._full_pass()
         return taken
+
+    def _append_tracked_one(self, embedding: NDArray[np.float64]) -> None:
+        """:meth:`_append_tracked` of one row (1, dim), with the same operations in
+        the same order (scalars as Python floats: the same IEEE arithmetic), so the
+        state is bit-identical to the general path's; without its running sums,
+        masks and searches over a block."""
+        assert self._pivot is not None
+        pivot = self._pivot
+        rows = embedding - self._anchor
+        diffs = rows - pivot
+        squared = float(_row_dots(diffs, diffs)[0])
+        distance = math.sqrt(squared)
+        inverse = 1.0 / distance if distance > 0.0 else 0.0
+        near = distance <= self._near_radius
+        total = self._sum + rows[0]
+        dist_sum = self._dist_sum + distance
+        unit_sum = self._unit_sum + diffs[0] * inverse
+        inv_sum = self._inv_sum + (0.0 if near else inverse)
+        near_count = self._near_count + near
+        movement = (total / float(self.count + 1) - pivot)[None]
+        moved_sq = float(_row_dots(movement, movement)[0])
+        moved = math.sqrt(moved_sq)
+        due = 2.0 * moved > self._near_radius
+        if not due:  # _half_gap's assumption holds (Python floats would divide by zero)
+            half_gap = _half_gap(moved, moved_sq, inv_sum, near_count, self._near_radius)
+            estimate = dist_sum - float(_row_dots(unit_sum[None], movement)[0]) + half_gap
+            due = half_gap > _TOLERANCE * estimate
+        self._centred[self.count] = rows[0]
+        self._sq_norms[self.count] = _row_dots(rows, rows)[0]
+        self._sum = total
+        self._dist_sum = dist_sum
+        self._sq_sum = self._sq_sum + squared
+        self._unit_sum = unit_sum
+        self._inv_sum = inv_sum
+        self._near_count = near_count
+        self.count += 1
+        if due:
+            self._full_pass()
 
     def _full_pass(self) -> None:
         """Fix the pivot at the centroid and every tracked sum exactly."""

@@ -149,3 +149,36 @@ def test_large_offset_from_the_origin_in_the_tracked_regime(rng) -> None:
     for start in range(0, 5000, 37):
         cls.add_many(members[start : start + 37])
     assert_close_to_scratch(cls, members)
+
+
+long_sequences = st.tuples(
+    st.integers(1, 8),
+    st.integers(40, 300),
+    st.floats(0.0, 0.05),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 1e6]),
+).map(lambda t: drifting(np.random.default_rng(t[3]), t[1], t[0], t[2]) + t[4])
+
+
+@settings(max_examples=20, deadline=None)
+@given(long_sequences)
+def test_the_one_row_update_is_the_general_path_bit_for_bit(members) -> None:
+    # observe's path (_append_tracked_one) against the block path given the same
+    # one row, after every add, through growth and re-anchoring. A pass recomputes
+    # every sum and would hide a difference: a loose tolerance makes most adds
+    # take none (the arithmetic compared is the same at any tolerance).
+    fast, general = ClassMembers(members.shape[1]), ClassMembers(members.shape[1])
+    no_pass = 0
+
+    def block_of_one(self: ClassMembers, embedding: np.ndarray) -> None:
+        assert self._append_tracked(embedding) == 1
+
+    with patch.object(_members, "_TRACK_FROM", 16), patch.object(_members, "_TOLERANCE", 1e-2):
+        for row in members:
+            pivot = fast._pivot
+            fast.update(row[None, :])
+            with patch.object(ClassMembers, "_append_tracked_one", block_of_one):
+                general.update(row[None, :])
+            assert_bit_identical(fast, general)
+            no_pass += pivot is not None and fast._pivot is pivot
+    assert no_pass > members.shape[0] // 10
