@@ -190,24 +190,19 @@ class UserProfile:
         against its class before it joined; None otherwise) and the labels
         whose snapshot is due once the rows are stored (:meth:`stored`).
         """
+        if len(destinations) == 1:  # observe: no runs to gather
+            destination = destinations[0]
+            if destination is None:
+                return [None], []
+            score = None
+            if given[0] is not None:
+                score = self._calibration_score(vectors[0], destination)
+                if score is not None:
+                    self.calibration.setdefault(destination, []).append(score)
+            return [score], self._join(destination, vectors)
         scores: list[float | None] = [None] * len(destinations)
         due: set[str] = set()
         waiting: dict[str, list[int]] = {}
-
-        def add(label: str, indices: list[int]) -> None:
-            own = self._members(label)
-            before = own.count
-            needed = self.policy.class_min(label in self.population.classes)
-            if label not in self.active and before < needed < before + len(indices):
-                # Activation happens part-way: add up to it, then the rest.
-                split = needed - before
-                self._add(label, vectors[indices[:split]])
-                self._add(label, vectors[indices[split:]])
-            else:
-                self._add(label, vectors[indices])
-            if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY:
-                due.add(label)
-
         for i, destination in enumerate(destinations):
             if destination is None:
                 continue
@@ -215,14 +210,29 @@ class UserProfile:
                 waiting.setdefault(destination, []).append(i)
                 continue
             if destination in waiting:
-                add(destination, waiting.pop(destination))
+                due.update(self._join(destination, vectors[waiting.pop(destination)]))
             score = scores[i] = self._calibration_score(vectors[i], destination)
             if score is not None:
                 self.calibration.setdefault(destination, []).append(score)
-            add(destination, [i])
+            due.update(self._join(destination, vectors[i : i + 1]))
         for label, indices in waiting.items():
-            add(label, indices)
+            due.update(self._join(label, vectors[indices]))
         return scores, sorted(due)
+
+    def _join(self, label: str, rows: NDArray[np.float64]) -> list[str]:
+        """Add ``rows`` (n, dim) to class ``label``, in order; ``[label]`` when its
+        snapshot falls due."""
+        own = self._members(label)
+        before = own.count
+        needed = self.policy.class_min(label in self.population.classes)
+        if label not in self.active and before < needed < before + rows.shape[0]:
+            # Activation happens part-way: add up to it, then the rest.
+            split = needed - before
+            self._add(label, rows[:split])
+            self._add(label, rows[split:])
+        else:
+            self._add(label, rows)
+        return [label] if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY else []
 
     def stored(self, ids: list[int], destinations: list[str | None]) -> None:
         """Note the ids the applied rows were stored under (the newest member of each class)."""

@@ -1129,7 +1129,12 @@ class Writer:
         """Insert observation rows given as one sequence per column; returns their ids."""
         n = len(columns["ts"])
         if n == 1:
-            return [self.insert({name: values[0] for name, values in columns.items()})]
+            if self._postgres:
+                return [self._pg.insert({name: values[0] for name, values in columns.items()})]
+            self._cursor.execute(
+                self._insert_positional, [columns[name][0] for name in self._insert_names]
+            )
+            return [int(self._cursor.lastrowid)]
         if self._postgres:
             names = list(columns)
             rows = [
