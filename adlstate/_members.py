@@ -68,6 +68,7 @@ _TOLERANCE = 9e-7
 #: Members nearer the pivot than this fraction of D_k get the crude bound.
 _NEAR = 1.0 / 16.0
 _MAX_LOOKAHEAD = 256
+_MIN_LOOKAHEAD = 8
 
 
 def _accumulate(start: Any, terms: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -204,7 +205,10 @@ class ClassMembers:
                 if self.count == _TRACK_FROM:
                     self._full_pass()
             else:
-                taken = self._append_tracked(embeddings[start : start + min(room, _MAX_LOOKAHEAD)])
+                # Rows after a due pass are computed for nothing: look ahead about
+                # as far as passes are apart (they grow apart with the class).
+                ahead = min(room, _MAX_LOOKAHEAD, max(_MIN_LOOKAHEAD, self.count // 64))
+                taken = self._append_tracked(embeddings[start : start + ahead])
             start += taken
         self._stats = None
         self.cache.clear()

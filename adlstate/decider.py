@@ -312,8 +312,8 @@ class Decider:
             return values
         columns: dict[str, list[Any]] = {}
         for key, column in values.items():
-            scattered: list[Any] = [0 if key == "state" else None] * n  # gated: non-ADL, code 0
-            for row, value in zip(rows.tolist(), column, strict=True):
-                scattered[row] = value
-            columns[key] = scattered
+            # gated: non-ADL, code 0; an object array keeps each value as it is
+            scattered = np.full(n, 0 if key == "state" else None, dtype=object)
+            scattered[rows] = column
+            columns[key] = scattered.tolist()
         return columns
