@@ -79,6 +79,8 @@ _COLUMNS = (
 def _blobs(rows: NDArray[np.float64]) -> list[bytes]:
     """:func:`~adlstate.store.encode` of each row (n, dim), from one conversion."""
     blob = encode(rows)
+    if rows.shape[0] == 1:
+        return [blob]
     width = 4 * rows.shape[1]  # float32 bytes per row
     return [blob[start : start + width] for start in range(0, len(blob), width)]
 

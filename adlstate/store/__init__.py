@@ -818,7 +818,7 @@ class Store:
         if self._writer_state is None:
             self._writer_state = Writer(self, self._writer)
         writer = self._writer_state
-        driver_error = self.engine.dialect.loaded_dbapi.Error
+        driver_error = writer.driver_error
         try:
             writer.begin(sorted(set(user_ids)))
             try:
@@ -1050,6 +1050,8 @@ class Writer:
         self._connection = connection
         self._cursor = connection.cursor()
         self._postgres = store.backend == "postgresql"
+        #: The driver's base exception class.
+        self.driver_error: type[Exception] = store.engine.dialect.loaded_dbapi.Error
         # Named parameters on both drivers: sqlite3 takes :name, psycopg %(name)s.
         dialect = store.engine.dialect if self._postgres else sqlite_dialect(paramstyle="named")
         statements = _statements(self._postgres)
