@@ -23,7 +23,10 @@ changes when the centroid moves. Two regimes share one :meth:`update`:
   The centroid moves O(D_k / n) per member, so passes come every O(n)
   adds or more (O(n^2) for a stationary class), and the amortised cost
   per add is flat in n. var_k is exact by the parallel-axis identity:
-  mean a_i^2 - d^2.
+  mean a_i^2 - d^2. One row (observe's case) takes the same operations in
+  the same order with its scalars as Python floats, without the block's
+  running sums and searches; a block looks ahead about as many rows as
+  passes are apart, as rows after a due pass are recomputed after it.
 
 So D_k is within a relative error of ``_TOLERANCE`` (9e-7) of eq. 8, plus
 float64 rounding of the sums (about n eps), together under 1e-6; var_k and

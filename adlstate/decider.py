@@ -5,7 +5,10 @@ The rule is that of :mod:`adlstate.decision` (stated with its guarantee in
 calibration, then, beyond t_unseen only, the off-span ratio b. A
 :class:`Decider` holds what the rule needs of one population seed under one
 :class:`~adlstate.policy.Policy` (each class's t_shape and range), computed
-when the seed is loaded; a single observation is a batch of one.
+when the seed is loaded; a single observation is a batch of one (under r,
+decided by the same functions on Python floats, without the batch's masks
+and arrays; ``tests/test_decider.py`` holds the two paths equal, value and
+type).
 
 Calibration of class k: the user's own labelled performances of k once
 there are ``own_calibration_min`` of them (the last ``calibration_window``),

@@ -119,14 +119,20 @@ def add_seed_and_user(connection: sqlite3.Connection) -> sqlite3.Connection:
 SQL = f"INSERT INTO observations ({', '.join(COLUMNS)}) VALUES ({', '.join('?' * len(COLUMNS))})"
 
 
+#: CPU seconds per call of each raw_single and ours_single run, in order: on a
+#: shared machine the wall-clock ratio moves with the load, the CPU one far less.
+CPU: list[float] = []
+
+
 def raw_single(path: Path, rows, synchronous: str) -> float:
     connection = raw_connection(path, synchronous)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for row in rows:
         connection.execute("BEGIN")
         connection.execute(SQL, row)
         connection.execute("COMMIT")
     rate = len(rows) / (time.perf_counter() - start)
+    CPU.append((time.process_time() - cpu) / len(rows))
     connection.close()
     return rate
 
@@ -152,10 +158,19 @@ def raw_many(path: Path | None, rows) -> float:
 
 
 def ours_single(tracker: Tracker, embeddings, motions, start: float = 2e9) -> float:
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     for i in range(embeddings.shape[0]):
         tracker.observe("ann", embeddings[i], motions[i], timestamp=start + i)
+    CPU.append((time.process_time() - cpu) / embeddings.shape[0])
     return embeddings.shape[0] / (time.perf_counter() - began)
+
+
+def cpu_pairs(count: int) -> str:
+    """The last ``count`` (raw, ours) CPU figures of CPU, as text."""
+    pairs = list(zip(CPU[-2 * count :: 2], CPU[-2 * count + 1 :: 2], strict=True))
+    return "CPU per call, ours / raw: " + ", ".join(
+        f"{o * 1e6:.0f} / {r * 1e6:.0f} us ({r / o:.2f})" for r, o in pairs
+    )
 
 
 def report(
@@ -207,6 +222,7 @@ def history(folder: Path) -> None:
     trackers = {size: history_tracker(folder / f"h_{size}.db", size) for size in HISTORY_SIZES}
     streams = {size: stream(world, N_HISTORY) for size, (world, _) in trackers.items()}
     pairs: dict[int, list[tuple[float, float]]] = {size: [] for size in HISTORY_SIZES}
+    cpu: dict[int, list[float]] = {size: [] for size in HISTORY_SIZES}
     members = {size: [size] for size in HISTORY_SIZES}
     for k in range(PAIRS):
         for size, (world, tracker) in trackers.items():
@@ -216,12 +232,15 @@ def history(folder: Path) -> None:
             start = 2e9 + k * N_HISTORY
             ours = ours_single(tracker, embeddings, motions, start=start)
             pairs[size].append((ours, raw))
+            cpu[size] += CPU[-2:]
     for size, (_, tracker) in trackers.items():
         members[size].append(tracker.history("ann").column("n_k")[-1])
     for size in HISTORY_SIZES:
         target = 0.5 if size <= 100 else 0.4
         first, last = members[size]
         report(f"durable observe, {first:,.0f}-{last:,.0f} members/class", pairs[size], target)
+        CPU.extend(cpu[size])
+        print("    " + cpu_pairs(PAIRS))
     for _, tracker in trackers.values():
         tracker.close()
 
@@ -333,6 +352,7 @@ def main() -> None:
             raw = raw_single(folder / f"raw_{k}.db", rows, "normal")
             pairs.append((ours_single(tracker, embeddings, motions, start=2e9 + k * N_SINGLE), raw))
         report("durable observe, one transaction each", pairs, 0.5)
+        print("    " + cpu_pairs(PAIRS))
         tracker.close()
 
         batch_e, batch_m = stream(world, N_BATCH)
@@ -356,6 +376,7 @@ def main() -> None:
             )
             pairs.append((ours, raw))
         report("durable observe, synchronous FULL", pairs, 0.8)
+        print("    " + cpu_pairs(PAIRS))
         full_tracker.close()
         if "--million" in sys.argv:
             million(folder)
