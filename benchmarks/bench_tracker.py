@@ -10,8 +10,8 @@ known class, and blends of two known classes, like "setting the table"),
 atypical performances, and non-ADL motion. Success rates are printed beside
 the paper's Table 4, and false-alarm rates beside alpha.
 
-Part 2 times observe against one EmbeddingSpace.score plus one add, predict
-(a decision alone) against one score, and observe_many against score_many,
+Part 2 times observe against one EmbeddingSpace.score plus one add, the
+decision of one row against one score, and observe_many against score_many,
 measured in the same run.
 
 Part 3 (issue 17) touches many users of a store once each, with and
@@ -161,14 +161,16 @@ def speed() -> None:
         f"ratio {ours / base:.2f} (target <= 3) {'OK' if ours / base <= 3 else 'MISSED'}"
     )
 
-    # Deciding alone: predict is observe's decision with nothing stored (it also
-    # checks the user's newest id in the store); the baseline scores the same row.
-    row, row_motion = stream[7], stream_motion[7]
-    deciding = per_call(lambda: tracker.predict("ann", row, row_motion))
-    scoring = per_call(lambda: space.score(row))
+    # Deciding alone, one row as observe decides it (the decider is not public:
+    # reached through the tracker); the baseline scores the same row.
+    decider = tracker._require_decider()
+    profile = tracker._user("ann", create=False)
+    one, one_mean = stream[7][None, :], stream_motion[7][None, :].mean(axis=1)
+    deciding = per_call(lambda: decider.decide(profile, one, one_mean))
+    scoring = per_call(lambda: space.score(one[0]))
     print(
-        f"predict (one row decided, nothing stored): {deciding * 1e6:.1f} us; "
-        f"EmbeddingSpace.score of the row: {scoring * 1e6:.1f} us; ratio {deciding / scoring:.1f}"
+        f"decide of one row: {deciding * 1e6:.1f} us; EmbeddingSpace.score of the row: "
+        f"{scoring * 1e6:.1f} us; ratio {deciding / scoring:.1f}"
     )
 
     batch, batch_motion = world.performances("adl_05", 100_000)
