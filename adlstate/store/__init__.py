@@ -33,7 +33,6 @@ survives power loss too, at the cost of one fsync per transaction.
 from __future__ import annotations
 
 import json
-import operator
 import os
 import sqlite3
 import time
@@ -140,7 +139,7 @@ def _quoted(name: str) -> str:
 class ConcurrentWriteError(StoreError):
     """Another connection wrote for a user since this writer last saw them.
 
-    Raised by :meth:`Writer.insert` on PostgreSQL, before anything is
+    Raised by :meth:`Writer.insert_columns` on PostgreSQL, before anything is
     committed; the caller rolls back and decides again on the log as it is.
     """
 
@@ -1063,7 +1062,6 @@ class Writer:
         }
         self._insert_positional = str(positional)
         self._insert_names = tuple(positional.positiontup or ())
-        self._insert_values = operator.itemgetter(*self._insert_names)
         if self._postgres:
             self._pg = _PostgresRounds(connection, self._sql)
 
@@ -1100,7 +1098,7 @@ class Writer:
         :meth:`user_exists` and :meth:`last_id`) knows nobody else wrote
         since, and need not check again. SQLite: its ``data_version``, which
         changes exactly when another connection commits. PostgreSQL: a
-        constant, because :meth:`insert` itself verifies, under the user's
+        constant, because :meth:`insert_columns` itself verifies, under the user's
         lock, that the user's newest observation is still the one this
         writer last saw, and raises :class:`ConcurrentWriteError` (the
         transaction rolls back; decide again on the log as it is) otherwise.
@@ -1119,13 +1117,6 @@ class Writer:
         self._cursor.execute(self._sql["last_id"], {"user_id": user_id})
         found = self._cursor.fetchone()[0]
         return 0 if found is None else int(found)
-
-    def insert(self, row: dict[str, Any]) -> int:
-        """Insert one observation row (a dict by column name); returns its id."""
-        if self._postgres:
-            return self._pg.insert(row)
-        self._cursor.execute(self._insert_positional, self._insert_values(row))
-        return int(self._cursor.lastrowid)
 
     def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
         """Insert observation rows given as one sequence per column; returns their ids."""
