@@ -23,7 +23,10 @@ changes when the centroid moves. Two regimes share one :meth:`update`:
   The centroid moves O(D_k / n) per member, so passes come every O(n)
   adds or more (O(n^2) for a stationary class), and the amortised cost
   per add is flat in n. var_k is exact by the parallel-axis identity:
-  mean a_i^2 - d^2.
+  mean a_i^2 - d^2. One row (observe's case) takes the same operations in
+  the same order with its scalars as Python floats, without the block's
+  running sums and searches; a block looks ahead about as many rows as
+  passes are apart, as rows after a due pass are recomputed after it.
 
 So D_k is within a relative error of ``_TOLERANCE`` (9e-7) of eq. 8, plus
 float64 rounding of the sums (about n eps), together under 1e-6; var_k and
@@ -53,6 +56,7 @@ the one that wrote the log, and decides exactly as it would have.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -67,6 +71,7 @@ _TOLERANCE = 9e-7
 #: Members nearer the pivot than this fraction of D_k get the crude bound.
 _NEAR = 1.0 / 16.0
 _MAX_LOOKAHEAD = 256
+_MIN_LOOKAHEAD = 8
 
 
 def _accumulate(start: Any, terms: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -184,6 +189,14 @@ class ClassMembers:
             return self
         if self.count == 0:
             self._anchor = embeddings[0].copy()
+        if embeddings.shape[0] == 1 and self._pivot is not None:
+            # The observe path: the general loop's arithmetic for one row, in floats.
+            if self.count == self._centred.shape[0]:
+                self._grow()
+            self._append_tracked_one(embeddings)
+            self._stats = None
+            self.cache.clear()
+            return self
         start = 0
         while start < embeddings.shape[0]:
             if self.count == self._centred.shape[0]:
@@ -195,7 +208,10 @@ class ClassMembers:
                 if self.count == _TRACK_FROM:
                     self._full_pass()
             else:
-                taken = self._append_tracked(embeddings[start : start + min(room, _MAX_LOOKAHEAD)])
+                # Rows after a due pass are computed for nothing: look ahead about
+                # as far as passes are apart (they grow apart with the class).
+                ahead = min(room, _MAX_LOOKAHEAD, max(_MIN_LOOKAHEAD, self.count // 64))
+                taken = self._append_tracked(embeddings[start : start + ahead])
             start += taken
         self._stats = None
         self.cache.clear()
@@ -259,6 +275,44 @@ class ClassMembers:
         if due.size:
             self._full_pass()
         return taken
+
+    def _append_tracked_one(self, embedding: NDArray[np.float64]) -> None:
+        """:meth:`_append_tracked` of one row (1, dim), with the same operations in
+        the same order (scalars as Python floats: the same IEEE arithmetic), so the
+        state is bit-identical to the general path's; without its running sums,
+        masks and searches over a block."""
+        assert self._pivot is not None
+        pivot = self._pivot
+        rows = embedding - self._anchor
+        diffs = rows - pivot
+        squared = float(_row_dots(diffs, diffs)[0])
+        distance = math.sqrt(squared)
+        inverse = 1.0 / distance if distance > 0.0 else 0.0
+        near = distance <= self._near_radius
+        total = self._sum + rows[0]
+        dist_sum = self._dist_sum + distance
+        unit_sum = self._unit_sum + diffs[0] * inverse
+        inv_sum = self._inv_sum + (0.0 if near else inverse)
+        near_count = self._near_count + near
+        movement = (total / float(self.count + 1) - pivot)[None]
+        moved_sq = float(_row_dots(movement, movement)[0])
+        moved = math.sqrt(moved_sq)
+        due = 2.0 * moved > self._near_radius
+        if not due:  # _half_gap's assumption holds (Python floats would divide by zero)
+            half_gap = _half_gap(moved, moved_sq, inv_sum, near_count, self._near_radius)
+            estimate = dist_sum - float(_row_dots(unit_sum[None], movement)[0]) + half_gap
+            due = half_gap > _TOLERANCE * estimate
+        self._centred[self.count] = rows[0]
+        self._sq_norms[self.count] = _row_dots(rows, rows)[0]
+        self._sum = total
+        self._dist_sum = dist_sum
+        self._sq_sum = self._sq_sum + squared
+        self._unit_sum = unit_sum
+        self._inv_sum = inv_sum
+        self._near_count = near_count
+        self.count += 1
+        if due:
+            self._full_pass()
 
     def _full_pass(self) -> None:
         """Fix the pivot at the centroid and every tracked sum exactly."""

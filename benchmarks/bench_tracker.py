@@ -10,8 +10,9 @@ known class, and blends of two known classes, like "setting the table"),
 atypical performances, and non-ADL motion. Success rates are printed beside
 the paper's Table 4, and false-alarm rates beside alpha.
 
-Part 2 times observe against one EmbeddingSpace.score plus one add, and
-observe_many against score_many, measured in the same run.
+Part 2 times observe against one EmbeddingSpace.score plus one add, the
+decision of one row against one score, and observe_many against score_many,
+measured in the same run.
 
 Part 3 (issue 17) touches many users of a store once each, with and
 without a bound on resident users, and prints the memory each touched but
@@ -158,6 +159,18 @@ def speed() -> None:
         f"\nobserve (in-memory store): {ours * 1e6:.1f} us; score + add: {base * 1e6:.1f} us "
         "(the same 2,000 calls each, interleaved); "
         f"ratio {ours / base:.2f} (target <= 3) {'OK' if ours / base <= 3 else 'MISSED'}"
+    )
+
+    # Deciding alone, one row as observe decides it (the decider is not public:
+    # reached through the tracker); the baseline scores the same row.
+    decider = tracker._require_decider()
+    profile = tracker._user("ann", create=False)
+    one, one_mean = stream[7][None, :], stream_motion[7][None, :].mean(axis=1)
+    deciding = per_call(lambda: decider.decide(profile, one, one_mean))
+    scoring = per_call(lambda: space.score(one[0]))
+    print(
+        f"decide of one row: {deciding * 1e6:.1f} us; EmbeddingSpace.score of the row: "
+        f"{scoring * 1e6:.1f} us; ratio {deciding / scoring:.1f}"
     )
 
     batch, batch_motion = world.performances("adl_05", 100_000)
