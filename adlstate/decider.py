@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from adlstate import calibration
 from adlstate.decision import state_codes, unlike_known
-from adlstate.nonconformity import cross_fitted_scores
+from adlstate.nonconformity import class_scores, cross_fitted_scores
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.policy import Policy
 from adlstate.population import (
@@ -97,7 +97,7 @@ class Decider:
         rule = self.policy.rule
         if rule is not None:
             parts = {
-                label: cross_fitted_scores(rule, members)
+                label: cross_fitted_scores(rule, members, label=label)
                 for label, members in self.population.members.items()
             }
             pooled = np.sort(np.concatenate(list(parts.values())))
@@ -274,7 +274,9 @@ class Decider:
                 return values.item(0) if m == 1 else values[mask]
 
             if rule is not None:  # the rule's nonconformity, on the rule's calibration
-                ratio[mask] = rule.scores(kept[mask], [self._rule_members(profile, label)])[:, 0]
+                ratio[mask] = class_scores(
+                    rule, kept[mask], self._rule_members(profile, label), label
+                )
                 # a class of the user's alone takes the pool
                 found = self._rule_thresholds.get(label, self._rule_thresholds[None])
                 tu, ta, used, own, calibration_scores = found

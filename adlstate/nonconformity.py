@@ -33,9 +33,9 @@ the class statistics without the scored member).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,10 +44,12 @@ from adlstate.errors import ParameterError
 from adlstate.population import ledoit_wolf_shrinkage
 
 __all__ = [
+    "ClassifierHead",
     "Mahalanobis",
     "NearestMembers",
     "Nonconformity",
     "SubspaceResidual",
+    "class_scores",
     "cross_fitted_scores",
     "energy",
     "mahalanobis",
@@ -245,12 +247,102 @@ class SubspaceResidual:
         return subspace_residual(queries, members, self.rank)
 
 
+@dataclass(frozen=True)
+class ClassifierHead:
+    """An encoder's classifier head as a rule: :func:`max_logit` (``kind="max_logit"``)
+    or :func:`energy` (``kind="energy"``) of ``logits(queries)``.
+
+    ``logits`` maps embeddings (N, dim), as the tracker receives them, to
+    the head's logits (N, len(labels)) (numpy in, numpy out:
+    :func:`adlstate_models.head_rule` builds one from a trained model);
+    ``labels`` names the head's classes in column order. It scores a class
+    by its label, not by its members (``needs_labels``: the tracker passes
+    ``labels=``), so its calibration is the head's scores of the seed's
+    members: valid for new performances only if the head was not trained
+    on those very members (a head is surer of what it learnt from). A
+    class the head does not know (a user's own, named later) scores +inf:
+    every performance nearest to it is unusual.
+    """
+
+    logits: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    labels: tuple[str, ...]
+    kind: str = "max_logit"
+    temperature: float = 1.0
+    needs_labels: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("max_logit", "energy"):
+            raise ParameterError(
+                f"kind must be 'max_logit' or 'energy'; got {self.kind!r}.", self.kind
+            )
+        if not self.temperature > 0.0:
+            raise ParameterError(
+                f"temperature must be > 0; got {self.temperature!r}.", self.temperature
+            )
+        if not self.labels or len(set(self.labels)) != len(self.labels):
+            raise ParameterError(
+                f"labels must name each of the head's classes once; got {self.labels!r}.",
+                self.labels,
+            )
+
+    @property
+    def name(self) -> str:
+        return self.kind
+
+    def scores(
+        self,
+        queries: NDArray[np.float64],
+        members: Members,
+        labels: Sequence[str] | None = None,
+    ) -> NDArray[np.float64]:
+        """Nonconformity (N, K) of each query against the classes named ``labels``
+        (``members`` is not read)."""
+        if labels is None:
+            raise ParameterError(
+                "A classifier head scores classes by label: pass labels=.", self.labels
+            )
+        if queries.ndim != 2:
+            raise ParameterError(
+                f"queries must be (N, dim); got shape {queries.shape}.", queries.shape
+            )
+        logits = np.asarray(self.logits(queries), dtype=np.float64)
+        if logits.shape != (queries.shape[0], len(self.labels)):
+            raise ParameterError(
+                f"the head's logits must be ({queries.shape[0]}, {len(self.labels)}), one "
+                f"column per label; got shape {logits.shape}.",
+                logits.shape,
+            )
+        if self.kind == "energy":
+            per_class = np.repeat(energy(logits, self.temperature)[:, None], len(self.labels), 1)
+        else:
+            per_class = max_logit(logits)
+        column = {label: index for index, label in enumerate(self.labels)}
+        out = np.full((queries.shape[0], len(labels)), np.inf)
+        for j, label in enumerate(labels):
+            if label in column:
+                out[:, j] = per_class[:, column[label]]
+        return out
+
+
+def class_scores(
+    rule: Nonconformity, queries: NDArray[np.float64], members: NDArray[np.float64], label: str
+) -> NDArray[np.float64]:
+    """The rule's nonconformity (N,) of ``queries`` against one class: its
+    ``members`` (n, dim), named ``label`` for a rule that scores by label."""
+    if getattr(rule, "needs_labels", False):
+        return rule.scores(queries, [members], labels=[label])[:, 0]  # type: ignore[call-arg]
+    return rule.scores(queries, [members])[:, 0]
+
+
 #: Folds of :func:`cross_fitted_scores`.
 CALIBRATION_FOLDS = 10
 
 
 def cross_fitted_scores(
-    rule: Nonconformity, members: NDArray[np.float64], folds: int = CALIBRATION_FOLDS
+    rule: Nonconformity,
+    members: NDArray[np.float64],
+    folds: int = CALIBRATION_FOLDS,
+    label: str | None = None,
 ) -> NDArray[np.float64]:
     """A rule's calibration scores of one class (n,), sorted: each member scored
     against the class without its fold.
@@ -261,7 +353,13 @@ def cross_fitted_scores(
     it is exchangeable with one, so a conformal threshold of these scores
     bounds the rule's false-alarm rate as for r. Needs enough members that
     every fold's complement satisfies the rule (2 for the geometric rules).
+    A rule that scores by label (``needs_labels``) does not read members:
+    each member is scored once against ``label``, no folds.
     """
+    if getattr(rule, "needs_labels", False):
+        if label is None:
+            raise ParameterError(f"rule {rule.name!r} scores by label: pass label=.", rule.name)
+        return np.sort(class_scores(rule, members, members, label))
     n = members.shape[0]
     folds = min(folds, n)
     assignment = np.arange(n) % folds

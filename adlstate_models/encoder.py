@@ -10,7 +10,8 @@ import torch
 from numpy.typing import NDArray
 
 from adlstate import motion_embedding, skeleton
-from adlstate.errors import ShapeError
+from adlstate.errors import ParameterError, ShapeError
+from adlstate.nonconformity import ClassifierHead
 from adlstate.validation import as_float_array
 from adlstate_models.config import POVNetConfig
 from adlstate_models.detect import Detection, Detector, centroids
@@ -113,6 +114,44 @@ class POVNetEncoder:
         with torch.inference_mode():
             embedding = self.model.embed(self.inputs(joints, **inputs))
         return embedding[0].numpy().astype(np.float32)
+
+    def logits(self, embeddings: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The classifier head's logits (N, classes) of embeddings (N, output_dim)
+        that this encoder made (:meth:`encode`); the motion part of e_o, where the
+        config includes it, is not the head's input and is dropped."""
+        values = np.asarray(embeddings, dtype=np.float32)
+        if values.ndim != 2 or values.shape[1] != self.embedding_dim:
+            raise ShapeError(
+                f"The 'embeddings' must be (N, {self.embedding_dim}); got {values.shape}.",
+                values.shape,
+            )
+        features = values[:, self.config.joints :] if self.config.include_motion else values
+        with torch.inference_mode():
+            logits = self.model.forward_head(torch.from_numpy(np.ascontiguousarray(features)))
+        return logits.double().numpy()
+
+    def head_rule(
+        self,
+        kind: str = "max_logit",
+        *,
+        temperature: float = 1.0,
+        labels: Sequence[str] | None = None,
+    ) -> ClassifierHead:
+        """The head as a decision rule for ``Tracker(rule=...)``
+        (:class:`adlstate.nonconformity.ClassifierHead`: ``"max_logit"`` or
+        ``"energy"``), its classes named by ``labels`` or the encoder's own.
+
+        Raises :class:`~adlstate.ParameterError` when neither names them, or
+        for a count that is not the head's.
+        """
+        names = tuple(labels) if labels is not None else self.labels
+        if names is None or len(names) != self.config.classes:
+            raise ParameterError(
+                f"The head has {self.config.classes} classes; name them with labels= "
+                f"(got {names!r}).",
+                names,
+            )
+        return ClassifierHead(self.logits, names, kind, temperature)
 
     def motion(self, joints: NDArray[np.float64]) -> NDArray[np.float64]:
         """M_u (19,) of one window of converted joints, prepared as for :meth:`encode`."""

@@ -94,3 +94,27 @@ def test_precomputed_detections_become_centroids() -> None:
     assert np.isnan(table[0]).all()
     with pytest.raises(ParameterError, match=r"centroid \(1.5, 0.2\) outside"):
         am.centroids([("cup", 1.5, 0.2)])
+
+
+@pytest.mark.parametrize("include_motion", [False, True])
+def test_the_head_rule_scores_the_models_own_logits(include_motion) -> None:
+    torch.manual_seed(3)
+    model = am.create_model("povnet_plus_pose", classes=4, include_motion=include_motion)
+    encoder = am.POVNetEncoder(model)
+    joints = np.random.default_rng(1).normal(size=(2, 16, 19, 3))
+    embeddings = np.stack([encoder.encode(w) for w in joints])
+    with torch.inference_mode():
+        direct = torch.cat([model(encoder.inputs(w)) for w in joints]).double().numpy()
+    np.testing.assert_allclose(encoder.logits(embeddings), direct, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ParameterError, match="4 classes"):
+        encoder.head_rule()
+    rule = encoder.head_rule(labels=["a", "b", "c", "d"])
+    assert rule.name == "max_logit"
+    np.testing.assert_allclose(
+        rule.scores(embeddings.astype(np.float64), [], labels=["c"])[:, 0],
+        -direct[:, 2],
+        rtol=1e-5,
+        atol=1e-6,
+    )
+    with pytest.raises(ShapeError, match=r"\(N, \d+\)"):
+        encoder.logits(embeddings[:, :5])
