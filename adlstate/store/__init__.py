@@ -45,13 +45,18 @@ from typing import Any
 import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
-from sqlalchemy.dialects.sqlite import dialect as sqlite_dialect
-from sqlalchemy.pool import StaticPool
 
 from adlstate.errors import ParameterError, SchemaError, StoreError, UnknownUserError
 from adlstate.state import STATES, State, code_of
 from adlstate.store import _export, _migrate
 from adlstate.store.codec import decode_float64, decode_rows, encode, encode_float64
+from adlstate.store.dialect import (
+    ConcurrentWriteError,
+    Dialect,
+    Rounds,
+    dialect_for,
+    observation_insert,
+)
 from adlstate.store.schema import (
     class_stats,
     meta,
@@ -66,7 +71,6 @@ from adlstate.validation import check_choice, check_name, check_path, check_text
 
 __all__ = ["ClassSnapshot", "ConcurrentWriteError", "LogColumns", "SeedRecord", "Store", "Writer"]
 
-_SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
@@ -134,14 +138,6 @@ def _file_problems(
 def _quoted(name: str) -> str:
     """``name`` as a SQLite identifier."""
     return '"' + name.replace('"', '""') + '"'
-
-
-class ConcurrentWriteError(StoreError):
-    """Another connection wrote for a user since this writer last saw them.
-
-    Raised by :meth:`Writer.insert_columns` on PostgreSQL, before anything is
-    committed; the caller rolls back and decides again on the log as it is.
-    """
 
 
 @dataclass(frozen=True)
@@ -252,10 +248,16 @@ class Store:
         self.in_memory = in_memory
         self.synchronous = synchronous
         self._busy_timeout = float(busy_timeout)
-        self.backend = "sqlite" if self.url.startswith("sqlite") else "postgresql"
-        if self.backend == "sqlite" and not in_memory:
-            self._check_sqlite_file(Path(self.url[len("sqlite:///") :]), self._busy_timeout)
-        self.engine = self._create_engine(in_memory)
+        #: What differs between SQLite and PostgreSQL (adlstate.store.dialect).
+        self.dialect: Dialect = dialect_for(
+            self.url, in_memory=in_memory, synchronous=synchronous, busy_timeout=self._busy_timeout
+        )
+        #: ``"sqlite"`` or ``"postgresql"``.
+        self.backend = self.dialect.name
+        file = self.dialect.file(self.url)
+        if file is not None:
+            self._check_sqlite_file(file, self._busy_timeout)
+        self.engine = self.dialect.create_engine(self.url)
         try:
             with self.engine.connect() as connection:
                 self._check_identity(connection)
@@ -371,42 +373,6 @@ class Store:
                 where,
             ) from None
 
-    def _create_engine(self, in_memory: bool) -> sa.Engine:
-        if self.backend == "postgresql":
-            return sa.create_engine(self.url, pool_pre_ping=True)
-        kwargs: dict[str, Any] = {}
-        if in_memory:
-            kwargs = {"poolclass": StaticPool, "connect_args": {"check_same_thread": False}}
-        engine = sa.create_engine(self.url, **kwargs)
-        pragmas = (
-            "PRAGMA foreign_keys=ON",
-            f"PRAGMA busy_timeout={int(self._busy_timeout * 1000)}",
-            f"PRAGMA synchronous={_SYNCHRONOUS[self.synchronous]}",
-            # Deleted content is overwritten with zeros, whatever the default
-            # libsqlite3 was built with: erasure leaves no bytes in free pages.
-            "PRAGMA secure_delete=ON",
-        )
-
-        @sa.event.listens_for(engine, "connect")
-        def _connect(dbapi_connection: Any, _: Any) -> None:
-            # Autocommit at the driver: transactions are begun explicitly, so a
-            # writer can take the lock up front (BEGIN IMMEDIATE).
-            dbapi_connection.isolation_level = None
-            if not in_memory:
-                dbapi_connection.execute("PRAGMA journal_mode=WAL")
-            for pragma in pragmas:
-                dbapi_connection.execute(pragma)
-
-        @sa.event.listens_for(engine, "begin")
-        def _begin(connection: sa.Connection) -> None:
-            # A writing transaction takes the write lock up front: a deferred
-            # one that reads and then writes can fail at once with "database
-            # is locked" when another writer got there first.
-            writes = connection.get_execution_options().get("adlstate_write", False)
-            connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
-
-        return engine
-
     def _check_identity(self, connection: sa.Connection) -> None:
         inspector = sa.inspect(connection)
         names = set(inspector.get_table_names())
@@ -465,18 +431,15 @@ class Store:
         once); what it found wrong, empty when sound. Opening a store that was
         closed cleanly checks only what is cheap (see ``docs/store.md``).
         PostgreSQL: nothing to check here (empty)."""
-        if self.backend != "sqlite":
-            return []
         with self._reading() as connection:
-            found = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check")]
-        return [] if found == ["ok"] else found
+            return self.dialect.quick_check(connection)
 
     @contextmanager
     def trend_reads(self) -> Iterator[TrendReads]:
         """The trend queries (:mod:`adlstate.store.trend_reads`) in one read transaction."""
         driver_error = self.engine.dialect.loaded_dbapi.Error
         try:
-            with open_trend_reads(self.engine, self._trend_statements) as reads:
+            with open_trend_reads(self.engine, self.dialect, self._trend_statements) as reads:
                 yield reads
         except (sa.exc.DBAPIError, driver_error) as exc:
             raise StoreError(
@@ -622,7 +585,7 @@ class Store:
         # same numbers, since it is deterministic in the seed, so keep theirs.
         keys = ["seed_id", "kind", "label", "size"]
         with self.transaction() as connection:
-            connection.execute(_insert_ignoring(self.backend, seed_calibration, keys), rows)
+            connection.execute(self.dialect.insert_ignoring(seed_calibration, keys), rows)
 
     def calibration(self, seed_id: int) -> dict[tuple[str, str | None, int], NDArray[np.float64]]:
         """The calibration scores stored for seed ``seed_id`` (see :meth:`put_calibration`)."""
@@ -657,7 +620,7 @@ class Store:
         with self.transaction() as connection:
             # Another process may create the same user at once (PostgreSQL):
             # the insert then does nothing, and the select finds theirs.
-            insert = _insert_ignoring(self.backend, users, ["name"])
+            insert = self.dialect.insert_ignoring(users, ["name"])
             connection.execute(insert.values(name=name, created_at=time.time()))
             found = connection.execute(
                 sa.select(users.c.id).where(users.c.name == name)
@@ -866,15 +829,12 @@ class Store:
         connection's open read transaction still keeps part of the WAL
         alive (call again once it ends). PostgreSQL: does nothing (True).
         """
-        if self.backend != "sqlite" or self.in_memory:
-            return True
-        with self._reading() as connection:
-            connection.exec_driver_sql(f"PRAGMA busy_timeout={int(max(0.0, timeout) * 1000)}")
-            try:
-                busy, _, _ = connection.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)").one()
-            finally:
-                connection.exec_driver_sql(f"PRAGMA busy_timeout={int(self._busy_timeout * 1000)}")
-        return not busy
+        try:
+            return self.dialect.checkpoint(self.engine, timeout)
+        except sa.exc.DBAPIError as exc:
+            raise StoreError(
+                f"The store at {self._shown()!r} could not be read: {exc.orig}", self._shown()
+            ) from None
 
     def vacuum(self) -> None:
         """Rewrite the database to reclaim (and, on SQLite, zero) free space.
@@ -887,20 +847,8 @@ class Store:
         """
         tables = [table.name for table in (observations, class_stats, users, seeds)]
         try:
-            if self.backend == "sqlite":
-                # The driver connection is in autocommit (see _create_engine);
-                # a SQLAlchemy connection would begin a transaction first.
-                raw = self.engine.raw_connection()
-                try:
-                    raw.cursor().execute("VACUUM")
-                finally:
-                    raw.close()
-            else:
-                with self.engine.connect().execution_options(
-                    isolation_level="AUTOCOMMIT"
-                ) as connection:
-                    connection.exec_driver_sql("VACUUM " + ", ".join(tables))
-        except (sa.exc.DBAPIError, sqlite3.Error) as exc:
+            self.dialect.vacuum(self.engine, tables)
+        except (sa.exc.DBAPIError, self.engine.dialect.loaded_dbapi.Error) as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} could not be vacuumed: {exc}", self._shown()
             ) from None
@@ -1026,70 +974,39 @@ def _chunks(items: Iterable[dict[str, Any]], size: int) -> Iterator[list[dict[st
         yield chunk
 
 
-def _insert_ignoring(backend: str, table: sa.Table, keys: list[str]) -> Any:
-    """An INSERT that does nothing when a row with the same ``keys`` exists."""
-    if backend == "postgresql":
-        from sqlalchemy.dialects.postgresql import insert as postgresql_insert
-
-        return postgresql_insert(table).on_conflict_do_nothing(index_elements=keys)
-    from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-
-    return sqlite_insert(table).on_conflict_do_nothing(index_elements=keys)
-
-
 class Writer:
     """The raw DBAPI side of write transactions (the hot path of observe).
 
     One per store: its statements are compiled once, from the SQLAlchemy
-    tables, and its cursor is reused.
+    tables, and its cursor is reused. How a transaction serialises with
+    other writers and inserts observations is the dialect's
+    (:class:`~adlstate.store.dialect.Rounds`).
     """
 
     def __init__(self, store: Store, connection: Any) -> None:
-        self._store = store
-        self._connection = connection
-        self._cursor = connection.cursor()
-        self._postgres = store.backend == "postgresql"
         #: The driver's base exception class.
         self.driver_error: type[Exception] = store.engine.dialect.loaded_dbapi.Error
-        # Named parameters on both drivers: sqlite3 takes :name, psycopg %(name)s.
-        dialect = store.engine.dialect if self._postgres else sqlite_dialect(paramstyle="named")
-        statements = _statements(self._postgres)
-        # sqlite3 binds a tuple faster than a dict of names: the insert goes
-        # positional, its values taken in the compiled order.
-        positional = statements.pop("insert").compile(dialect=sqlite_dialect(paramstyle="qmark"))
+        compiler = store.dialect.compiler(store.engine)
+        statements = {**_statements(), **store.dialect.statements()}
         self._sql = {
-            name: str(statement.compile(dialect=dialect)) for name, statement in statements.items()
+            name: str(statement.compile(dialect=compiler)) for name, statement in statements.items()
         }
-        self._insert_positional = str(positional)
-        self._insert_names = tuple(positional.positiontup or ())
-        if self._postgres:
-            self._pg = _PostgresRounds(connection, self._sql)
+        self._rounds: Rounds = store.dialect.rounds(connection, self._sql)
+        self._cursor = self._rounds.cursor
 
     def begin(self, user_ids: Sequence[int]) -> None:
-        if self._postgres:
-            self._pg.begin(user_ids)
-        else:
-            self._cursor.execute("BEGIN IMMEDIATE")
+        self._rounds.begin(user_ids)
 
     def user_exists(self, user_id: int) -> bool:
         """Whether user ``user_id`` is still in the store (another process may
         have deleted them); PostgreSQL answers from the rows it locked."""
-        if self._postgres:
-            return self._pg.user_exists(user_id)
-        self._cursor.execute(self._sql["user_exists"], {"user_id": user_id})
-        return self._cursor.fetchone() is not None
+        return self._rounds.user_exists(user_id)
 
     def commit(self) -> None:
-        if self._postgres:
-            self._pg.end("COMMIT")
-        else:
-            self._cursor.execute("COMMIT")
+        self._rounds.end("COMMIT")
 
     def rollback(self) -> None:
-        if self._postgres:
-            self._pg.end("ROLLBACK")
-        else:
-            self._cursor.execute("ROLLBACK")
+        self._rounds.end("ROLLBACK")
 
     def data_version(self) -> int | None:
         """A value that changes whenever another connection may have written.
@@ -1103,57 +1020,15 @@ class Writer:
         writer last saw, and raises :class:`ConcurrentWriteError` (the
         transaction rolls back; decide again on the log as it is) otherwise.
         """
-        if self._postgres:
-            return 0
-        if self._store.in_memory:  # no other connection exists to commit
-            return 0
-        self._cursor.execute("PRAGMA data_version")
-        return int(self._cursor.fetchone()[0])
+        return self._rounds.data_version()
 
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
-        if self._postgres:
-            return self._pg.last_id(user_id)
-        self._cursor.execute(self._sql["last_id"], {"user_id": user_id})
-        found = self._cursor.fetchone()[0]
-        return 0 if found is None else int(found)
+        return self._rounds.last_id(user_id)
 
     def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
         """Insert observation rows given as one sequence per column; returns their ids."""
-        n = len(columns["ts"])
-        if n == 1:
-            if self._postgres:
-                return [self._pg.insert({name: values[0] for name, values in columns.items()})]
-            self._cursor.execute(
-                self._insert_positional, [columns[name][0] for name in self._insert_names]
-            )
-            return [int(self._cursor.lastrowid)]
-        if self._postgres:
-            names = list(columns)
-            rows = [
-                dict(zip(names, values, strict=True))
-                for values in zip(*columns.values(), strict=True)
-            ]
-            return self._pg.insert_many(rows)
-        # AUTOINCREMENT ids follow the largest id ever used (sqlite_sequence),
-        # not the largest present: a deleted user's ids are never reused.
-        self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
-        start = int((self._cursor.fetchone() or (0,))[0] or 0)
-        # The rows as tuples in the statement's order, zipped in C as they are bound.
-        self._cursor.executemany(
-            self._insert_positional,
-            zip(*(columns[name] for name in self._insert_names), strict=True),
-        )
-        # Under the write lock, autoincrement ids are consecutive.
-        self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
-        stop = int((self._cursor.fetchone() or (0,))[0] or 0)
-        if stop - start != n:
-            raise StoreError(
-                f"{stop - start} observations were inserted where {n} were given, or their ids "
-                "were not consecutive; the transaction was rolled back.",
-                stop,
-            )
-        return list(range(start + 1, stop + 1))
+        return self._rounds.insert_columns(columns)
 
     def put_stats(self, rows: list[dict[str, Any]]) -> None:
         """Write class statistics snapshots (replacing older ones)."""
@@ -1172,31 +1047,14 @@ class Writer:
         )
 
 
-#: libpq's PQTRANS_IDLE: no transaction open on the connection.
-_PG_IDLE = 0
-
-#: SQLite's record of the largest id each AUTOINCREMENT table has used.
-_SQLITE_SEQUENCE = sa.table("sqlite_sequence", sa.column("name"), sa.column("seq"))
-
-
-def _statements(postgres: bool) -> dict[str, Any]:
-    insert = sa.insert(observations).values(
-        {
-            column.name: sa.bindparam(column.name)
-            for column in observations.columns
-            if column.name != "id"
-        }
-    )
-    statements: dict[str, Any] = {
+def _statements() -> dict[str, Any]:
+    """The writer's statements common to both backends (the dialect adds its own)."""
+    return {
         "last_id": sa.select(sa.func.max(observations.c.id)).where(
             observations.c.user_id == sa.bindparam("user_id")
         ),
-        "last_assigned": sa.select(_SQLITE_SEQUENCE.c.seq).where(
-            _SQLITE_SEQUENCE.c.name == sa.bindparam("table")
-        ),
         "user_exists": sa.select(users.c.id).where(users.c.id == sa.bindparam("user_id")),
-        "insert": insert,
-        "insert_returning": insert.returning(observations.c.id),
+        "insert_returning": observation_insert().returning(observations.c.id),
         "delete_stats": sa.delete(class_stats).where(
             class_stats.c.user_id == sa.bindparam("user_id"),
             class_stats.c.label == sa.bindparam("label"),
@@ -1208,147 +1066,3 @@ def _statements(postgres: bool) -> dict[str, Any]:
         .where(observations.c.id == sa.bindparam("id"))
         .values(entered=sa.bindparam("label")),
     }
-    if postgres:
-        statements["lock_users"] = (
-            sa.select(users.c.id)
-            .where(users.c.id == sa.any_(sa.bindparam("ids")))
-            .order_by(users.c.id)
-            .with_for_update()
-        )
-        # one index probe per user: max(id) grouped over ``= ANY`` would
-        # read every row of the users
-        statements["last_ids"] = sa.text(
-            "SELECT asked.id, (SELECT max(o.id) FROM observations AS o WHERE o.user_id = asked.id)"
-            " FROM unnest(CAST(:ids AS INTEGER[])) AS asked(id)"
-        )
-    return statements
-
-
-class _PostgresRounds:
-    """PostgreSQL write transactions in two round trips, whatever they check.
-
-    The connection runs in autocommit at the driver, and the transaction's
-    statements are sent in psycopg's pipeline mode: ``BEGIN``, the users'
-    row locks (``SELECT ... FOR UPDATE``, in id order, so writers never
-    deadlock), their newest observation ids (a statement of its own, so
-    under READ COMMITTED it sees every commit made before the locks were
-    granted) and the first insert go out together and come back together;
-    ``COMMIT`` is the second. The newest ids are checked against those this
-    writer last saw for each user: a user another connection wrote for (or
-    deleted) meanwhile makes :meth:`insert` raise
-    :class:`ConcurrentWriteError`, before anything is committed.
-    """
-
-    def __init__(self, connection: Any, sql: dict[str, str]) -> None:
-        self._driver = connection.driver_connection
-        self._driver.autocommit = True
-        self._sql = sql
-        self._cursors = [self._driver.cursor() for _ in range(3)]
-        self._pipeline: Any = None
-        self._ids: list[int] = []
-        self._locked: set[int] | None = None
-        self._newest: dict[int, int] | None = None
-        # per user: the newest observation id this writer saw or wrote
-        self._seen: dict[int, int] = {}
-        self._unverified: set[int] = set()
-
-    def begin(self, user_ids: Sequence[int]) -> None:
-        self._pipeline = self._driver.pipeline()
-        self._pipeline.__enter__()
-        self._ids = list(user_ids)
-        self._locked = self._newest = None
-        self._unverified = set(self._ids)
-        lock, newest, _ = self._cursors
-        lock.execute("BEGIN")
-        lock.execute(self._sql["lock_users"], {"ids": self._ids})
-        newest.execute(self._sql["last_ids"], {"ids": self._ids})
-
-    def _results(self) -> tuple[set[int], dict[int, int]]:
-        if self._locked is None or self._newest is None:
-            lock, newest, _ = self._cursors
-            self._locked = {int(row[0]) for row in lock.fetchall()}
-            self._newest = {
-                int(user): int(last) for user, last in newest.fetchall() if last is not None
-            }
-        return self._locked, self._newest
-
-    def user_exists(self, user_id: int) -> bool:
-        return user_id in self._results()[0]
-
-    def last_id(self, user_id: int) -> int:
-        """The user's newest id, under the lock; what later inserts are checked against."""
-        found = self._results()[1].get(user_id, 0)
-        self._seen[user_id] = found
-        self._unverified.discard(user_id)
-        return found
-
-    def insert(self, row: dict[str, Any]) -> int:
-        insert = self._cursors[2]
-        user_id = int(row["user_id"])
-        try:
-            insert.execute(self._sql["insert_returning"], row)
-            found = insert.fetchone()  # the pipeline's one wait, for every statement so far
-        except self._driver.Error:
-            # a user deleted meanwhile fails the insert's foreign key: say so
-            if user_id in self._unverified:
-                with suppress(self._driver.Error):
-                    self._verify(user_id)
-            raise
-        if user_id in self._unverified:
-            self._verify(user_id)
-        row_id = int(found[0])
-        self._seen[user_id] = row_id
-        return row_id
-
-    def insert_many(self, rows: list[dict[str, Any]]) -> list[int]:
-        """:meth:`insert` of each row, in order: the first checked and waited
-        for alone, the rest sent together (``executemany``, returning ids)."""
-        if not rows:
-            return []
-        ids = [self.insert(rows[0])]
-        rest = rows[1:]
-        if rest:
-            insert = self._cursors[2]
-            insert.executemany(self._sql["insert_returning"], rest, returning=True)
-            while True:
-                ids.append(int(insert.fetchone()[0]))
-                if not insert.nextset():
-                    break
-            for row, row_id in zip(rest, ids[1:], strict=True):
-                self._seen[int(row["user_id"])] = row_id
-        return ids
-
-    def _verify(self, user_id: int) -> None:
-        """ConcurrentWriteError unless the user's newest id, under the lock, is
-        the one this writer last saw."""
-        locked, newest = self._results()
-        if user_id not in locked or newest.get(user_id, 0) != self._seen.get(user_id):
-            self._seen.pop(user_id, None)
-            raise ConcurrentWriteError(
-                f"Another connection wrote for (or deleted) user id {user_id} since this "
-                "one last read them; the transaction was rolled back.",
-                user_id,
-            )
-        self._unverified.discard(user_id)
-
-    def end(self, command: str) -> None:
-        """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
-        pipeline, self._pipeline = self._pipeline, None
-        try:
-            if command == "COMMIT":
-                self._cursors[0].execute("COMMIT")
-                pipeline.__exit__(None, None, None)  # the second wait; raises what failed
-                return
-        except BaseException:
-            self._abandon(None)
-            raise
-        self._abandon(pipeline)
-
-    def _abandon(self, pipeline: Any) -> None:
-        """Roll back whatever is open; what it saw may not have been committed."""
-        self._seen.clear()
-        if pipeline is not None:
-            with suppress(self._driver.Error):
-                pipeline.__exit__(None, None, None)
-        if self._driver.pgconn.transaction_status != _PG_IDLE:
-            self._driver.execute("ROLLBACK")

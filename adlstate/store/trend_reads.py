@@ -1,7 +1,8 @@
 """The trend queries: windowed aggregates and the columns trends read, as arrays.
 
 The store owns the SQL of :mod:`adlstate.trends`: the window expression
-(the one place the trends differ between SQLite and PostgreSQL), the
+(:meth:`Dialect.bucket <adlstate.store.dialect.Dialect.bucket>`, the one
+place the trends differ between SQLite and PostgreSQL), the
 aggregate grouped by window, and the column reads behind percentiles,
 per-joint motion, drift and similar episodes. Statements are compiled once
 per shape and run on the driver's cursor of one connection inside one
@@ -23,6 +24,7 @@ from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
 from adlstate.store.codec import decode_rows
+from adlstate.store.dialect import Dialect
 from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
 from adlstate.validation import check_name
 
@@ -66,26 +68,6 @@ class Scope:
     adl: str | None
 
 
-def _bucket(postgres: bool, monthly: bool) -> Any:
-    """SQL giving each row's window index from bound parameters (the dialect seam)."""
-    ts = observations.c.ts
-    if monthly:
-        if postgres:
-            moment = sa.func.timezone("UTC", sa.func.to_timestamp(ts))
-            year: Any = sa.extract("year", moment)
-            month: Any = sa.extract("month", moment)
-        else:
-            year = sa.cast(sa.func.strftime("%Y", ts, "unixepoch"), sa.Integer)
-            month = sa.cast(sa.func.strftime("%m", ts, "unixepoch"), sa.Integer)
-        months = (year - sa.bindparam("first_year")) * 12 + (month - sa.bindparam("first_month"))
-        return sa.cast(months, sa.Integer)
-    offset = (ts - sa.bindparam("origin")) / sa.bindparam("width")
-    # ts >= the first start, so truncation is floor; PostgreSQL's cast rounds
-    if postgres:
-        return sa.cast(sa.func.floor(offset), sa.Integer)
-    return sa.cast(offset, sa.Integer)
-
-
 def _where(scope: Scope, n_users: int, period: bool = True) -> list[Any]:
     where: list[Any] = []
     if period:
@@ -104,8 +86,8 @@ def _where(scope: Scope, n_users: int, period: bool = True) -> list[Any]:
     return where
 
 
-def _aggregate(postgres: bool, monthly: bool, scope: Scope, n_users: int) -> Any:
-    bucket = _bucket(postgres, monthly).label("bucket")
+def _aggregate(dialect: Dialect, monthly: bool, scope: Scope, n_users: int) -> Any:
+    bucket = dialect.bucket(monthly).label("bucket")
     state = observations.c.state
     return (
         sa.select(
@@ -123,9 +105,14 @@ def _aggregate(postgres: bool, monthly: bool, scope: Scope, n_users: int) -> Any
 class TrendReads:
     """The trend queries on one connection, in one read transaction."""
 
-    def __init__(self, connection: sa.Connection, cache: dict[Any, tuple[str, dict[str, Any]]]):
+    def __init__(
+        self,
+        connection: sa.Connection,
+        dialect: Dialect,
+        cache: dict[Any, tuple[str, dict[str, Any]]],
+    ):
         self._connection = connection
-        self._postgres = connection.dialect.name == "postgresql"
+        self._dialect = dialect
         self._cache = cache
         self._cursor = connection.connection.cursor()
 
@@ -136,12 +123,7 @@ class TrendReads:
         compiled = self._cache.get(key)
         if compiled is None:
             statement = build()
-            dialect = self._connection.dialect
-            if not self._postgres:
-                from sqlalchemy.dialects.sqlite import dialect as sqlite_dialect
-
-                dialect = sqlite_dialect(paramstyle="named")
-            done = statement.compile(dialect=dialect)
+            done = statement.compile(dialect=self._dialect.compiler(self._connection.engine))
             # the constants SQLAlchemy binds (state codes, format strings)
             constants = {
                 name: value
@@ -228,8 +210,8 @@ class TrendReads:
         each state (by its name), ``s_mean`` and ``mean_motion`` (NaN for none)."""
         n = self._shape(scope)
         rows = self._run(
-            ("aggregate", self._postgres, windows.monthly, *n),
-            lambda: _aggregate(self._postgres, windows.monthly, scope, n[0] or 0),
+            ("aggregate", windows.monthly, *n),
+            lambda: _aggregate(self._dialect, windows.monthly, scope, n[0] or 0),
             self._values(scope, windows),
         )
         table = np.array(rows, dtype=np.float64).reshape(len(rows), len(AGGREGATE_COLUMNS))
@@ -242,16 +224,14 @@ class TrendReads:
         n = self._shape(scope)
 
         def build() -> Any:
-            bucket = _bucket(self._postgres, windows.monthly).label("bucket")
+            bucket = self._dialect.bucket(windows.monthly).label("bucket")
             return (
                 sa.select(bucket, observations.c.s)
                 .where(*_where(scope, n[0] or 0), observations.c.s.is_not(None))
                 .order_by(bucket, observations.c.s)
             )
 
-        rows = self._run(
-            ("s", self._postgres, windows.monthly, *n), build, self._values(scope, windows)
-        )
+        rows = self._run(("s", windows.monthly, *n), build, self._values(scope, windows))
         table = np.array(rows, dtype=np.float64).reshape(len(rows), 2)
         return table[:, 0].astype(np.intp), table[:, 1]
 
@@ -265,7 +245,7 @@ class TrendReads:
         codes = None if states is None else tuple(sorted(states))
 
         def build() -> Any:
-            bucket = _bucket(self._postgres, windows.monthly).label("bucket")
+            bucket = self._dialect.bucket(windows.monthly).label("bucket")
             where = _where(scope, n[0] or 0)
             if codes is not None:
                 where.append(
@@ -278,7 +258,7 @@ class TrendReads:
             )
 
         rows = self._run(
-            ("blobs", self._postgres, windows.monthly, column, codes, *n),
+            ("blobs", windows.monthly, column, codes, *n),
             build,
             self._values(scope, windows),
         )
@@ -316,8 +296,8 @@ class TrendReads:
 
 @contextmanager
 def open_trend_reads(
-    engine: sa.Engine, cache: dict[Any, tuple[str, dict[str, Any]]]
+    engine: sa.Engine, dialect: Dialect, cache: dict[Any, tuple[str, dict[str, Any]]]
 ) -> Iterator[TrendReads]:
     """:class:`TrendReads` on a connection of ``engine``, in one read transaction."""
     with engine.connect() as connection, connection.begin():
-        yield TrendReads(connection, cache)
+        yield TrendReads(connection, dialect, cache)

@@ -1,0 +1,502 @@
+"""What differs between SQLite and PostgreSQL, in one object per backend.
+
+A :class:`~adlstate.store.Store` picks its :class:`Dialect` once, from its
+URL, and asks it for everything that is not the same SQL on both
+backends: the engine and its connections' setup, how a write transaction
+serialises with other writers (SQLite's write lock taken up front, ``BEGIN
+IMMEDIATE``; PostgreSQL's row locks on the users written for) and inserts
+observations (:class:`SqliteRounds`, :class:`PostgresRounds`), the insert
+that ignores a row already present, the trend windows' SQL, and the file
+maintenance SQLite needs (quick_check, WAL checkpoint, VACUUM). Nothing
+else in :mod:`adlstate.store` asks which backend it runs on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from contextlib import suppress
+from pathlib import Path
+from typing import Any, ClassVar
+
+import sqlalchemy as sa
+from sqlalchemy.dialects import postgresql as pg_dialects
+from sqlalchemy.dialects import sqlite as sqlite_dialects
+from sqlalchemy.pool import StaticPool
+
+from adlstate.errors import StoreError
+from adlstate.store.schema import observations, users
+
+__all__ = [
+    "ConcurrentWriteError",
+    "Dialect",
+    "PostgresDialect",
+    "PostgresRounds",
+    "Rounds",
+    "SqliteDialect",
+    "SqliteRounds",
+    "dialect_for",
+    "observation_insert",
+]
+
+_SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
+
+#: libpq's PQTRANS_IDLE: no transaction open on the connection.
+_PG_IDLE = 0
+
+#: SQLite's record of the largest id each AUTOINCREMENT table has used.
+_SQLITE_SEQUENCE = sa.table("sqlite_sequence", sa.column("name"), sa.column("seq"))
+
+
+class ConcurrentWriteError(StoreError):
+    """Another connection wrote for a user since this writer last saw them.
+
+    Raised by :meth:`Writer.insert_columns` on PostgreSQL, before anything is
+    committed; the caller rolls back and decides again on the log as it is.
+    """
+
+
+class Dialect:
+    """The backend-specific half of a store (see the module docstring)."""
+
+    #: ``"sqlite"`` or ``"postgresql"``.
+    name: ClassVar[str]
+
+    def __init__(self, *, in_memory: bool, synchronous: str, busy_timeout: float) -> None:
+        self.in_memory = in_memory
+        self.synchronous = synchronous
+        self.busy_timeout = busy_timeout
+
+    def create_engine(self, url: str) -> sa.Engine:
+        raise NotImplementedError
+
+    def file(self, url: str) -> Path | None:
+        """The database file to check, read only, before any connection opens it."""
+        return None
+
+    def compiler(self, engine: sa.Engine) -> sa.engine.Dialect:
+        """The dialect compiling statements for the driver's cursor, named parameters."""
+        return engine.dialect
+
+    def insert_ignoring(self, table: sa.Table, keys: list[str]) -> Any:
+        """An INSERT that does nothing when a row with the same ``keys`` exists."""
+        raise NotImplementedError
+
+    def bucket(self, monthly: bool) -> Any:
+        """SQL giving each observation's window index from bound parameters
+        (``origin`` and ``width``, or ``first_year`` and ``first_month``)."""
+        raise NotImplementedError
+
+    def statements(self) -> dict[str, Any]:
+        """The write statements only this backend's rounds use."""
+        return {}
+
+    def rounds(self, connection: Any, sql: Mapping[str, str]) -> Rounds:
+        """The write transactions on the writer's DBAPI ``connection``."""
+        raise NotImplementedError
+
+    def quick_check(self, connection: sa.Connection) -> list[str]:
+        """What a check of the whole database found wrong (empty when sound)."""
+        return []
+
+    def checkpoint(self, engine: sa.Engine, timeout: float) -> bool:
+        """Fold a write-ahead log into the file; True when complete."""
+        return True
+
+    def vacuum(self, engine: sa.Engine, tables: Sequence[str]) -> None:
+        raise NotImplementedError
+
+
+class SqliteDialect(Dialect):
+    """SQLite: one file in WAL mode (or in memory), one writer at a time."""
+
+    name = "sqlite"
+
+    def create_engine(self, url: str) -> sa.Engine:
+        in_memory = self.in_memory
+        kwargs: dict[str, Any] = {}
+        if in_memory:
+            kwargs = {"poolclass": StaticPool, "connect_args": {"check_same_thread": False}}
+        engine = sa.create_engine(url, **kwargs)
+        pragmas = (
+            "PRAGMA foreign_keys=ON",
+            f"PRAGMA busy_timeout={int(self.busy_timeout * 1000)}",
+            f"PRAGMA synchronous={_SYNCHRONOUS[self.synchronous]}",
+            # Deleted content is overwritten with zeros, whatever the default
+            # libsqlite3 was built with: erasure leaves no bytes in free pages.
+            "PRAGMA secure_delete=ON",
+        )
+
+        @sa.event.listens_for(engine, "connect")
+        def _connect(dbapi_connection: Any, _: Any) -> None:
+            # Autocommit at the driver: transactions are begun explicitly, so a
+            # writer can take the lock up front (BEGIN IMMEDIATE).
+            dbapi_connection.isolation_level = None
+            if not in_memory:
+                dbapi_connection.execute("PRAGMA journal_mode=WAL")
+            for pragma in pragmas:
+                dbapi_connection.execute(pragma)
+
+        @sa.event.listens_for(engine, "begin")
+        def _begin(connection: sa.Connection) -> None:
+            # A writing transaction takes the write lock up front: a deferred
+            # one that reads and then writes can fail at once with "database
+            # is locked" when another writer got there first.
+            writes = connection.get_execution_options().get("adlstate_write", False)
+            connection.exec_driver_sql("BEGIN IMMEDIATE" if writes else "BEGIN")
+
+        return engine
+
+    def file(self, url: str) -> Path | None:
+        return None if self.in_memory else Path(url[len("sqlite:///") :])
+
+    def compiler(self, engine: sa.Engine) -> sa.engine.Dialect:
+        # sqlite3 takes :name parameters (SQLAlchemy's default for it is qmark)
+        return sqlite_dialects.dialect(paramstyle="named")
+
+    def insert_ignoring(self, table: sa.Table, keys: list[str]) -> Any:
+        return sqlite_dialects.insert(table).on_conflict_do_nothing(index_elements=keys)
+
+    def bucket(self, monthly: bool) -> Any:
+        ts = observations.c.ts
+        if monthly:
+            year = sa.cast(sa.func.strftime("%Y", ts, "unixepoch"), sa.Integer)
+            month = sa.cast(sa.func.strftime("%m", ts, "unixepoch"), sa.Integer)
+            return _months(year, month)
+        # ts >= the first start, so truncation is floor
+        return sa.cast((ts - sa.bindparam("origin")) / sa.bindparam("width"), sa.Integer)
+
+    def statements(self) -> dict[str, Any]:
+        return {
+            "last_assigned": sa.select(_SQLITE_SEQUENCE.c.seq).where(
+                _SQLITE_SEQUENCE.c.name == sa.bindparam("table")
+            ),
+        }
+
+    def rounds(self, connection: Any, sql: Mapping[str, str]) -> Rounds:
+        return SqliteRounds(connection, sql, in_memory=self.in_memory)
+
+    def quick_check(self, connection: sa.Connection) -> list[str]:
+        found = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check")]
+        return [] if found == ["ok"] else found
+
+    def checkpoint(self, engine: sa.Engine, timeout: float) -> bool:
+        if self.in_memory:
+            return True
+        with engine.connect() as connection:
+            connection.exec_driver_sql(f"PRAGMA busy_timeout={int(max(0.0, timeout) * 1000)}")
+            try:
+                busy, _, _ = connection.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)").one()
+            finally:
+                connection.exec_driver_sql(f"PRAGMA busy_timeout={int(self.busy_timeout * 1000)}")
+        return not busy
+
+    def vacuum(self, engine: sa.Engine, tables: Sequence[str]) -> None:
+        # The driver connection is in autocommit (see create_engine); a
+        # SQLAlchemy connection would begin a transaction first.
+        raw = engine.raw_connection()
+        try:
+            raw.cursor().execute("VACUUM")
+        finally:
+            raw.close()
+
+
+class PostgresDialect(Dialect):
+    """PostgreSQL: many writers at once, serialised per user by row locks."""
+
+    name = "postgresql"
+
+    def create_engine(self, url: str) -> sa.Engine:
+        return sa.create_engine(url, pool_pre_ping=True)
+
+    def insert_ignoring(self, table: sa.Table, keys: list[str]) -> Any:
+        return pg_dialects.insert(table).on_conflict_do_nothing(index_elements=keys)
+
+    def bucket(self, monthly: bool) -> Any:
+        ts = observations.c.ts
+        if monthly:
+            moment = sa.func.timezone("UTC", sa.func.to_timestamp(ts))
+            return _months(sa.extract("year", moment), sa.extract("month", moment))
+        # PostgreSQL's cast rounds: floor first
+        offset = (ts - sa.bindparam("origin")) / sa.bindparam("width")
+        return sa.cast(sa.func.floor(offset), sa.Integer)
+
+    def statements(self) -> dict[str, Any]:
+        return {
+            "lock_users": (
+                sa.select(users.c.id)
+                .where(users.c.id == sa.any_(sa.bindparam("ids")))
+                .order_by(users.c.id)
+                .with_for_update()
+            ),
+            # one index probe per user: max(id) grouped over ``= ANY`` would
+            # read every row of the users
+            "last_ids": sa.text(
+                "SELECT asked.id, (SELECT max(o.id) FROM observations AS o "
+                "WHERE o.user_id = asked.id) FROM unnest(CAST(:ids AS INTEGER[])) AS asked(id)"
+            ),
+        }
+
+    def rounds(self, connection: Any, sql: Mapping[str, str]) -> Rounds:
+        return PostgresRounds(connection, sql)
+
+    def vacuum(self, engine: sa.Engine, tables: Sequence[str]) -> None:
+        with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
+            connection.exec_driver_sql("VACUUM " + ", ".join(tables))
+
+
+def _months(year: Any, month: Any) -> Any:
+    months = (year - sa.bindparam("first_year")) * 12 + (month - sa.bindparam("first_month"))
+    return sa.cast(months, sa.Integer)
+
+
+def dialect_for(url: str, *, in_memory: bool, synchronous: str, busy_timeout: float) -> Dialect:
+    """The dialect of a normalised store URL (``sqlite://...`` or ``postgresql+psycopg://...``)."""
+    kind = SqliteDialect if url.startswith("sqlite") else PostgresDialect
+    return kind(in_memory=in_memory, synchronous=synchronous, busy_timeout=busy_timeout)
+
+
+class Rounds:
+    """How one backend runs the writer's transactions (see :class:`~adlstate.store.Writer`)."""
+
+    #: The DBAPI cursor for the writer's other statements.
+    cursor: Any
+
+    def begin(self, user_ids: Sequence[int]) -> None:
+        raise NotImplementedError
+
+    def user_exists(self, user_id: int) -> bool:
+        raise NotImplementedError
+
+    def last_id(self, user_id: int) -> int:
+        raise NotImplementedError
+
+    def data_version(self) -> int:
+        raise NotImplementedError
+
+    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+        raise NotImplementedError
+
+    def end(self, command: str) -> None:
+        """``COMMIT`` or ``ROLLBACK``."""
+        raise NotImplementedError
+
+
+class SqliteRounds(Rounds):
+    """SQLite write transactions: the database's write lock taken up front.
+
+    ``BEGIN IMMEDIATE`` waits (``busy_timeout``) for any other writer, so
+    what the transaction reads stays true until it commits.
+    """
+
+    def __init__(self, connection: Any, sql: Mapping[str, str], *, in_memory: bool) -> None:
+        # One cursor for every statement of the writer, the rounds' and the
+        # others: with a second one, a clean close was seen to leave the WAL
+        # file behind (test_opening_checks_the_whole_file_only_after_an_unclean_close).
+        self.cursor = self._cursor = connection.cursor()
+        self._sql = sql
+        self._in_memory = in_memory
+        # sqlite3 binds a tuple faster than a dict of names: the insert goes
+        # positional, its values taken in the compiled order.
+        insert = observation_insert().compile(dialect=sqlite_dialects.dialect(paramstyle="qmark"))
+        self._insert = str(insert)
+        self._insert_names = tuple(insert.positiontup or ())
+
+    def begin(self, user_ids: Sequence[int]) -> None:
+        self._cursor.execute("BEGIN IMMEDIATE")
+
+    def user_exists(self, user_id: int) -> bool:
+        self._cursor.execute(self._sql["user_exists"], {"user_id": user_id})
+        return self._cursor.fetchone() is not None
+
+    def last_id(self, user_id: int) -> int:
+        self._cursor.execute(self._sql["last_id"], {"user_id": user_id})
+        found = self._cursor.fetchone()[0]
+        return 0 if found is None else int(found)
+
+    def data_version(self) -> int:
+        if self._in_memory:  # no other connection exists to commit
+            return 0
+        self._cursor.execute("PRAGMA data_version")
+        return int(self._cursor.fetchone()[0])
+
+    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+        n = len(columns["ts"])
+        if n == 1:
+            self._cursor.execute(self._insert, [columns[name][0] for name in self._insert_names])
+            return [int(self._cursor.lastrowid)]
+        # AUTOINCREMENT ids follow the largest id ever used (sqlite_sequence),
+        # not the largest present: a deleted user's ids are never reused.
+        self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
+        start = int((self._cursor.fetchone() or (0,))[0] or 0)
+        # The rows as tuples in the statement's order, zipped in C as they are bound.
+        self._cursor.executemany(
+            self._insert, zip(*(columns[name] for name in self._insert_names), strict=True)
+        )
+        # Under the write lock, autoincrement ids are consecutive.
+        self._cursor.execute(self._sql["last_assigned"], {"table": observations.name})
+        stop = int((self._cursor.fetchone() or (0,))[0] or 0)
+        if stop - start != n:
+            raise StoreError(
+                f"{stop - start} observations were inserted where {n} were given, or their ids "
+                "were not consecutive; the transaction was rolled back.",
+                stop,
+            )
+        return list(range(start + 1, stop + 1))
+
+    def end(self, command: str) -> None:
+        self._cursor.execute(command)
+
+
+def observation_insert() -> Any:
+    """The INSERT of one observation row, every column but the id bound by name."""
+    return sa.insert(observations).values(
+        {
+            column.name: sa.bindparam(column.name)
+            for column in observations.columns
+            if column.name != "id"
+        }
+    )
+
+
+class PostgresRounds(Rounds):
+    """PostgreSQL write transactions in two round trips, whatever they check.
+
+    The connection runs in autocommit at the driver, and the transaction's
+    statements are sent in psycopg's pipeline mode: ``BEGIN``, the users'
+    row locks (``SELECT ... FOR UPDATE``, in id order, so writers never
+    deadlock), their newest observation ids (a statement of its own, so
+    under READ COMMITTED it sees every commit made before the locks were
+    granted) and the first insert go out together and come back together;
+    ``COMMIT`` is the second. The newest ids are checked against those this
+    writer last saw for each user: a user another connection wrote for (or
+    deleted) meanwhile makes :meth:`insert` raise
+    :class:`ConcurrentWriteError`, before anything is committed.
+    """
+
+    def __init__(self, connection: Any, sql: Mapping[str, str]) -> None:
+        self.cursor = connection.cursor()
+        self._driver = connection.driver_connection
+        self._driver.autocommit = True
+        self._sql = sql
+        self._cursors = [self._driver.cursor() for _ in range(3)]
+        self._pipeline: Any = None
+        self._ids: list[int] = []
+        self._locked: set[int] | None = None
+        self._newest: dict[int, int] | None = None
+        # per user: the newest observation id this writer saw or wrote
+        self._seen: dict[int, int] = {}
+        self._unverified: set[int] = set()
+
+    def begin(self, user_ids: Sequence[int]) -> None:
+        self._pipeline = self._driver.pipeline()
+        self._pipeline.__enter__()
+        self._ids = list(user_ids)
+        self._locked = self._newest = None
+        self._unverified = set(self._ids)
+        lock, newest, _ = self._cursors
+        lock.execute("BEGIN")
+        lock.execute(self._sql["lock_users"], {"ids": self._ids})
+        newest.execute(self._sql["last_ids"], {"ids": self._ids})
+
+    def _results(self) -> tuple[set[int], dict[int, int]]:
+        if self._locked is None or self._newest is None:
+            lock, newest, _ = self._cursors
+            self._locked = {int(row[0]) for row in lock.fetchall()}
+            self._newest = {
+                int(user): int(last) for user, last in newest.fetchall() if last is not None
+            }
+        return self._locked, self._newest
+
+    def user_exists(self, user_id: int) -> bool:
+        """Answered from the rows this transaction locked."""
+        return user_id in self._results()[0]
+
+    def last_id(self, user_id: int) -> int:
+        """The user's newest id, under the lock; what later inserts are checked against."""
+        found = self._results()[1].get(user_id, 0)
+        self._seen[user_id] = found
+        self._unverified.discard(user_id)
+        return found
+
+    def data_version(self) -> int:
+        # constant: every insert verifies, under the user's lock, that the
+        # user's newest observation is still the one this writer last saw
+        return 0
+
+    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+        names = list(columns)
+        rows = [
+            dict(zip(names, values, strict=True)) for values in zip(*columns.values(), strict=True)
+        ]
+        return self.insert_many(rows)
+
+    def insert(self, row: dict[str, Any]) -> int:
+        insert = self._cursors[2]
+        user_id = int(row["user_id"])
+        try:
+            insert.execute(self._sql["insert_returning"], row)
+            found = insert.fetchone()  # the pipeline's one wait, for every statement so far
+        except self._driver.Error:
+            # a user deleted meanwhile fails the insert's foreign key: say so
+            if user_id in self._unverified:
+                with suppress(self._driver.Error):
+                    self._verify(user_id)
+            raise
+        if user_id in self._unverified:
+            self._verify(user_id)
+        row_id = int(found[0])
+        self._seen[user_id] = row_id
+        return row_id
+
+    def insert_many(self, rows: list[dict[str, Any]]) -> list[int]:
+        """:meth:`insert` of each row, in order: the first checked and waited
+        for alone, the rest sent together (``executemany``, returning ids)."""
+        if not rows:
+            return []
+        ids = [self.insert(rows[0])]
+        rest = rows[1:]
+        if rest:
+            insert = self._cursors[2]
+            insert.executemany(self._sql["insert_returning"], rest, returning=True)
+            while True:
+                ids.append(int(insert.fetchone()[0]))
+                if not insert.nextset():
+                    break
+            for row, row_id in zip(rest, ids[1:], strict=True):
+                self._seen[int(row["user_id"])] = row_id
+        return ids
+
+    def _verify(self, user_id: int) -> None:
+        """ConcurrentWriteError unless the user's newest id, under the lock, is
+        the one this writer last saw."""
+        locked, newest = self._results()
+        if user_id not in locked or newest.get(user_id, 0) != self._seen.get(user_id):
+            self._seen.pop(user_id, None)
+            raise ConcurrentWriteError(
+                f"Another connection wrote for (or deleted) user id {user_id} since this "
+                "one last read them; the transaction was rolled back.",
+                user_id,
+            )
+        self._unverified.discard(user_id)
+
+    def end(self, command: str) -> None:
+        """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
+        pipeline, self._pipeline = self._pipeline, None
+        try:
+            if command == "COMMIT":
+                self._cursors[0].execute("COMMIT")
+                pipeline.__exit__(None, None, None)  # the second wait; raises what failed
+                return
+        except BaseException:
+            self._abandon(None)
+            raise
+        self._abandon(pipeline)
+
+    def _abandon(self, pipeline: Any) -> None:
+        """Roll back whatever is open; what it saw may not have been committed."""
+        self._seen.clear()
+        if pipeline is not None:
+            with suppress(self._driver.Error):
+                pipeline.__exit__(None, None, None)
+        if self._driver.pgconn.transaction_status != _PG_IDLE:
+            self._driver.execute("ROLLBACK")
