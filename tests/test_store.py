@@ -441,3 +441,36 @@ def test_a_small_store_gets_the_whole_check_at_every_open(make_tracker, tmp_path
     path.write_bytes(bytes(data))
     with pytest.raises(SchemaError, match="quick_check"):
         Store(path)
+
+
+def test_both_write_paths_commit_roll_back_and_refuse_alike(store_url) -> None:
+    """transaction() (SQLAlchemy statements) and writing() (the Writer) are one
+    write path: what fails inside is rolled back, a driver's error becomes a
+    StoreError naming the store, and the next write works."""
+    with Store(store_url) as store:
+        user = store.user_id("ann", create=True)
+        stats = {
+            "user_id": user,
+            "label": "walk",
+            "n": 1,
+            "centroid": b"\x00" * 8,
+            "mean_distance": 0.0,
+            "variance": 0.0,
+            "last_observation": 0,
+        }
+        with pytest.raises(StoreError, match="refused a write"), store.transaction() as connection:
+            connection.execute(sa.insert(class_stats).values(**stats))
+            connection.execute(sa.insert(class_stats).values(**{**stats, "user_id": -1}))
+        with pytest.raises(StoreError, match="refused a write"), store.writing([user]) as writer:
+            writer.put_stats([stats])
+            writer.put_stats([{**stats, "user_id": -1}])
+        assert store.class_stats(user) == {}
+        with pytest.raises(KeyError), store.writing([user]) as writer:
+            writer.put_stats([stats])
+            raise KeyError("not the store's")
+        assert store.class_stats(user) == {}
+        with store.writing([user]) as writer:
+            writer.put_stats([stats])
+        with store.transaction() as connection:
+            connection.execute(sa.delete(class_stats).where(class_stats.c.label == "walk"))
+        assert store.class_stats(user) == {}

@@ -36,11 +36,11 @@ import json
 import os
 import sqlite3
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import AbstractContextManager, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import sqlalchemy as sa
@@ -71,6 +71,7 @@ from adlstate.validation import check_choice, check_name, check_path, check_text
 
 __all__ = ["ClassSnapshot", "ConcurrentWriteError", "LogColumns", "SeedRecord", "Store", "Writer"]
 
+T = TypeVar("T")
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
@@ -252,8 +253,6 @@ class Store:
         self.dialect: Dialect = dialect_for(
             self.url, in_memory=in_memory, synchronous=synchronous, busy_timeout=self._busy_timeout
         )
-        #: ``"sqlite"`` or ``"postgresql"``.
-        self.backend = self.dialect.name
         file = self.dialect.file(self.url)
         if file is not None:
             self._check_sqlite_file(file, self._busy_timeout)
@@ -411,20 +410,36 @@ class Store:
                 revision,
             )
 
-    @contextmanager
-    def transaction(self) -> Iterator[sa.Connection]:
-        """A SQLAlchemy connection in a writing transaction; commits on exit.
+    def transaction(self) -> AbstractContextManager[sa.Connection]:
+        """A write transaction for SQLAlchemy statements, on a connection of its own.
 
-        A driver error becomes :class:`~adlstate.StoreError` (rolled back).
+        The same :class:`_Write` as :meth:`writing` (commit on exit, rollback
+        on error, a driver error becomes :class:`~adlstate.StoreError`); on
+        SQLite it takes the write lock up front too (``BEGIN IMMEDIATE``).
         """
-        try:
+        opened: list[sa.Connection] = []
+
+        def begin() -> sa.Connection:
             connection = self.engine.connect().execution_options(adlstate_write=True)
-            with connection, connection.begin():
-                yield connection
-        except sa.exc.DBAPIError as exc:
-            raise StoreError(
-                f"The store at {self._shown()!r} refused a write: {exc.orig}", self._shown()
-            ) from None
+            try:
+                connection.begin()
+            except BaseException:
+                connection.close()
+                raise
+            opened.append(connection)
+            return connection
+
+        def end(command: str) -> None:
+            connection = opened.pop()
+            try:
+                if command == "COMMIT":
+                    connection.commit()
+                else:
+                    connection.rollback()
+            finally:
+                connection.close()
+
+        return _Write(self, begin, end, (sa.exc.DBAPIError,))
 
     def check_file(self) -> list[str]:
         """SQLite: ``PRAGMA quick_check`` of the whole file (every page read
@@ -768,35 +783,26 @@ class Store:
 
     # -- writes --------------------------------------------------------------
 
-    @contextmanager
-    def writing(self, user_ids: Sequence[int]) -> Iterator[Writer]:
-        """One write transaction, serialised with every other writer of these users.
+    def writing(self, user_ids: Sequence[int]) -> AbstractContextManager[Writer]:
+        """One write transaction, serialised with every other writer of these users,
+        on the store's :class:`Writer` (the hot path of observe).
 
         SQLite takes the database's write lock up front (BEGIN IMMEDIATE);
-        PostgreSQL locks the users' rows. Commits on exit, rolls back on error.
+        PostgreSQL locks the users' rows. Commits on exit, rolls back on error
+        (:class:`_Write`, as :meth:`transaction`).
         """
         if self._writer is None:
             raise StoreError("The store is closed.", self.url)
         if self._writer_state is None:
             self._writer_state = Writer(self, self._writer)
         writer = self._writer_state
-        driver_error = writer.driver_error
-        try:
-            writer.begin(sorted(set(user_ids)))
-            try:
-                yield writer
-            except BaseException:
-                # A failed statement may have ended the transaction already
-                # (SQLite does on a full disk): the rollback's own error
-                # ("no transaction is active") must not hide the cause.
-                with suppress(driver_error):
-                    writer.rollback()
-                raise
-            writer.commit()
-        except driver_error as exc:
-            raise StoreError(
-                f"The store at {self._shown()!r} refused a write: {exc}", self._shown()
-            ) from None
+        ids = sorted(set(user_ids))
+
+        def begin() -> Writer:
+            writer.begin(ids)
+            return writer
+
+        return _Write(self, begin, writer.end, writer.driver_errors)
 
     def delete_user(self, name: str) -> int:
         """Erase user ``name`` and all their data, atomically; returns rows removed.
@@ -974,6 +980,59 @@ def _chunks(items: Iterable[dict[str, Any]], size: int) -> Iterator[list[dict[st
         yield chunk
 
 
+class _Write(Generic[T]):
+    """The one write transaction of a store, whatever runs inside it.
+
+    ``begin()`` opens it (taking the dialect's locks) and gives what the
+    caller writes with; leaving commits (``end("COMMIT")``), an error rolls
+    back (``end("ROLLBACK")``), and an error of the driver (one of
+    ``errors``), raised by any of them, becomes :class:`~adlstate.StoreError`.
+    A class rather than a generator: it is entered once per observe.
+    """
+
+    __slots__ = ("_begin", "_end", "_errors", "_store")
+
+    def __init__(
+        self,
+        store: Store,
+        begin: Callable[[], T],
+        end: Callable[[str], None],
+        errors: tuple[type[BaseException], ...],
+    ) -> None:
+        self._store = store
+        self._begin = begin
+        self._end = end
+        self._errors = errors
+
+    def __enter__(self) -> T:
+        try:
+            return self._begin()
+        except self._errors as exc:
+            raise self._refused(exc) from None
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, _: Any
+    ) -> None:
+        try:
+            if kind is None:
+                self._end("COMMIT")
+                return
+            # A failed statement may have ended the transaction already
+            # (SQLite does on a full disk): the rollback's own error ("no
+            # transaction is active") must not hide the cause.
+            with suppress(*self._errors):
+                self._end("ROLLBACK")
+        except self._errors as exc:
+            raise self._refused(exc) from None
+        if isinstance(error, self._errors):
+            raise self._refused(error) from None
+
+    def _refused(self, exc: BaseException) -> StoreError:
+        cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) else exc
+        where = self._store._shown()
+        return StoreError(f"The store at {where!r} refused a write: {cause}", where)
+
+
 class Writer:
     """The raw DBAPI side of write transactions (the hot path of observe).
 
@@ -985,7 +1044,7 @@ class Writer:
 
     def __init__(self, store: Store, connection: Any) -> None:
         #: The driver's base exception class.
-        self.driver_error: type[Exception] = store.engine.dialect.loaded_dbapi.Error
+        self.driver_errors: tuple[type[Exception], ...] = (store.engine.dialect.loaded_dbapi.Error,)
         compiler = store.dialect.compiler(store.engine)
         statements = {**_statements(), **store.dialect.statements()}
         self._sql = {
@@ -1002,11 +1061,9 @@ class Writer:
         have deleted them); PostgreSQL answers from the rows it locked."""
         return self._rounds.user_exists(user_id)
 
-    def commit(self) -> None:
-        self._rounds.end("COMMIT")
-
-    def rollback(self) -> None:
-        self._rounds.end("ROLLBACK")
+    def end(self, command: str) -> None:
+        """``"COMMIT"`` or ``"ROLLBACK"`` the transaction :meth:`begin` opened."""
+        self._rounds.end(command)
 
     def data_version(self) -> int | None:
         """A value that changes whenever another connection may have written.
