@@ -71,7 +71,7 @@ from adlstate.validation import check_choice, check_name, check_path, check_text
 
 __all__ = ["ClassSnapshot", "ConcurrentWriteError", "LogColumns", "SeedRecord", "Store", "Writer"]
 
-T = TypeVar("T")
+_T = TypeVar("_T")
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Rows inserted per statement by an import (one transaction for all).
 _IMPORT_CHUNK = 512
@@ -980,7 +980,7 @@ def _chunks(items: Iterable[dict[str, Any]], size: int) -> Iterator[list[dict[st
         yield chunk
 
 
-class _Write(Generic[T]):
+class _Write(Generic[_T]):
     """The one write transaction of a store, whatever runs inside it.
 
     ``begin()`` opens it (taking the dialect's locks) and gives what the
@@ -995,7 +995,7 @@ class _Write(Generic[T]):
     def __init__(
         self,
         store: Store,
-        begin: Callable[[], T],
+        begin: Callable[[], _T],
         end: Callable[[str], None],
         errors: tuple[type[BaseException], ...],
     ) -> None:
@@ -1004,7 +1004,7 @@ class _Write(Generic[T]):
         self._end = end
         self._errors = errors
 
-    def __enter__(self) -> T:
+    def __enter__(self) -> _T:
         try:
             return self._begin()
         except self._errors as exc:
