@@ -194,10 +194,61 @@ class Decider:
         profile's space as it stands.
 
         Returns one list per column of :data:`~adlstate.observation.DECISION_COLUMNS`
-        (state as its code), None where a gated row has no value. One row (observe)
-        is a batch of one: its values go to the calibration functions as floats,
-        their scalar path, with the arithmetic of their array path.
+        (state as its code), None where a gated row has no value.
         """
+        if means.shape[0] == 1 and self.policy.rule is None:
+            return self._decide_one(profile, vectors, float(means[0]))
+        return self._decide_rows(profile, vectors, means)
+
+    def _decide_one(
+        self, profile: UserProfile, vectors: NDArray[np.float64], mean: float
+    ) -> dict[str, list[Any]]:
+        """:meth:`_decide_rows` of one row (1, dim) under r, in Python floats: the
+        same functions on the same values (their scalar paths, the arithmetic of
+        their array paths), without the masks and arrays a batch needs."""
+        gate = self.population.gate
+        if not mean > gate.m_min:  # gated: non-ADL, code 0, no values
+            return {key: [0] if key == "state" else [None] for key in DECISION_COLUMNS}
+        score = profile.space.score(vectors[0])
+        label, d_min = score.label, score.d_min
+        size_key = profile.calibration_key(label, score.n_k)
+        ratio = (
+            calibration.normalised_ratio(d_min, score.d_k, score.n_k)
+            if size_key > 0
+            else calibration.few_shot_ratio(d_min, score.d_k, -size_key)
+        )
+        tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
+        unlike = False
+        off_span: float | None = None
+        t_shape: float | None = None
+        if ratio > tu:  # the second number is only read beyond t_unseen
+            far_unlike, far_off_span, t_shape = self._unlike(
+                profile, label, vectors, np.array([d_min])
+            )
+            unlike, off_span = bool(far_unlike[0]), float(far_off_span[0])
+        state = int(state_codes(ratio, tu, ta, unlike, bool(mean >= gate.m_max)))
+        return {
+            "state": [state],
+            "label": [None if state == 0 else label],
+            "s": [None if math.isnan(score.s) else score.s],
+            "d_min": [d_min],
+            "d_k": [score.d_k],
+            "var_k": [score.var_k],
+            "n_k": [score.n_k],
+            "score": [ratio],
+            "p_value": [calibration.p_value(ratio, calibration_scores)],
+            "t_unseen": [tu],
+            "t_atypical": [ta],
+            "n_calibration": [used],
+            "personal": [own],
+            "off_span": [off_span],
+            "t_shape": [t_shape],
+        }
+
+    def _decide_rows(
+        self, profile: UserProfile, vectors: NDArray[np.float64], means: NDArray[np.float64]
+    ) -> dict[str, list[Any]]:
+        """:meth:`decide`, for any batch and rule."""
         gate = self.population.gate
         n = means.shape[0]
         rows = np.flatnonzero(means > gate.m_min)

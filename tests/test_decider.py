@@ -107,3 +107,26 @@ def test_the_population_range_of_a_shapeless_class_is_around_the_populations_cen
         assert beyond_everyone.state.value == "unseen"
     finally:
         tracker.close()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), user=st.sampled_from(["ann", "new"]))
+def test_the_one_row_path_is_the_batch_path_exactly(tracker, seed, user) -> None:
+    # observe's path (_decide_one) against the batch path given the same row: the
+    # same values of the same types, gated, few-shot, own class, far or not
+    decider = tracker._require_decider()
+    profile = profile_of(tracker, "ann") if user == "ann" else tracker._profile(0, user)
+    e, m = batch(seed, 12)
+    means = m.mean(axis=1)
+    means[seed % 12] = tracker.gate.m_min
+    far = 0
+    for i in range(12):
+        fast = decider.decide(profile, e[i : i + 1], means[i : i + 1])
+        general = decider._decide_rows(profile, e[i : i + 1], means[i : i + 1])
+        assert list(fast) == list(general)
+        for key in general:
+            assert [type(x) for x in fast[key]] == [type(x) for x in general[key]], key
+            assert fast[key] == general[key], key
+        far += general["off_span"][0] is not None
+    if user == "ann":
+        assert far > 0  # the noisy rows of batch() reach the second number
