@@ -7,7 +7,7 @@ from unittest.mock import patch
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from adlstate import _members
@@ -181,4 +181,6 @@ def test_the_one_row_update_is_the_general_path_bit_for_bit(members) -> None:
                 general.update(row[None, :])
             assert_bit_identical(fast, general)
             no_pass += pivot is not None and fast._pivot is pivot
-    assert no_pass > members.shape[0] // 10
+    # a sequence whose every add took a pass compared nothing the passes did not
+    # recompute (a share of such adds is not guaranteed: 3 of 40 was drawn once)
+    assume(no_pass > 0)
