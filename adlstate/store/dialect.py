@@ -13,6 +13,7 @@ else in :mod:`adlstate.store` asks which backend it runs on.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from contextlib import suppress
 from pathlib import Path
@@ -55,7 +56,7 @@ class ConcurrentWriteError(StoreError):
     """
 
 
-class Dialect:
+class Dialect(ABC):
     """The backend-specific half of a store (see the module docstring)."""
 
     #: ``"sqlite"`` or ``"postgresql"``.
@@ -66,8 +67,9 @@ class Dialect:
         self.synchronous = synchronous
         self.busy_timeout = busy_timeout
 
+    @abstractmethod
     def create_engine(self, url: str) -> sa.Engine:
-        raise NotImplementedError
+        """The engine of ``url``, its connections set up for this backend."""
 
     def file(self, url: str) -> Path | None:
         """The database file to check, read only, before any connection opens it."""
@@ -77,22 +79,22 @@ class Dialect:
         """The dialect compiling statements for the driver's cursor, named parameters."""
         return engine.dialect
 
+    @abstractmethod
     def insert_ignoring(self, table: sa.Table, keys: list[str]) -> Any:
         """An INSERT that does nothing when a row with the same ``keys`` exists."""
-        raise NotImplementedError
 
+    @abstractmethod
     def bucket(self, monthly: bool) -> Any:
         """SQL giving each observation's window index from bound parameters
         (``origin`` and ``width``, or ``first_year`` and ``first_month``)."""
-        raise NotImplementedError
 
     def statements(self) -> dict[str, Any]:
         """The write statements only this backend's rounds use."""
         return {}
 
+    @abstractmethod
     def rounds(self, connection: Any, sql: Mapping[str, str]) -> Rounds:
         """The write transactions on the writer's DBAPI ``connection``."""
-        raise NotImplementedError
 
     def quick_check(self, connection: sa.Connection) -> list[str]:
         """What a check of the whole database found wrong (empty when sound)."""
@@ -102,8 +104,9 @@ class Dialect:
         """Fold a write-ahead log into the file; True when complete."""
         return True
 
+    @abstractmethod
     def vacuum(self, engine: sa.Engine, tables: Sequence[str]) -> None:
-        raise NotImplementedError
+        """Reclaim the space of deleted rows (the whole file, or ``tables``)."""
 
 
 class SqliteDialect(Dialect):
@@ -255,30 +258,35 @@ def dialect_for(url: str, *, in_memory: bool, synchronous: str, busy_timeout: fl
     return kind(in_memory=in_memory, synchronous=synchronous, busy_timeout=busy_timeout)
 
 
-class Rounds:
+class Rounds(ABC):
     """How one backend runs the writer's transactions (see :class:`~adlstate.store.Writer`)."""
 
     #: The DBAPI cursor for the writer's other statements.
     cursor: Any
 
+    @abstractmethod
     def begin(self, user_ids: Sequence[int]) -> None:
-        raise NotImplementedError
+        """Begin a write transaction, serialised with every other writer of ``user_ids``."""
 
+    @abstractmethod
     def user_exists(self, user_id: int) -> bool:
-        raise NotImplementedError
+        """Whether the user exists, as this transaction sees it."""
 
+    @abstractmethod
     def last_id(self, user_id: int) -> int:
-        raise NotImplementedError
+        """The user's newest observation id (0 for none), as this transaction sees it."""
 
+    @abstractmethod
     def data_version(self) -> int:
-        raise NotImplementedError
+        """A number that changes when another connection commits."""
 
+    @abstractmethod
     def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
-        raise NotImplementedError
+        """Insert the rows given column by column; their ids, in order."""
 
+    @abstractmethod
     def end(self, command: str) -> None:
         """``COMMIT`` or ``ROLLBACK``."""
-        raise NotImplementedError
 
 
 class SqliteRounds(Rounds):
