@@ -76,14 +76,14 @@ class Decider:
         population = self.population
         for index, (label, shared) in enumerate(population.classes.items()):
             shape = population.shapes[label]
-            # b's law for an offset unrelated to the class (a new ADL's), deterministic
-            # in the seed, against its law for a typical one (the cross-fitted scores)
-            unrelated = random_offset_scores(
-                shape, np.random.default_rng([population.seed_id, index, 11])
-            )
             if shape is None:
                 t_shape, error = math.inf, 1.0
             else:
+                # b's law for an offset unrelated to the class (a new ADL's), deterministic
+                # in the seed, against its law for a typical one (the cross-fitted scores)
+                unrelated = random_offset_scores(
+                    shape, np.random.default_rng([population.seed_id, index, 11])
+                )
                 t_shape, error = equal_error_split(population.b_scores(label), unrelated)
             shapeless = error > SHAPELESS_ERROR
             # where b cannot tell, it does not decide: only the range does
@@ -150,13 +150,12 @@ class Decider:
             return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf
         shapeless, mean_distance, t_population = self._range[label]
         shared = self.population.classes[label]
-        n = distances.shape[0]
         # The population's range around the population's centre: a performance that
         # other people's performances of this ADL cover is this ADL, however far
         # from this user's own centre (then atypical, not unseen).
         from_population = np.linalg.norm(vectors - shared.centroid(), axis=1)
         population_ratio = calibration.normalised_ratio(
-            from_population, np.full(n, mean_distance), np.full(n, shared.count)
+            from_population, mean_distance, shared.count
         )
         own = profile.own.get(label)
         if label in profile.active and own is not None:
@@ -165,9 +164,7 @@ class Decider:
             # this is r itself, which already takes the population's spread there.)
             population_ratio = np.minimum(
                 population_ratio,
-                calibration.few_shot_ratio(
-                    distances, np.full(n, mean_distance), np.full(n, own.count)
-                ),
+                calibration.few_shot_ratio(distances, mean_distance, own.count),
             )
         unlike = unlike_known(
             off_span, self.t_shape[label], shapeless, population_ratio, t_population
