@@ -194,11 +194,7 @@ class UserProfile:
             destination = destinations[0]
             if destination is None:
                 return [None], []
-            score = None
-            if given[0] is not None:
-                score = self._calibration_score(vectors[0], destination)
-                if score is not None:
-                    self.calibration.setdefault(destination, []).append(score)
+            score = None if given[0] is None else self._calibrate(vectors[0], destination)
             return [score], self._join(destination, vectors)
         scores: list[float | None] = [None] * len(destinations)
         due: set[str] = set()
@@ -211,9 +207,7 @@ class UserProfile:
                 continue
             if destination in waiting:
                 due.update(self._join(destination, vectors[waiting.pop(destination)]))
-            score = scores[i] = self._calibration_score(vectors[i], destination)
-            if score is not None:
-                self.calibration.setdefault(destination, []).append(score)
+            scores[i] = self._calibrate(vectors[i], destination)
             due.update(self._join(destination, vectors[i : i + 1]))
         for label, indices in waiting.items():
             due.update(self._join(label, vectors[indices]))
@@ -248,13 +242,17 @@ class UserProfile:
             self.own[label].update(rows)
             self._maybe_activate(label)
 
-    def _calibration_score(self, vector: NDArray[np.float64], label: str) -> float | None:
+    def _calibrate(self, vector: NDArray[np.float64], label: str) -> float | None:
+        """A labelled row's score against its class before it joins, kept as a
+        calibration score (None, and nothing kept, while the class is not the user's)."""
         if label not in self.active:
             return None
         own = self.own[label]
         mean_distance, _ = own.statistics()
         distance = float(np.linalg.norm(vector - own.centroid()))
-        return float(calibration.normalised_ratio(distance, mean_distance, own.count))
+        score = float(calibration.normalised_ratio(distance, mean_distance, own.count))
+        self.calibration.setdefault(label, []).append(score)
+        return score
 
     def stale(self) -> list[str]:
         """Labels whose statistics changed since their last snapshot."""
