@@ -254,7 +254,7 @@ class ClassifierHead:
 
     ``logits`` maps embeddings (N, dim), as the tracker receives them, to
     the head's logits (N, len(labels)) (numpy in, numpy out:
-    :func:`adlstate_models.head_rule` builds one from a trained model);
+    :meth:`adlstate_models.POVNetEncoder.head_rule` builds one from a trained model);
     ``labels`` names the head's classes in column order. It scores a class
     by its label, not by its members (``needs_labels``: the tracker passes
     ``labels=``), so its calibration is the head's scores of the seed's
