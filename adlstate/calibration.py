@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,7 @@ __all__ = [
     "calibration_size",
     "centred_gram",
     "conformal_thresholds",
+    "cross_fit",
     "few_shot_ratio",
     "few_shot_scores",
     "grouped_few_shot_scores",
@@ -194,6 +196,24 @@ def size_bucket(n: int) -> int:
         if bucket <= n:
             best = bucket
     return best
+
+
+def cross_fit(
+    members: NDArray[np.float64],
+    folds: NDArray[np.intp],
+    score: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
+) -> NDArray[np.float64]:
+    """Cross-fitted calibration scores (n,), sorted: ``score(held, rest)`` of each
+    fold's members (``folds[i]`` is member i's fold) against the other folds'.
+
+    A member scored against statistics that include it looks more typical
+    than a new performance does; held out, it is exchangeable with one.
+    """
+    scores = np.empty(members.shape[0])
+    for fold in np.unique(folds):
+        held = folds == fold
+        scores[held] = score(members[held], members[~held])
+    return np.sort(scores)
 
 
 def conformal_thresholds(

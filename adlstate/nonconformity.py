@@ -40,6 +40,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from adlstate.calibration import cross_fit
 from adlstate.errors import ParameterError
 from adlstate.population import ledoit_wolf_shrinkage
 
@@ -361,10 +362,6 @@ def cross_fitted_scores(
             raise ParameterError(f"rule {rule.name!r} scores by label: pass label=.", rule.name)
         return np.sort(class_scores(rule, members, members, label))
     n = members.shape[0]
-    folds = min(folds, n)
-    assignment = np.arange(n) % folds
-    scores = np.empty(n)
-    for fold in range(folds):
-        held = assignment == fold
-        scores[held] = rule.scores(members[held], [members[~held]])[:, 0]
-    return np.sort(scores)
+    return cross_fit(
+        members, np.arange(n) % min(folds, n), lambda held, rest: rule.scores(held, [rest])[:, 0]
+    )

@@ -202,15 +202,11 @@ def shape_scores(members: NDArray[np.float64], rng: np.random.Generator) -> NDAr
     Needs n >= 3. Sorted ascending.
     """
     n = members.shape[0]
-    folds = min(SHAPE_FOLDS, n)
-    assignment = rng.permutation(n) % folds
-    scores = np.empty(n)
-    for fold in range(folds):
-        held = assignment == fold
-        rest = members[~held]
-        shape = fit_shape(rest)
-        scores[held] = off_span_ratio(members[held] - rest.mean(axis=0), shape)
-    return np.sort(scores)
+    return calibration.cross_fit(
+        members,
+        rng.permutation(n) % min(SHAPE_FOLDS, n),
+        lambda held, rest: off_span_ratio(held - rest.mean(axis=0), fit_shape(rest)),
+    )
 
 
 @dataclass
