@@ -307,11 +307,13 @@ def trend(
             user_names, scope = reads.user_names(), Scope(None, adl)
         else:
             user_names, scope = tuple(names), Scope(reads.user_ids(names), adl)
-        _check_adl(reads, scope, "every user" if names is None else ", ".join(names))
+        whose = "every user" if names is None else ", ".join(names)
+        period = _checked_period(reads, scope, whose, start is None or end is None)
         return _trend(
             reads,
             user_names,
             scope,
+            period=period,
             start=start,
             end=end,
             by=by,
@@ -341,23 +343,27 @@ def _check_metrics(detect: Sequence[str]) -> None:
             raise _unknown_metric(metric)
 
 
-def _check_adl(reads: TrendReads, scope: Scope, whose: str) -> None:
-    """UnknownLabelError unless the scope's ADL is one of its users' ADLs: the
-    population's, one of their own, or one their observations are nearest to
-    (an older seed's). The cheap questions first: most ADLs asked are the seed's."""
+def _checked_period(
+    reads: TrendReads, scope: Scope, whose: str, needed: bool
+) -> tuple[float, float] | None:
+    """The scope's period (None when it has no observations, or is not ``needed`` and
+    not read), once its ADL is known to be one of its users': the population's, one
+    of their own, or one their observations are nearest to (an older seed's). An ADL
+    with observations in scope needs no other question; UnknownLabelError otherwise."""
     adl = scope.adl
-    if adl is None:
-        return
-    population = reads.seed_adls()
-    if adl in population or reads.period(scope) is not None:
-        return
-    known = population | reads.own_adls(scope.user_ids)
+    if adl is None and not needed:
+        return None
+    found = reads.period(scope)
+    if adl is None or found is not None:
+        return found
+    known = reads.seed_adls() | reads.own_adls(scope.user_ids)
     if adl not in known:
         raise UnknownLabelError(
             f"Unknown ADL {adl!r}; the ADLs of {whose}: "
             f"{', '.join(repr(label) for label in sorted(known)) or 'none'}.",
             adl,
         )
+    return None
 
 
 def _trend(
@@ -365,6 +371,7 @@ def _trend(
     user_names: tuple[str, ...],
     scope: Scope,
     *,
+    period: tuple[float, float] | None,
     start: Any,
     end: Any,
     by: str | timedelta,
@@ -378,11 +385,12 @@ def _trend(
     cusum_h: float,
 ) -> Trend:
     """:func:`trend` of ``scope`` on ``reads``, its ADL and metrics checked
-    (every option as :func:`trend` has it, defaults applied)."""
+    (every option as :func:`trend` has it, defaults applied), ``period`` the
+    scope's (:func:`_checked_period`; read only when ``start`` or ``end`` is None)."""
     adl = scope.adl
     oldest = newest = 0.0
     if start is None or end is None:
-        found = reads.period(scope)
+        found = period
         if found is None:
             raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
         oldest, newest = found
@@ -478,9 +486,13 @@ def trend_per_user(
             )
         ids = reads.user_ids(names)
         # the cohort's ADL: a user without data of it gets windows of count 0
-        _check_adl(reads, Scope(ids, adl), "every user" if users is None else ", ".join(names))
+        found = _checked_period(
+            reads,
+            Scope(ids, adl),
+            "every user" if users is None else ", ".join(names),
+            start is None or end is None,
+        )
         if start is None or end is None:
-            found = reads.period(Scope(ids, adl))
             if found is None:
                 raise ParameterError(
                     f"No observations for users {tuple(names)} and ADL {adl!r}.", adl
@@ -488,6 +500,8 @@ def trend_per_user(
             start = found[0] if start is None else start
             end = found[1] + 1e-6 if end is None else end
         return {
-            name: _trend(reads, (name,), Scope((uid,), adl), start=start, end=end, **settings)
+            name: _trend(
+                reads, (name,), Scope((uid,), adl), period=None, start=start, end=end, **settings
+            )
             for name, uid in zip(names, ids, strict=True)
         }
