@@ -5,10 +5,10 @@ The rule is that of :mod:`adlstate.decision` (stated with its guarantee in
 calibration, then, beyond t_unseen only, the off-span ratio b. A
 :class:`Decider` holds what the rule needs of one population seed under one
 :class:`~adlstate.policy.Policy` (each class's t_shape and range), computed
-when the seed is loaded; a single observation is a batch of one (under r,
-decided by the same functions on Python floats, without the batch's masks
-and arrays; ``tests/test_decider.py`` holds the two paths equal, value and
-type).
+when the seed is loaded; a single observation is a batch of one (its
+rows go through the scalar paths of the same functions: Python floats, the
+same arithmetic; ``tests/test_decider.py`` holds a row alone equal to its
+row of a batch, value and type).
 
 Calibration of class k: the user's own labelled performances of k once
 there are ``own_calibration_min`` of them (the last ``calibration_window``),
@@ -25,6 +25,7 @@ new one to the extent the classes share a shape); ``"class"`` never pools,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,34 @@ __all__ = ["Decider"]
 
 #: (t_unseen, t_atypical, the calibration's size, whether it is the user's own, its scores)
 Thresholds = tuple[float, float, int, bool, NDArray[np.float64]]
+#: The columns decided per nearest class (the rest come from the space's scores).
+_GROUP_COLUMNS = (
+    "state",
+    "score",
+    "p_value",
+    "t_unseen",
+    "t_atypical",
+    "n_calibration",
+    "personal",
+    "off_span",
+    "t_shape",
+)
+
+
+def _first(values: NDArray[Any]) -> Any:
+    return values.item(0)
+
+
+def _whole(values: NDArray[Any]) -> NDArray[Any]:
+    return values
+
+
+def _alone(value: Any) -> list[Any]:
+    return [value]
+
+
+def _as_list(values: NDArray[Any]) -> list[Any]:
+    return values.tolist()  # type: ignore[no-any-return]
 
 
 class Decider:
@@ -188,146 +217,129 @@ class Decider:
         self, profile: UserProfile, vectors: NDArray[np.float64], means: NDArray[np.float64]
     ) -> dict[str, list[Any]]:
         """Decide rows ``vectors`` (N, dim) of mean motion ``means`` (N,) against the
-        profile's space as it stands.
+        profile's space as it stands; a single observation is a batch of one.
 
         Returns one list per column of :data:`~adlstate.observation.DECISION_COLUMNS`
         (state as its code), None where a gated row has no value.
         """
-        if means.shape[0] == 1 and self.policy.rule is None:
-            return self._decide_one(profile, vectors, float(means[0]))
-        return self._decide_rows(profile, vectors, means)
-
-    def _decide_one(
-        self, profile: UserProfile, vectors: NDArray[np.float64], mean: float
-    ) -> dict[str, list[Any]]:
-        """:meth:`_decide_rows` of one row (1, dim) under r, in Python floats: the
-        same functions on the same values (their scalar paths, the arithmetic of
-        their array paths), without the masks and arrays a batch needs."""
-        gate = self.population.gate
-        if not mean > gate.m_min:  # gated: non-ADL, code 0, no values
-            return {key: [0] if key == "state" else [None] for key in DECISION_COLUMNS}
-        score = profile.space.score(vectors[0])
-        label, d_min = score.label, score.d_min
-        size_key = profile.calibration_key(label, score.n_k)
-        ratio = (
-            calibration.normalised_ratio(d_min, score.d_k, score.n_k)
-            if size_key > 0
-            else calibration.few_shot_ratio(d_min, score.d_k, -size_key)
-        )
-        tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
-        unlike = False
-        off_span: float | None = None
-        t_shape: float | None = None
-        if ratio > tu:  # the second number is only read beyond t_unseen
-            far_unlike, far_off_span, t_shape = self._unlike(
-                profile, label, vectors, np.array([d_min])
-            )
-            unlike, off_span = bool(far_unlike[0]), float(far_off_span[0])
-        state = int(state_codes(ratio, tu, ta, unlike, bool(mean >= gate.m_max)))
-        return {
-            "state": [state],
-            "label": [None if state == 0 else label],
-            "s": [None if math.isnan(score.s) else score.s],
-            "d_min": [d_min],
-            "d_k": [score.d_k],
-            "var_k": [score.var_k],
-            "n_k": [score.n_k],
-            "score": [ratio],
-            "p_value": [calibration.p_value(ratio, calibration_scores)],
-            "t_unseen": [tu],
-            "t_atypical": [ta],
-            "n_calibration": [used],
-            "personal": [own],
-            "off_span": [off_span],
-            "t_shape": [t_shape],
-        }
-
-    def _decide_rows(
-        self, profile: UserProfile, vectors: NDArray[np.float64], means: NDArray[np.float64]
-    ) -> dict[str, list[Any]]:
-        """:meth:`decide`, for any batch and rule."""
         gate = self.population.gate
         n = means.shape[0]
-        rows = np.flatnonzero(means > gate.m_min)
-        if rows.shape[0] == 0:  # all gated: non-ADL, code 0, no values
+        passed = means > gate.m_min
+        m = int(np.count_nonzero(passed))
+        if m == 0:  # all gated: non-ADL, code 0, no values
             return {key: [0] * n if key == "state" else [None] * n for key in DECISION_COLUMNS}
-        everyone = rows.shape[0] == n
-        kept = vectors if everyone else vectors[rows]
+        everyone = m == n
+        rows = None if everyone else np.flatnonzero(passed)
+        kept = vectors if rows is None else vectors[rows]
+        high = (means if rows is None else means[rows]) >= gate.m_max
         scores = profile.space.score_many(kept)
-        m = rows.shape[0]
-        ratio, t_unseen, t_atypical, p_values, size, off_span, t_shape = np.zeros((7, m))
-        personal, unlike, read = np.zeros((3, m), dtype=bool)  # read: rows whose b was computed
-        label_list = scores.labels.tolist()
-        numbering: dict[str, int] = {}
-        codes = [numbering.setdefault(x, len(numbering)) for x in label_list]
-        single = len(numbering) == 1
-        rule = self.policy.rule
-        for label, code in numbering.items():
-            # One label (a batch of one, a run of one ADL) needs no mask; one row is
-            # passed as floats, the calibration functions' scalar path (same arithmetic).
-            mask: Any = slice(None) if single else np.equal(codes, code)
-
-            def part(values: NDArray[Any], mask: Any = mask) -> Any:
-                return values.item(0) if m == 1 else values[mask]
-
-            if rule is not None:  # the rule's nonconformity, on the rule's calibration
-                ratio[mask] = class_scores(
-                    rule, kept[mask], self._rule_members(profile, label), label
-                )
-                # a class of the user's alone takes the pool
-                found = self._rule_thresholds.get(label, self._rule_thresholds[None])
-                tu, ta, used, own, calibration_scores = found
-            else:
-                size_key = profile.calibration_key(label, int(scores.n_k[codes.index(code)]))
-                ratio[mask] = (
-                    calibration.normalised_ratio(
-                        part(scores.d_min), part(scores.d_k), part(scores.n_k)
-                    )
-                    if size_key > 0
-                    else calibration.few_shot_ratio(part(scores.d_min), part(scores.d_k), -size_key)
-                )
-                tu, ta, used, own, calibration_scores = self.thresholds(profile, label, size_key)
-            t_unseen[mask], t_atypical[mask], size[mask], personal[mask] = tu, ta, used, own
-            p_values[mask] = calibration.p_value(part(ratio), calibration_scores)
-            far = ratio > tu
-            if not single:
-                far &= mask
-            if far.any():  # the second number is only read beyond t_unseen
-                unlike[far], off_span[far], t_shape[far] = self._unlike(
-                    profile, label, kept[far], scores.d_min[far]
-                )
-                read |= far
-        high = (means if everyone else means[rows]) >= gate.m_max
-        states = (
-            np.array([state_codes(ratio.item(0), tu, ta, unlike.item(0), high.item(0))])
-            if m == 1
-            else state_codes(ratio, t_unseen, t_atypical, unlike, high)
-        )
+        label_list: list[str] = scores.labels.tolist()
         values: dict[str, list[Any]] = {
-            "state": states.tolist(),
-            "label": [
-                None if c == 0 else x for c, x in zip(states.tolist(), label_list, strict=True)
-            ],
+            "state": [],
+            "label": label_list,
             "s": [None if math.isnan(x) else x for x in scores.s.tolist()],
             "d_min": scores.d_min.tolist(),
             "d_k": scores.d_k.tolist(),
             "var_k": scores.var_k.tolist(),
             "n_k": scores.n_k.tolist(),
-            "score": ratio.tolist(),
-            "p_value": p_values.tolist(),
-            "t_unseen": t_unseen.tolist(),
-            "t_atypical": t_atypical.tolist(),
-            "n_calibration": size.astype(np.int64).tolist(),
-            "personal": personal.tolist(),
-            "off_span": [x if r else None for x, r in zip(off_span.tolist(), read, strict=True)],
-            "t_shape": [x if r else None for x, r in zip(t_shape.tolist(), read, strict=True)],
         }
-        if everyone:
-            return values
+        groups: dict[str, list[int]] = {}
+        for row, label in enumerate(label_list):
+            groups.setdefault(label, []).append(row)
+        if len(groups) == 1:  # a batch of one, a run of one ADL: no gathering
+            values.update(
+                self._decide_class(
+                    profile, label_list[0], kept, scores.d_min, scores.d_k, scores.n_k, high
+                )
+            )
+        else:
+            for key in _GROUP_COLUMNS:
+                values[key] = [None] * m
+            for label, group in groups.items():
+                decided = self._decide_class(
+                    profile,
+                    label,
+                    kept[group],
+                    scores.d_min[group],
+                    scores.d_k[group],
+                    scores.n_k[group],
+                    high[group],
+                )
+                for key, column in decided.items():
+                    target = values[key]
+                    for row, value in zip(group, column, strict=True):
+                        target[row] = value
+        # the nearest ADL is no label of a performance unlike any ADL (code 0)
+        values["label"] = [
+            None if c == 0 else x for c, x in zip(values["state"], label_list, strict=True)
+        ]
+        if rows is None:
+            return {key: values[key] for key in DECISION_COLUMNS}
         columns: dict[str, list[Any]] = {}
-        for key, column in values.items():
+        for key in DECISION_COLUMNS:
             # gated: non-ADL, code 0; an object array keeps each value as it is
             scattered = np.full(n, 0 if key == "state" else None, dtype=object)
-            scattered[rows] = column
+            scattered[rows] = values[key]
             columns[key] = scattered.tolist()
         return columns
+
+    def _decide_class(
+        self,
+        profile: UserProfile,
+        label: str,
+        vectors: NDArray[np.float64],
+        distances: NDArray[np.float64],
+        spreads: NDArray[np.float64],
+        counts: NDArray[np.int64],
+        high: NDArray[np.bool_],
+    ) -> dict[str, list[Any]]:
+        """Steps 2-4 for g rows ``vectors`` (g, dim) whose nearest class is ``label``,
+        at ``distances`` (D_min) from it, of D_k ``spreads`` and ``counts`` members,
+        ``high`` where M >= M_max; the columns of :data:`_GROUP_COLUMNS`.
+
+        One row goes through the functions' scalar paths (Python floats: the
+        same arithmetic as their array paths, at a tenth of the cost of numpy's
+        calls on arrays of one).
+        """
+        g = distances.shape[0]
+        take: Callable[[NDArray[Any]], Any] = _first if g == 1 else _whole
+        listed: Callable[[Any], list[Any]] = _alone if g == 1 else _as_list
+        d_min = take(distances)
+        rule = self.policy.rule
+        if rule is not None:  # the rule's nonconformity, on the rule's calibration
+            ratio = take(class_scores(rule, vectors, self._rule_members(profile, label), label))
+            # a class of the user's alone takes the pool
+            found = self._rule_thresholds.get(label, self._rule_thresholds[None])
+        else:
+            size_key = profile.calibration_key(label, counts.item(0))
+            ratio = (
+                calibration.normalised_ratio(d_min, take(spreads), take(counts))
+                if size_key > 0
+                else calibration.few_shot_ratio(d_min, take(spreads), -size_key)
+            )
+            found = self.thresholds(profile, label, size_key)
+        tu, ta, used, own, calibration_scores = found
+        far = ratio > tu
+        far_rows: list[int] = ([0] if far else []) if g == 1 else np.flatnonzero(far).tolist()
+        unlike = np.zeros(g, dtype=bool)
+        off_span: list[Any] = [None] * g
+        t_shape: list[Any] = [None] * g
+        if far_rows:  # the second number is only read beyond t_unseen
+            found_unlike, found_off_span, shape_threshold = self._unlike(
+                profile, label, vectors[far_rows], distances[far_rows]
+            )
+            unlike[far_rows] = found_unlike
+            for row, value in zip(far_rows, found_off_span.tolist(), strict=True):
+                off_span[row], t_shape[row] = value, shape_threshold
+        states = state_codes(ratio, tu, ta, take(unlike), take(high))
+        return {
+            "state": listed(states),
+            "score": listed(ratio),
+            "p_value": listed(calibration.p_value(ratio, calibration_scores)),
+            "t_unseen": [tu] * g,
+            "t_atypical": [ta] * g,
+            "n_calibration": [used] * g,
+            "personal": [own] * g,
+            "off_span": off_span,
+            "t_shape": t_shape,
+        }

@@ -111,22 +111,28 @@ def test_the_population_range_of_a_shapeless_class_is_around_the_populations_cen
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10**6), user=st.sampled_from(["ann", "new"]))
-def test_the_one_row_path_is_the_batch_path_exactly(tracker, seed, user) -> None:
-    # observe's path (_decide_one) against the batch path given the same row: the
-    # same values of the same types, gated, few-shot, own class, far or not
+def test_a_row_alone_is_its_row_of_the_batch_exactly(tracker, seed, user) -> None:
+    # observe's case (a batch of one: the scalar paths of the decision's functions)
+    # against the same row among others (their array paths): the same values of
+    # the same types, gated, few-shot, own class, far or not. Floats may differ in
+    # the last bits where a block's products sum in another order than one row's
+    # (the space's search and S, b's whitening); states and labels may not.
     decider = tracker._require_decider()
     profile = profile_of(tracker, "ann") if user == "ann" else tracker._profile(0, user)
     e, m = batch(seed, 12)
     means = m.mean(axis=1)
     means[seed % 12] = tracker.gate.m_min
+    together = decider.decide(profile, e, means)
     far = 0
     for i in range(12):
-        fast = decider.decide(profile, e[i : i + 1], means[i : i + 1])
-        general = decider._decide_rows(profile, e[i : i + 1], means[i : i + 1])
-        assert list(fast) == list(general)
-        for key in general:
-            assert [type(x) for x in fast[key]] == [type(x) for x in general[key]], key
-            assert fast[key] == general[key], key
-        far += general["off_span"][0] is not None
+        alone = decider.decide(profile, e[i : i + 1], means[i : i + 1])
+        assert list(alone) == list(together)
+        for key, column in together.items():
+            assert type(alone[key][0]) is type(column[i]), key
+            if isinstance(column[i], float):
+                assert alone[key][0] == pytest.approx(column[i], rel=1e-12, abs=1e-12), key
+            else:
+                assert alone[key] == [column[i]], key
+        far += alone["off_span"][0] is not None
     if user == "ann":
         assert far > 0  # the noisy rows of batch() reach the second number
