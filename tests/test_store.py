@@ -404,7 +404,9 @@ def test_opening_checks_the_whole_file_only_after_an_unclean_close(
 
     import adlstate.store
 
-    monkeypatch.setattr(adlstate.store, "_FULL_CHECK_BYTES", 0)  # as if this store were large
+    monkeypatch.setattr(
+        adlstate.store.sqlite_file, "_FULL_CHECK_BYTES", 0
+    )  # as if this store were large
 
     path = tmp_path / "store.db"
     tracker = make_tracker(path)

@@ -26,6 +26,7 @@ from sqlalchemy.pool import StaticPool
 
 from adlstate.errors import StoreError
 from adlstate.store.schema import observations, users
+from adlstate.store.sqlite_file import check_sqlite_file
 
 __all__ = [
     "ConcurrentWriteError",
@@ -71,9 +72,10 @@ class Dialect(ABC):
     def create_engine(self, url: str) -> sa.Engine:
         """The engine of ``url``, its connections set up for this backend."""
 
-    def file(self, url: str) -> Path | None:
-        """The database file to check, read only, before any connection opens it."""
-        return None
+    @abstractmethod
+    def check_before_connect(self, url: str) -> None:
+        """Refuse, reading it only, a database that no connection may open (one that
+        connecting would write to before it is known to be an adlstate store)."""
 
     def compiler(self, engine: sa.Engine) -> sa.engine.Dialect:
         """The dialect compiling statements for the driver's cursor, named parameters."""
@@ -149,8 +151,10 @@ class SqliteDialect(Dialect):
 
         return engine
 
-    def file(self, url: str) -> Path | None:
-        return None if self.in_memory else Path(url[len("sqlite:///") :])
+    def check_before_connect(self, url: str) -> None:
+        # connecting writes a file's header (WAL mode): check it first
+        if not self.in_memory:
+            check_sqlite_file(Path(url[len("sqlite:///") :]), self.busy_timeout)
 
     def compiler(self, engine: sa.Engine) -> sa.engine.Dialect:
         # sqlite3 takes :name parameters (SQLAlchemy's default for it is qmark)
@@ -210,6 +214,10 @@ class PostgresDialect(Dialect):
 
     def create_engine(self, url: str) -> sa.Engine:
         return sa.create_engine(url, pool_pre_ping=True)
+
+    def check_before_connect(self, url: str) -> None:
+        # connecting writes nothing: the store's identity is checked on a connection
+        return None
 
     def insert_ignoring(self, table: sa.Table, keys: list[str]) -> Any:
         return pg_dialects.insert(table).on_conflict_do_nothing(index_elements=keys)
