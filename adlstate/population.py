@@ -42,6 +42,7 @@ __all__ = [
     "equal_error_split",
     "fit_shape",
     "ledoit_wolf_shrinkage",
+    "noise_edge",
     "off_span_ratio",
     "random_offset_scores",
     "shape_scores",
@@ -56,6 +57,13 @@ CalibrationKey = tuple[str, str | None, int]
 #: (up to 21% of typical b beyond the 95% point of b, measured on seed classes
 #: of 42-52 members in 128-256 dimensions; 6-11% with ten folds).
 SHAPE_FOLDS = 10
+
+#: The size key of b's stored calibration scores: the revision of the rule that
+#: marks a shape's own directions (:func:`fit_shape`), so that a store calibrated
+#: under an earlier rule computes (and stores) b's scores again instead of reading
+#: scores of another statistic. 0: above the mean variance; 1: and beyond the
+#: noise edge (:func:`noise_edge`).
+SHAPE_REVISION = 1
 
 #: Random offset directions per class from which b's law for a new ADL is read.
 RANDOM_OFFSETS = 512
@@ -72,7 +80,8 @@ class ClassShape:
 
     ``vectors`` (dim, r) are orthonormal, ``values`` (r,) their variances,
     ``floor`` the variance of every direction outside them; ``high`` (r,)
-    marks the directions whose variance exceeds the mean (trace / dim).
+    marks the class's own directions: variance above the mean (trace / dim)
+    and sample variance beyond the noise edge (:func:`noise_edge`).
     """
 
     vectors: NDArray[np.float64]
@@ -124,19 +133,46 @@ def fit_shape(members: NDArray[np.float64]) -> ClassShape | None:
     # a floor above zero: a direction no member varies in is rare, not impossible
     floor = max(shrinkage, 1e-3) * mu
     shrunk = (1.0 - shrinkage) * values + floor
-    high = shrunk > mu * (1.0 + 1e-9)
+    # The class's own directions: above the mean variance, and beyond what sampling
+    # noise alone gives n members (a low-rank class's floor spreads its sample
+    # eigenvalues above the mean when n is not much larger than dim, and those
+    # directions, marked high, made b blind to offsets off the class's span).
+    high = (shrunk > mu * (1.0 + 1e-9)) & (values > noise_edge(values, dim, n))
     if not high.any():
         high[0] = True
     return ClassShape(np.ascontiguousarray(vectors), shrunk, floor, high)
 
 
+def noise_edge(values: NDArray[np.float64], dim: int, n: int) -> float:
+    """The largest sample eigenvalue that noise alone gives n members in ``dim``
+    dimensions: the Marchenko-Pastur upper edge ``sigma^2 (1 + sqrt(dim / (n - 1)))^2``.
+
+    ``values`` are the sample covariance's non-zero eigenvalues (any order; the
+    others are 0). sigma^2, the variance of the directions that are noise, is
+    the mean eigenvalue of those below the edge, found by fixed point from the
+    mean of all (each step can only move eigenvalues above the edge, so at most
+    ``len(values)`` steps). With no spread the edge is 0.
+    """
+    factor = (1.0 + math.sqrt(dim / max(n - 1, 1))) ** 2
+    signal = np.zeros(values.shape[0], dtype=bool)
+    edge = float(values.sum()) / dim * factor
+    for _ in range(values.shape[0]):
+        found = values > edge
+        if (found == signal).all() or found.sum() >= dim:
+            break
+        signal = found
+        # the rest summed directly: the total less the signal would cancel
+        edge = float(values[~signal].sum()) / (dim - int(signal.sum())) * factor
+    return edge
+
+
 def off_span_ratio(offsets: NDArray[np.float64], shape: ClassShape | None) -> NDArray[np.float64]:
     """b of offsets (N, dim) from a class centre: low-variance over high-variance energy.
 
-    Whitened by the shape, the mean squared coordinate in the directions of
-    below-mean variance (those outside ``shape.vectors`` included) divided
-    by the mean squared coordinate in the directions of above-mean
-    variance. Scale-free; +inf for a class without a shape (no spread).
+    Whitened by the shape, the mean squared coordinate in the directions not
+    marked ``shape.high`` (those outside ``shape.vectors`` included) divided
+    by the mean squared coordinate in the ``high`` ones (the class's own).
+    Scale-free; +inf for a class without a shape (no spread).
     """
     if shape is None:
         return np.full(offsets.shape[0], np.inf)
@@ -220,7 +256,7 @@ class Population:
     :func:`adlstate.calibration.few_shot_scores`, or, where :attr:`groups`
     names each member's subject, within subjects:
     :func:`adlstate.calibration.grouped_few_shot_scores`); ``scores[("b", label,
-    0)]`` those of b. Label None is the pool of every class.
+    SHAPE_REVISION)]`` those of b. Label None is the pool of every class.
     """
 
     seed_id: int
@@ -283,14 +319,14 @@ class Population:
             computed[("r", None, size)] = np.sort(np.concatenate(parts))
         for label in labels:
             self.shapes[label] = fit_shape(self.members[label])
-        if ("b", None, 0) not in self.scores:
+        if ("b", None, SHAPE_REVISION) not in self.scores:
             pooled = []
             for index, label in enumerate(labels):
                 rng = np.random.default_rng([self.seed_id, index, 7])
                 part = shape_scores(self.members[label], rng)
                 pooled.append(part)
-                computed[("b", label, 0)] = part
-            computed[("b", None, 0)] = np.sort(np.concatenate(pooled))
+                computed[("b", label, SHAPE_REVISION)] = part
+            computed[("b", None, SHAPE_REVISION)] = np.sort(np.concatenate(pooled))
         self.scores.update(computed)
         return computed
 
@@ -304,8 +340,9 @@ class Population:
 
     def b_scores(self, label: str) -> NDArray[np.float64]:
         """The calibration of b for ``label`` (its own, or the pool, as for r)."""
-        own = self.scores[("b", label, 0)]
-        return own if self.calibrates_itself(own.shape[0]) else self.scores[("b", None, 0)]
+        own = self.scores[("b", label, SHAPE_REVISION)]
+        pooled = self.scores[("b", None, SHAPE_REVISION)]
+        return own if self.calibrates_itself(own.shape[0]) else pooled
 
 
 def needs_pool(m: int, alpha: float) -> bool:

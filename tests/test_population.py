@@ -13,6 +13,7 @@ from adlstate.population import (
     equal_error_split,
     fit_shape,
     ledoit_wolf_shrinkage,
+    noise_edge,
     off_span_ratio,
     random_offset_scores,
     shape_scores,
@@ -57,7 +58,58 @@ def test_shape_is_the_shrunk_covariance(n, dim) -> None:
     v = shape.vectors
     rebuilt = v @ np.diag(shape.values) @ v.T + shape.floor * (np.eye(dim) - v @ v.T)
     np.testing.assert_allclose(rebuilt, expected, atol=1e-9 * mu)
-    np.testing.assert_array_equal(shape.high, shape.values > mu * (1 + 1e-9))
+    sample = np.sort(np.linalg.eigvalsh(s))[::-1][: shape.values.shape[0]]
+    edge = direct_noise_edge(sample, dim, n)
+    np.testing.assert_array_equal(shape.high, (shape.values > mu * (1 + 1e-9)) & (sample > edge))
+
+
+def direct_noise_edge(values: np.ndarray, dim: int, n: int) -> float:
+    """The Marchenko-Pastur edge of the noise directions, taking the largest
+    eigenvalues out one at a time while each lies beyond the edge of the rest."""
+    ordered = np.sort(values)[::-1]
+    factor = (1 + np.sqrt(dim / max(n - 1, 1))) ** 2
+    for k in range(ordered.shape[0] + 1):
+        edge = ordered[k:].sum() / (dim - k) * factor
+        if k == ordered.shape[0] or k == dim - 1 or ordered[k] <= edge:
+            return float(edge)
+    raise AssertionError("unreachable")
+
+
+@settings(max_examples=60)
+@given(
+    st.lists(st.floats(1e-6, 1e6), min_size=1, max_size=30),
+    st.integers(0, 30),
+    st.integers(2, 500),
+)
+def test_noise_edge_is_the_fixed_point_of_the_noise_level(values, extra, n) -> None:
+    spectrum = np.asarray(values)
+    dim = spectrum.shape[0] + extra  # the other eigenvalues are 0
+    assert noise_edge(spectrum, dim, n) == pytest.approx(
+        direct_noise_edge(spectrum, dim, n), rel=1e-9
+    )
+
+
+@pytest.mark.parametrize(("n", "dim", "rank"), [(400, 256, 5), (200, 128, 3), (40, 16, 4)])
+def test_a_low_rank_class_has_its_own_directions_and_no_more(n, dim, rank) -> None:
+    # Half the variance in a floor of dim - rank directions (as simulate's low-rank
+    # classes): with n not much larger than dim the floor's sample eigenvalues spread
+    # above the mean variance (tens of directions were marked the class's own), but
+    # not beyond the noise edge; b then tells random offsets from typical ones.
+    rng = np.random.default_rng(n + dim)
+    variances = np.full(dim, 0.02)
+    variances[:rank] = 1.0
+    variances *= dim / variances.sum()
+    basis, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
+    members = rng.normal(size=(n, dim)) * np.sqrt(variances) @ basis.T
+    shape = fit_shape(members)
+    assert shape is not None
+    # the class's directions, and at most a noise direction or two at the edge's
+    # fluctuation (the largest noise eigenvalue crosses it now and then)
+    assert rank <= int(shape.high.sum()) <= rank + 2
+    own = shape.vectors[:, shape.high]
+    assert np.sum((basis[:, :rank].T @ own) ** 2) > 0.95 * rank
+    _, error = equal_error_split(shape_scores(members, rng), random_offset_scores(shape, rng))
+    assert error < SHAPELESS_ERROR  # b decides in this class
 
 
 def direct_off_span(offsets: np.ndarray, members: np.ndarray) -> np.ndarray:
@@ -70,7 +122,10 @@ def direct_off_span(offsets: np.ndarray, members: np.ndarray) -> np.ndarray:
     shrunk = (1 - shrinkage) * s + max(shrinkage, 1e-3) * mu * np.eye(dim)
     values, vectors = np.linalg.eigh(shrunk)
     whitened = (offsets @ vectors) ** 2 / values
-    high = values > mu * (1 + 1e-9)
+    sample = np.linalg.eigvalsh(s)
+    edge = direct_noise_edge(sample[sample > 1e-12 * sample.max()], dim, n)
+    along = np.einsum("ji,jk,ki->i", vectors, s, vectors)  # S's variance along each
+    high = (values > mu * (1 + 1e-9)) & (along > edge)
     return whitened[:, ~high].mean(axis=1) / whitened[:, high].mean(axis=1)
 
 
