@@ -306,3 +306,30 @@ def test_grouped_calibration_is_stored_and_read_back(tmp_path) -> None:
             before.state,
         )
     assert written.shape == (8,)  # 4 subjects x 2 trials, each against its other trial
+
+
+def test_b_scores_of_an_earlier_shape_rule_are_computed_again(tmp_path) -> None:
+    import sqlalchemy as sa
+
+    from adlstate.population import SHAPE_REVISION
+    from adlstate.simulate import World
+    from adlstate.store.schema import seed_calibration
+
+    world = World(dim=8, n_adls=3, seed=6)
+    path = tmp_path / "store.db"
+    with Tracker(path) as tracker:
+        tracker.seed(*world.seed_set(per_class=30))
+        current = tracker.store.calibration(1)
+        # as a store calibrated under revision 0 holds them: other scores, other key
+        with tracker.store.transaction() as connection:
+            connection.execute(
+                sa.update(seed_calibration)
+                .where(seed_calibration.c.kind == "b")
+                .values(size=SHAPE_REVISION - 1)
+            )
+    with Tracker(path) as reopened:
+        stored = reopened.store.calibration(1)
+    for key, values in current.items():
+        np.testing.assert_array_equal(stored[key], values)  # b computed again, and stored
+    kept = {key for key in stored if key[0] == "b" and key[2] == SHAPE_REVISION - 1}
+    assert len(kept) == len([key for key in current if key[0] == "b"])  # the old rows stay
