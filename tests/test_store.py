@@ -445,6 +445,34 @@ def test_a_small_store_gets_the_whole_check_at_every_open(make_tracker, tmp_path
         Store(path)
 
 
+def test_a_failed_write_never_leaves_the_writer_unable_to_write(store_url) -> None:
+    # On PostgreSQL a statement that fails inside the writer's pipeline could leave
+    # the connection in pipeline mode with results unread, and every later write
+    # failed with the aborted pipeline's error (first after about 150 rounds here,
+    # then for good); the store now replaces such a connection.
+    with Store(store_url) as store:
+        user = store.user_id("ann", create=True)
+        stats = {
+            "user_id": user,
+            "label": "walk",
+            "n": 1,
+            "centroid": b"\x00" * 8,
+            "mean_distance": 0.0,
+            "variance": 0.0,
+            "last_observation": 0,
+        }
+        for n in range(1, 601):
+            with pytest.raises(StoreError, match="refused a write"), store.writing([user]) as w:
+                w.put_stats([{**stats, "n": -n}])
+                w.put_stats([{**stats, "user_id": -1}])  # no such user: the foreign key fails
+            with pytest.raises(KeyError), store.writing([user]) as writer:
+                writer.put_stats([{**stats, "n": -n}])
+                raise KeyError("the caller's own error: rolled back")
+            with store.writing([user]) as writer:
+                writer.put_stats([{**stats, "n": n}])
+            assert store.class_stats(user)["walk"].n == n
+
+
 def test_both_write_paths_commit_roll_back_and_refuse_alike(store_url) -> None:
     """transaction() (SQLAlchemy statements) and writing() (the Writer) are one
     write path: what fails inside is rolled back, a driver's error becomes a

@@ -329,6 +329,15 @@ class Store:
         with self.transaction() as connection:
             _migrate.upgrade(connection)
 
+    def _replace_writer(self) -> None:
+        """Discard the writer's connection, left unusable by a failed transaction
+        (closing it ends that transaction on the server), for a new one; the
+        next :meth:`writing` builds its :class:`Writer` on it."""
+        broken, self._writer_state = self._writer, None
+        with suppress(Exception):  # already broken: nothing to save in closing it
+            broken.invalidate()
+        self._writer = self.engine.raw_connection()
+
     def close(self) -> None:
         """Release every connection."""
         if self._writer is not None:
@@ -892,6 +901,7 @@ class Writer:
         }
         self._rounds: Rounds = store.dialect.rounds(connection, self._sql)
         self._cursor = self._rounds.cursor
+        self._store = store
 
     def begin(self, user_ids: Sequence[int]) -> None:
         self._rounds.begin(user_ids)
@@ -903,7 +913,11 @@ class Writer:
 
     def end(self, command: str) -> None:
         """``"COMMIT"`` or ``"ROLLBACK"`` the transaction :meth:`begin` opened."""
-        self._rounds.end(command)
+        try:
+            self._rounds.end(command)
+        finally:
+            if not self._rounds.usable():
+                self._store._replace_writer()
 
     def data_version(self) -> int | None:
         """A value that changes whenever another connection may have written.

@@ -44,6 +44,8 @@ _SYNCHRONOUS = {"normal": "NORMAL", "full": "FULL"}
 
 #: libpq's PQTRANS_IDLE: no transaction open on the connection.
 _PG_IDLE = 0
+#: libpq's PQpipelineStatus of a connection out of pipeline mode.
+_PG_PIPELINE_OFF = 0
 
 #: SQLite's record of the largest id each AUTOINCREMENT table has used.
 _SQLITE_SEQUENCE = sa.table("sqlite_sequence", sa.column("name"), sa.column("seq"))
@@ -275,6 +277,11 @@ class Rounds(ABC):
     @abstractmethod
     def begin(self, user_ids: Sequence[int]) -> None:
         """Begin a write transaction, serialised with every other writer of ``user_ids``."""
+
+    def usable(self) -> bool:
+        """Whether the connection can run another transaction after :meth:`end`
+        (a failed one can leave it unusable; the store then replaces it)."""
+        return True
 
     @abstractmethod
     def user_exists(self, user_id: int) -> bool:
@@ -514,5 +521,15 @@ class PostgresRounds(Rounds):
         if pipeline is not None:
             with suppress(self._driver.Error):
                 pipeline.__exit__(None, None, None)
+        if not self.usable():
+            return  # the rollback cannot be sent; closing the connection ends the transaction
         if self._driver.pgconn.transaction_status != _PG_IDLE:
             self._driver.execute("ROLLBACK")
+
+    def usable(self) -> bool:
+        """False when the connection was left in pipeline mode: leaving a pipeline
+        whose statement failed can miss results still on their way (psycopg stops
+        reading when none has arrived yet), and a connection left in that mode
+        answers every later statement with the aborted pipeline's error."""
+        connection = self._driver.pgconn
+        return not self._driver.closed and connection.pipeline_status == _PG_PIPELINE_OFF
