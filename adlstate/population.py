@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from adlstate import calibration
 from adlstate._members import ClassMembers
 from adlstate.motion import MotionGate
+from adlstate.space import EmbeddingSpace
 
 __all__ = [
     "ClassShape",
@@ -236,6 +237,17 @@ class Population:
     #: named them: few-shot centres are then calibrated within subjects.
     groups: dict[str, NDArray[np.int64]] | None = None
     scores: dict[CalibrationKey, NDArray[np.float64]] = field(default_factory=dict)
+    _space: EmbeddingSpace | None = field(default=None, init=False, repr=False, compare=False)
+
+    def space(self) -> EmbeddingSpace:
+        """A new space of the population's classes (shared, frozen), in seed order:
+        where every user's space starts. A copy of one built once per seed, the
+        same bits as building it again."""
+        if self._space is None:
+            self._space = EmbeddingSpace(self.dim)
+            for label, shared in self.classes.items():
+                self._space.put_class(label, shared)
+        return self._space.copy()
 
     def sizes(self, personal_min: int) -> list[int]:
         """The calibration keys' sizes a tracker with ``personal_min`` can ask for."""

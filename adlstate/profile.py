@@ -84,14 +84,13 @@ class UserProfile:
         cls, store: Store, population: Population, policy: Policy, user_id: int, name: str
     ) -> UserProfile:
         """The profile of user ``user_id`` as its log stands (id 0: a user with no log)."""
-        space = EmbeddingSpace(population.dim)
-        for label, shared in population.classes.items():
-            space.put_class(label, shared)
-        # The newest id first: anything committed while the rest is read makes
-        # it stale, and the check under the write lock then reloads.
-        profile = cls(user_id, name, population, policy, store, space, store.last_id(user_id))
-        snapshots = store.class_stats(user_id)
-        for label, count, last in store.class_counts(user_id):
+        space = population.space()
+        # One read transaction: a commit made meanwhile leaves last_id behind
+        # the log, and the check under the write lock then reloads.
+        log = store.user_log(user_id)
+        profile = cls(user_id, name, population, policy, store, space, log.last_id)
+        snapshots = log.snapshots
+        for label, count, last in log.classes:
             snapshot = snapshots.get(label)
             if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
                 own = ClassMembers.from_summary(
@@ -103,7 +102,7 @@ class UserProfile:
             profile.own[label] = own
             profile.own_last[label] = last
             profile._maybe_activate(label)
-        for label, score in store.labelled_scores(user_id):
+        for label, score in log.labelled:
             profile.calibration.setdefault(label, []).append(score)
         return profile
 

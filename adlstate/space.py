@@ -292,6 +292,30 @@ class EmbeddingSpace:
         self._views[index] = ClassStatistics(label, members)
         self._refresh_centroid(index)
 
+    def copy(self) -> EmbeddingSpace:
+        """A space of the same classes, in the same order, with the same anchor.
+
+        The class objects are shared, as :meth:`put_class` shares them: the
+        copy is for a space whose shared classes are frozen (a tracker's
+        population) and whose own ones are put in their place. Its arrays are
+        copies (the same bits as the :meth:`put_class` calls that built this
+        space), so putting or growing a class in one leaves the other's
+        scores as they were.
+        """
+        copied = EmbeddingSpace(self.dim, rule=self.rule, search=self.search)
+        copied._classes = list(self._classes)
+        copied._views = list(self._views)
+        copied._labels = list(self._labels)
+        copied._index_of = dict(self._index_of)
+        copied._anchor = None if self._anchor is None else self._anchor.copy()
+        copied._centroids = self._centroids.copy()
+        copied._centroid_sq = self._centroid_sq.copy()
+        copied._absolute = self._absolute.copy()
+        copied._absolute_sq = self._absolute_sq.copy()
+        copied._centroid_half_sq = self._centroid_half_sq.copy()
+        copied._centroid_sq_max = self._centroid_sq_max
+        return copied
+
     def add_trusted(self, label: str, rows: NDArray[np.float64]) -> None:
         """:meth:`add_many` of rows (n, dim) of one existing class, already validated
         (float64, finite, of the space's dimension): the caller has checked them."""

@@ -15,6 +15,7 @@ from adlstate import (
     UnknownLabelError,
 )
 from adlstate import testing as adl_st
+from adlstate._members import ClassMembers
 
 RTOL = 1e-9
 
@@ -239,3 +240,29 @@ def test_state_is_bit_identical_however_adds_are_batched(drawn, data) -> None:
         assert np.array_equal(one_by_one.centroid(label), blocks.centroid(label))
         assert one_by_one.mean_distance(label) == blocks.mean_distance(label)
         assert one_by_one.variance(label) == blocks.variance(label)
+
+
+def _same_scores(first, second) -> None:
+    for field in ("labels", "s", "d_min", "d_k", "var_k", "n_k"):
+        np.testing.assert_array_equal(getattr(first, field), getattr(second, field))
+
+
+@given(adl_st.labelled_embeddings(members=st.integers(2, 20)), st.data())
+def test_a_copy_scores_as_the_space_and_changes_apart_from_it(drawn, data) -> None:
+    # What every user's space starts from (Population.space): bit for bit the
+    # space it copies, and a class put into the copy changes only the copy.
+    labels, embeddings = drawn
+    dim = embeddings.shape[1]
+    space = EmbeddingSpace(dim)
+    space.add_many(labels, embeddings)
+    copied = space.copy()
+    queries = data.draw(adl_st.embeddings(dim=dim, count=st.integers(1, 5)))
+    before = space.score_many(queries)
+    _same_scores(copied.score_many(queries), before)
+    other = ClassMembers(dim)
+    other.update(embeddings[:2] + 1.0)
+    copied.put_class(space.labels[0], other)
+    copied.put_class("new class", other)
+    assert space.labels == tuple(dict.fromkeys(labels))
+    assert space.count(space.labels[0]) == labels.count(space.labels[0])
+    _same_scores(space.score_many(queries), before)

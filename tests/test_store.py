@@ -190,6 +190,28 @@ def test_reads_are_columns_by_name_and_snapshots_by_label(make_tracker, store_ur
     assert store.class_stats(store.user_id("bob", create=True)) == {}
 
 
+def test_a_users_log_in_one_read_equals_its_reads_one_by_one(make_tracker, store_url) -> None:
+    world = World(dim=16, n_adls=2, seed=4)
+    tracker = make_tracker(store_url, world=world)
+    e, m = world.performances("adl_00", 70)
+    tracker.observe_many("ann", e, m, labels=["adl_00"] * 70)
+    tracker.observe_many("ann", e[:5], m[:5])
+    store = tracker.store
+    for user_id in (store.user_id("ann"), store.user_id("bob", create=True)):
+        log = store.user_log(user_id)
+        assert log.last_id == store.last_id(user_id)
+        assert log.classes == store.class_counts(user_id)
+        assert log.labelled == store.labelled_scores(user_id)
+        assert log.snapshots.keys() == store.class_stats(user_id).keys()
+        for label, snapshot in store.class_stats(user_id).items():
+            assert log.snapshots[label].centroid.tobytes() == snapshot.centroid.tobytes()
+            assert (log.snapshots[label].n, log.snapshots[label].variance) == (
+                snapshot.n,
+                snapshot.variance,
+            )
+    assert store.user_log(store.user_id("ann")).labelled[0][0] == "adl_00"
+
+
 def test_blobs_round_trip_bit_exactly(make_tracker, store_url) -> None:
     tracker = make_tracker(store_url)
     embedding = np.random.default_rng(0).normal(size=16).astype(np.float32)

@@ -68,7 +68,15 @@ from adlstate.store.schema import (
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import check_choice, check_name, check_path, check_text
 
-__all__ = ["ClassSnapshot", "ConcurrentWriteError", "LogColumns", "SeedRecord", "Store", "Writer"]
+__all__ = [
+    "ClassSnapshot",
+    "ConcurrentWriteError",
+    "LogColumns",
+    "SeedRecord",
+    "Store",
+    "UserLog",
+    "Writer",
+]
 
 _T = TypeVar("_T")
 #: Rows inserted per statement by an import (one transaction for all).
@@ -100,6 +108,31 @@ class ClassSnapshot:
     mean_distance: float
     variance: float
     last_observation: int
+
+
+@dataclass(frozen=True)
+class UserLog:
+    """What a user's profile is built from (:meth:`Store.user_log`), all as of
+    one commit.
+
+    Attributes
+    ----------
+    last_id:
+        The user's newest observation id (0 for none), as :meth:`Store.last_id`.
+    snapshots:
+        Their class statistics snapshots by label, as :meth:`Store.class_stats`.
+    classes:
+        ``(label, members, newest id)`` of each class their observations
+        joined, as :meth:`Store.class_counts`.
+    labelled:
+        ``(label, score)`` of their labelled performances scored against
+        their own class, oldest first, as :meth:`Store.labelled_scores`.
+    """
+
+    last_id: int
+    snapshots: dict[str, ClassSnapshot]
+    classes: list[tuple[str, int, int]]
+    labelled: list[tuple[str, float]]
 
 
 #: Observations read from the log, one entry per column by name: every
@@ -203,6 +236,8 @@ class Store:
             self.engine.dispose()
             raise
         self._writer_state: Writer | None = None
+        #: The driver SQL of the per-user reads (_user_reads), compiled on first use.
+        self._user_sql: dict[str, str] | None = None
         #: The trend statements, compiled once per shape (adlstate.store.trend_reads).
         self._trend_statements: dict[Any, tuple[str, dict[str, Any]]] = {}
 
@@ -310,6 +345,39 @@ class Store:
         except sa.exc.DBAPIError as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} could not be read: {exc.orig}", self._shown()
+            ) from None
+
+    @contextmanager
+    def _user_reads(self) -> Iterator[Callable[..., Sequence[Any]]]:
+        """``rows(statement, **values)``: the rows of the per-user read ``statement`` of
+        :func:`_user_statements`, on the driver's cursor of one connection in
+        one read transaction (one snapshot); a driver error becomes
+        :class:`~adlstate.StoreError`.
+
+        Loading a user is several of these reads: through SQLAlchemy's
+        execution each cost more than its SQL, on a connection of its own.
+        """
+        sql = self._user_sql
+        if sql is None:
+            compiler = self.dialect.compiler(self.engine)
+            sql = self._user_sql = {
+                name: str(statement.compile(dialect=compiler))
+                for name, statement in _user_statements().items()
+            }
+        driver_error = self.engine.dialect.loaded_dbapi.Error
+        try:
+            with self.engine.connect() as connection, connection.begin():
+                cursor = connection.connection.cursor()
+
+                def rows(statement: str, /, **values: Any) -> Sequence[Any]:
+                    cursor.execute(sql[statement], values)
+                    return cursor.fetchall()
+
+                yield rows
+        except (sa.exc.DBAPIError, driver_error) as exc:
+            cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) else exc
+            raise StoreError(
+                f"The store at {self._shown()!r} could not be read: {cause}", self._shown()
             ) from None
 
     def revision(self) -> str | None:
@@ -466,8 +534,8 @@ class Store:
         if connection is not None:
             found = connection.execute(sa.select(users.c.id).where(users.c.name == name)).scalar()
         else:
-            with self._reading() as reader:
-                found = reader.execute(sa.select(users.c.id).where(users.c.name == name)).scalar()
+            with self._user_reads() as rows:
+                found = next(iter(rows("user_id", name=name)), (None,))[0]
         if found is not None:
             return int(found)
         if not create:
@@ -493,65 +561,43 @@ class Store:
 
     def class_stats(self, user_id: int) -> dict[str, ClassSnapshot]:
         """A user's class statistics snapshots, by label."""
-        with self._reading() as connection:
-            rows = connection.execute(
-                sa.select(class_stats).where(class_stats.c.user_id == user_id)
-            ).all()
-        return {
-            row.label: ClassSnapshot(
-                label=row.label,
-                n=int(row.n),
-                centroid=decode_float64(row.centroid, name="centroid"),
-                mean_distance=float(row.mean_distance),
-                variance=float(row.variance),
-                last_observation=int(row.last_observation),
-            )
-            for row in rows
-        }
+        with self._user_reads() as rows:
+            return _snapshots(rows("class_stats", user_id=user_id))
 
     def members(
         self, user_id: int, label: str, dim: int
     ) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings (n, dim) of the observations that joined class ``label``."""
-        with self._reading() as connection:
-            rows = connection.execute(
-                sa.select(observations.c.id, observations.c.embedding)
-                .where(observations.c.user_id == user_id, observations.c.entered == label)
-                .order_by(observations.c.id)
-            ).all()
-        ids = np.array([row.id for row in rows], dtype=np.intp)
-        return ids, decode_rows([row.embedding for row in rows], dim, name="embedding")
+        with self._user_reads() as rows:
+            found = rows("members", user_id=user_id, label=label)
+        ids = np.array([row[0] for row in found], dtype=np.intp)
+        return ids, decode_rows([row[1] for row in found], dim, name="embedding")
 
     def class_counts(self, user_id: int) -> list[tuple[str, int, int]]:
         """``(label, members, newest id)`` of each class a user's observations joined."""
-        with self._reading() as connection:
-            rows = connection.execute(
-                sa.select(observations.c.entered, sa.func.count(), sa.func.max(observations.c.id))
-                .where(observations.c.user_id == user_id, observations.c.entered.is_not(None))
-                .group_by(observations.c.entered)
-            ).all()
-        return [(row[0], int(row[1]), int(row[2])) for row in rows]
+        with self._user_reads() as rows:
+            return _class_counts(rows("class_counts", user_id=user_id))
 
     def labelled_scores(self, user_id: int) -> list[tuple[str, float]]:
         """``(label, score)`` of a user's labelled performances scored against their own class."""
-        with self._reading() as connection:
-            rows = connection.execute(
-                sa.select(observations.c.given_label, observations.c.calibration_score)
-                .where(
-                    observations.c.user_id == user_id,
-                    observations.c.calibration_score.is_not(None),
-                )
-                .order_by(observations.c.id)
-            ).all()
-        return [(row[0], float(row[1])) for row in rows]
+        with self._user_reads() as rows:
+            return _labelled(rows("labelled_scores", user_id=user_id))
 
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
-        with self._reading() as connection:
-            found = connection.execute(
-                sa.select(sa.func.max(observations.c.id)).where(observations.c.user_id == user_id)
-            ).scalar()
-        return 0 if found is None else int(found)
+        with self._user_reads() as rows:
+            return _newest(rows("last_id", user_id=user_id))
+
+    def user_log(self, user_id: int) -> UserLog:
+        """What user ``user_id``'s profile is built from (:class:`UserLog`), in one
+        read transaction: every part as of the same commit."""
+        with self._user_reads() as rows:
+            return UserLog(
+                last_id=_newest(rows("last_id", user_id=user_id)),
+                snapshots=_snapshots(rows("class_stats", user_id=user_id)),
+                classes=_class_counts(rows("class_counts", user_id=user_id)),
+                labelled=_labelled(rows("labelled_scores", user_id=user_id)),
+            )
 
     def unseen_pool(self, user_id: int, dim: int) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings of a user's unseen observations that joined no class."""
@@ -798,6 +844,61 @@ class Store:
             raise StoreError("Cannot read an export without a seed to check it against.", path)
         user, records = _export.read(path, seed.dim, seed.n_joints)
         return user, list(records)
+
+
+def _user_statements() -> dict[str, Any]:
+    """The per-user reads of :meth:`Store._user_reads`, by name."""
+    user = observations.c.user_id == sa.bindparam("user_id")
+    return {
+        "user_id": sa.select(users.c.id).where(users.c.name == sa.bindparam("name")),
+        "last_id": sa.select(sa.func.max(observations.c.id)).where(user),
+        "class_stats": sa.select(
+            class_stats.c.label,
+            class_stats.c.n,
+            class_stats.c.centroid,
+            class_stats.c.mean_distance,
+            class_stats.c.variance,
+            class_stats.c.last_observation,
+        ).where(class_stats.c.user_id == sa.bindparam("user_id")),
+        "class_counts": sa.select(
+            observations.c.entered, sa.func.count(), sa.func.max(observations.c.id)
+        )
+        .where(user, observations.c.entered.is_not(None))
+        .group_by(observations.c.entered),
+        "labelled_scores": sa.select(observations.c.given_label, observations.c.calibration_score)
+        .where(user, observations.c.calibration_score.is_not(None))
+        .order_by(observations.c.id),
+        "members": sa.select(observations.c.id, observations.c.embedding)
+        .where(user, observations.c.entered == sa.bindparam("label"))
+        .order_by(observations.c.id),
+    }
+
+
+def _newest(rows: Sequence[Any]) -> int:
+    found = rows[0][0]
+    return 0 if found is None else int(found)
+
+
+def _snapshots(rows: Sequence[Any]) -> dict[str, ClassSnapshot]:
+    return {
+        label: ClassSnapshot(
+            label=label,
+            n=int(n),
+            centroid=decode_float64(centroid, name="centroid"),
+            mean_distance=float(mean_distance),
+            variance=float(variance),
+            last_observation=int(last),
+        )
+        for label, n, centroid, mean_distance, variance, last in rows
+    }
+
+
+def _class_counts(rows: Sequence[Any]) -> list[tuple[str, int, int]]:
+    return [(label, int(count), int(newest)) for label, count, newest in rows]
+
+
+def _labelled(rows: Sequence[Any]) -> list[tuple[str, float]]:
+    return [(label, float(score)) for label, score in rows]
 
 
 def _history(user_id: int) -> sa.Select[Any]:
