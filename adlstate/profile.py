@@ -85,7 +85,7 @@ class UserProfile:
     ) -> UserProfile:
         """The profile of user ``user_id`` as its log stands (id 0: a user with no log)."""
         space = population.space()
-        # One read transaction: a commit made meanwhile leaves last_id behind
+        # The newest id is read first: a commit made meanwhile leaves it behind
         # the log, and the check under the write lock then reloads.
         log = store.user_log(user_id)
         profile = cls(user_id, name, population, policy, store, space, log.last_id)

@@ -112,8 +112,8 @@ class ClassSnapshot:
 
 @dataclass(frozen=True)
 class UserLog:
-    """What a user's profile is built from (:meth:`Store.user_log`), all as of
-    one commit.
+    """What a user's profile is built from (:meth:`Store.user_log`), read in one
+    read transaction, the newest id first.
 
     Attributes
     ----------
@@ -351,7 +351,8 @@ class Store:
     def _user_reads(self) -> Iterator[Callable[..., Sequence[Any]]]:
         """``rows(statement, **values)``: the rows of the per-user read ``statement`` of
         :func:`_user_statements`, on the driver's cursor of one connection in
-        one read transaction (one snapshot); a driver error becomes
+        one read transaction (on SQLite one snapshot; PostgreSQL's READ
+        COMMITTED gives each statement its own); a driver error becomes
         :class:`~adlstate.StoreError`.
 
         Loading a user is several of these reads: through SQLAlchemy's
@@ -590,7 +591,13 @@ class Store:
 
     def user_log(self, user_id: int) -> UserLog:
         """What user ``user_id``'s profile is built from (:class:`UserLog`), in one
-        read transaction: every part as of the same commit."""
+        read transaction.
+
+        The newest id is read first: on SQLite every part is as of one
+        commit; on PostgreSQL a later part may hold a newer commit, and
+        :attr:`UserLog.last_id` is then behind the log, which the writer's
+        check under the user's lock sees (the profile is reloaded).
+        """
         with self._user_reads() as rows:
             return UserLog(
                 last_id=_newest(rows("last_id", user_id=user_id)),
