@@ -53,6 +53,28 @@ def test_evicted_users_decide_bit_for_bit_as_resident_ones(tmp_path, bound) -> N
             assert one.column(column).tobytes() == other.column(column).tobytes(), column
 
 
+def test_an_in_memory_store_reloads_an_evicted_users_members_inside_the_write() -> None:
+    # An evicted user reloads from the class snapshot; the first row that joins
+    # the class reads its members while the write transaction is open. An
+    # in-memory database is one connection, and that read began a second
+    # transaction on it ("cannot start a transaction within a transaction").
+    world = World(dim=DIM, n_adls=3, seed=1)
+    seed = world.seed_set(per_class=30)
+    enrolled, enrolled_motion = world.performances(world.labels[0], 70)
+    other, other_motion = world.performances(world.labels[1], 1)
+    again, again_motion = world.performances(world.labels[0], 1)
+    decided = []
+    for bound in (1, None):
+        with Tracker(":memory:", max_resident_users=bound) as tracker:
+            tracker.seed(*seed)
+            tracker.observe_many("ann", enrolled, enrolled_motion, labels=[world.labels[0]] * 70)
+            tracker.observe("bob", other[0], other_motion[0])  # evicts ann at bound 1
+            made = tracker.observe("ann", again[0], again_motion[0], label=world.labels[0])
+            decided.append((made.state, made.score, made.d_k, len(tracker.history("ann"))))
+    assert decided[0] == decided[1]
+    assert decided[0][3] == 71
+
+
 def test_flush_writes_only_changed_classes_and_reopens_alike(durable_url) -> None:
     # one transaction for several users' snapshots, on both backends
     world = World(dim=DIM, n_adls=5, seed=11)

@@ -36,7 +36,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import AbstractContextManager, contextmanager, suppress
+from contextlib import AbstractContextManager, ExitStack, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
@@ -367,8 +367,18 @@ class Store:
             }
         driver_error = self.engine.dialect.loaded_dbapi.Error
         try:
-            with self.engine.connect() as connection, connection.begin():
-                cursor = connection.connection.cursor()
+            with ExitStack() as stack:
+                shared = self._writer.driver_connection if self.in_memory else None
+                if shared is not None and shared.in_transaction:
+                    # An in-memory database is one connection: a read inside its open
+                    # write transaction (a profile loading a class's members while
+                    # it applies a row) runs in that transaction; a second BEGIN on
+                    # it would fail.
+                    cursor = self._writer.cursor()
+                else:
+                    connection = stack.enter_context(self.engine.connect())
+                    stack.enter_context(connection.begin())
+                    cursor = connection.connection.cursor()
 
                 def rows(statement: str, /, **values: Any) -> Sequence[Any]:
                     cursor.execute(sql[statement], values)
