@@ -158,6 +158,19 @@ class ClassMembers:
         summary._stats = (mean_distance, variance)
         return summary
 
+    def copy(self) -> ClassMembers:
+        """An independent class of the same members and statistics, bit for bit
+        (not frozen; derived values in :attr:`cache` are recomputed)."""
+        twin = ClassMembers.__new__(ClassMembers)
+        for name in self.__slots__:
+            value = getattr(self, name)
+            setattr(twin, name, value.copy() if isinstance(value, np.ndarray) else value)
+        if self._summary is not None:
+            twin._summary = (self._summary[0], self._summary[1].copy())
+        twin.cache = {}
+        twin.frozen = False
+        return twin
+
     @property
     def loaded(self) -> bool:
         """False for a summary whose members have not been given."""

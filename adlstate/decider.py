@@ -332,14 +332,15 @@ class Decider:
             for row, value in zip(far_rows, found_off_span.tolist(), strict=True):
                 off_span[row], t_shape[row] = value, shape_threshold
         states = state_codes(ratio, tu, ta, take(unlike), take(high))
-        return {
-            "state": listed(states),
-            "score": listed(ratio),
-            "p_value": listed(calibration.p_value(ratio, calibration_scores)),
-            "t_unseen": [tu] * g,
-            "t_atypical": [ta] * g,
-            "n_calibration": [used] * g,
-            "personal": [own] * g,
-            "off_span": off_span,
-            "t_shape": t_shape,
-        }
+        columns = (
+            listed(states),
+            listed(ratio),
+            listed(calibration.p_value(ratio, calibration_scores)),
+            [tu] * g,
+            [ta] * g,
+            [used] * g,
+            [own] * g,
+            off_span,
+            t_shape,
+        )
+        return dict(zip(_GROUP_COLUMNS, columns, strict=True))

@@ -153,6 +153,12 @@ def noise_edge(values: NDArray[np.float64], dim: int, n: int) -> float:
     the mean eigenvalue of those below the edge, found by fixed point from the
     mean of all (each step can only move eigenvalues above the edge, so at most
     ``len(values)`` steps). With no spread the edge is 0.
+
+    One direction of variance 50 over three of 1, from 101 members: the edge
+    lies at (1 + sqrt(4 / 100))^2 = 1.44 times the noise's variance of 1.
+
+    >>> round(noise_edge(np.array([50.0, 1.0, 1.0, 1.0]), dim=4, n=101), 3)
+    1.44
     """
     factor = (1.0 + math.sqrt(dim / max(n - 1, 1))) ** 2
     signal = np.zeros(values.shape[0], dtype=bool)

@@ -293,18 +293,22 @@ class EmbeddingSpace:
         self._refresh_centroid(index)
 
     def copy(self) -> EmbeddingSpace:
-        """A space of the same classes, in the same order, with the same anchor.
+        """A space of the same classes, in the same order, with the same anchor,
+        independent of this one: putting or growing a class in one leaves the
+        other's scores as they were.
 
-        The class objects are shared, as :meth:`put_class` shares them: the
-        copy is for a space whose shared classes are frozen (a tracker's
-        population) and whose own ones are put in their place. Its arrays are
-        copies (the same bits as the :meth:`put_class` calls that built this
-        space), so putting or growing a class in one leaves the other's
-        scores as they were.
+        A frozen class (a tracker's population class, which no space can grow)
+        is shared, as :meth:`put_class` shares it; every other class is copied.
+        The arrays are copies, the same bits as this space's.
         """
         copied = EmbeddingSpace(self.dim, rule=self.rule, search=self.search)
-        copied._classes = list(self._classes)
-        copied._views = list(self._views)
+        copied._classes = [c if c.frozen else c.copy() for c in self._classes]
+        copied._views = [
+            view if members is original else ClassStatistics(label, members)
+            for view, label, members, original in zip(
+                self._views, self._labels, copied._classes, self._classes, strict=True
+            )
+        ]
         copied._labels = list(self._labels)
         copied._index_of = dict(self._index_of)
         copied._anchor = None if self._anchor is None else self._anchor.copy()

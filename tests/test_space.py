@@ -261,6 +261,11 @@ def test_a_copy_scores_as_the_space_and_changes_apart_from_it(drawn, data) -> No
     _same_scores(copied.score_many(queries), before)
     other = ClassMembers(dim)
     other.update(embeddings[:2] + 1.0)
+    grown = space.labels[-1]
+    more = embeddings[:3] * 2.0
+    copied.add_many([grown] * more.shape[0], more)  # a class grown in the copy only
+    assert copied.count(grown) == labels.count(grown) + more.shape[0]
+    assert space.count(grown) == labels.count(grown)
     copied.put_class(space.labels[0], other)
     copied.put_class("new class", other)
     assert space.labels == tuple(dict.fromkeys(labels))

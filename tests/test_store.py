@@ -424,11 +424,10 @@ def test_opening_checks_the_whole_file_only_after_an_unclean_close(
     still open) gets the whole quick_check at open and is refused."""
     import sqlite3
 
-    import adlstate.store
+    import adlstate.store.sqlite_file
 
-    monkeypatch.setattr(
-        adlstate.store.sqlite_file, "_FULL_CHECK_BYTES", 0
-    )  # as if this store were large
+    # as if this store were large
+    monkeypatch.setattr(adlstate.store.sqlite_file, "_FULL_CHECK_BYTES", 0)
 
     path = tmp_path / "store.db"
     tracker = make_tracker(path)
@@ -467,12 +466,12 @@ def test_a_small_store_gets_the_whole_check_at_every_open(make_tracker, tmp_path
         Store(path)
 
 
-def test_a_failed_write_never_leaves_the_writer_unable_to_write(store_url) -> None:
+def test_a_failed_write_never_leaves_the_writer_unable_to_write(postgres_url) -> None:
     # On PostgreSQL a statement that fails inside the writer's pipeline could leave
     # the connection in pipeline mode with results unread, and every later write
     # failed with the aborted pipeline's error (first after about 150 rounds here,
     # then for good); the store now replaces such a connection.
-    with Store(store_url) as store:
+    with Store(postgres_url) as store:
         user = store.user_id("ann", create=True)
         stats = {
             "user_id": user,
@@ -493,6 +492,63 @@ def test_a_failed_write_never_leaves_the_writer_unable_to_write(store_url) -> No
             with store.writing([user]) as writer:
                 writer.put_stats([{**stats, "n": n}])
             assert store.class_stats(user)["walk"].n == n
+
+
+def _write_stats(store: Store, user: int, n: int) -> None:
+    row = {
+        "user_id": user,
+        "label": "walk",
+        "n": n,
+        "centroid": b"\x00" * 8,
+        "mean_distance": 0.0,
+        "variance": 0.0,
+        "last_observation": 0,
+    }
+    with store.writing([user]) as writer:
+        writer.put_stats([row])
+
+
+def test_a_writer_whose_connection_the_server_closed_gets_a_new_one(
+    postgres_admin, postgres_url
+) -> None:
+    with Store(postgres_url) as store:
+        user = store.user_id("ann", create=True)
+        _write_stats(store, user, 1)
+        pid = store._writer.driver_connection.info.backend_pid
+        with postgres_admin.connect() as connection:  # a server restart, an idle timeout
+            connection.exec_driver_sql(f"SELECT pg_terminate_backend({pid})")
+        with pytest.raises(StoreError, match="refused a write"):
+            _write_stats(store, user, 2)
+        _write_stats(store, user, 3)  # on a new connection
+        assert store.class_stats(user)["walk"].n == 3
+
+
+def test_a_writer_connection_that_cannot_be_opened_is_refused_and_tried_again(
+    postgres_admin, postgres_url, monkeypatch
+) -> None:
+    with Store(postgres_url) as store:
+        user = store.user_id("ann", create=True)
+        _write_stats(store, user, 1)
+        pid = store._writer.driver_connection.info.backend_pid
+        with postgres_admin.connect() as connection:
+            connection.exec_driver_sql(f"SELECT pg_terminate_backend({pid})")
+        with pytest.raises(StoreError):
+            _write_stats(store, user, 2)
+        opened = store.engine.raw_connection
+        attempts = []
+
+        def unreachable():
+            attempts.append(1)
+            if len(attempts) == 1:
+                raise sa.exc.OperationalError("connect", {}, OSError("server unreachable"))
+            return opened()
+
+        monkeypatch.setattr(store.engine, "raw_connection", unreachable)
+        with pytest.raises(StoreError, match="refused a write: server unreachable"):
+            _write_stats(store, user, 3)
+        _write_stats(store, user, 4)  # the server is back
+        assert len(attempts) == 2  # one refused, one opened
+        assert store.class_stats(user)["walk"].n == 4
 
 
 def test_both_write_paths_commit_roll_back_and_refuse_alike(store_url) -> None:

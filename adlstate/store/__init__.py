@@ -236,6 +236,14 @@ class Store:
             self.engine.dispose()
             raise
         self._writer_state: Writer | None = None
+        # the writer's connection was discarded; the next write opens another
+        self._writer_lost = False
+        #: What a write may raise that is the store's: the driver's errors, and
+        #: SQLAlchemy's for a writer connection that cannot be opened.
+        self._write_errors: tuple[type[BaseException], ...] = (
+            self.engine.dialect.loaded_dbapi.Error,
+            sa.exc.DBAPIError,
+        )
         #: The driver SQL of the per-user reads (_user_reads), compiled on first use.
         self._user_sql: dict[str, str] | None = None
         #: The trend statements, compiled once per shape (adlstate.store.trend_reads).
@@ -368,6 +376,8 @@ class Store:
         driver_error = self.engine.dialect.loaded_dbapi.Error
         try:
             with ExitStack() as stack:
+                if self._writer is None:
+                    raise StoreError("The store is closed.", self.url)
                 shared = self._writer.driver_connection if self.in_memory else None
                 if shared is not None and shared.in_transaction:
                     # An in-memory database is one connection: a read inside its open
@@ -379,6 +389,7 @@ class Store:
                     connection = stack.enter_context(self.engine.connect())
                     stack.enter_context(connection.begin())
                     cursor = connection.connection.cursor()
+                stack.callback(cursor.close)
 
                 def rows(statement: str, /, **values: Any) -> Sequence[Any]:
                     cursor.execute(sql[statement], values)
@@ -408,19 +419,30 @@ class Store:
         with self.transaction() as connection:
             _migrate.upgrade(connection)
 
-    def _replace_writer(self) -> None:
-        """Discard the writer's connection, left unusable by a failed transaction
-        (closing it ends that transaction on the server), for a new one; the
-        next :meth:`writing` builds its :class:`Writer` on it."""
-        broken, self._writer_state = self._writer, None
+    def _lose_writer(self) -> None:
+        """Discard the writer's connection, left unusable by a failed transaction or
+        closed by the server (closing it ends its transaction on the server); the
+        next :meth:`writing` opens a new one."""
+        self._writer_state = None
+        self._writer_lost = True
         with suppress(Exception):  # already broken: nothing to save in closing it
-            broken.invalidate()
-        self._writer = self.engine.raw_connection()
+            self._writer.invalidate()
+
+    def _current_writer(self) -> Writer:
+        """The :class:`Writer`, on a new connection where the last one was lost
+        (a failure to open it is the write's: refused, and tried again next time)."""
+        if self._writer_lost:
+            self._writer = self.engine.raw_connection()
+            self._writer_lost = False
+        if self._writer_state is None:
+            self._writer_state = Writer(self, self._writer)
+        return self._writer_state
 
     def close(self) -> None:
         """Release every connection."""
         if self._writer is not None:
-            self._writer.close()
+            if not self._writer_lost:
+                self._writer.close()
             self._writer = None  # type: ignore[assignment]
         self.engine.dispose()
 
@@ -705,16 +727,19 @@ class Store:
         """
         if self._writer is None:
             raise StoreError("The store is closed.", self.url)
-        if self._writer_state is None:
-            self._writer_state = Writer(self, self._writer)
-        writer = self._writer_state
         ids = sorted(set(user_ids))
+        began: list[Writer] = []
 
         def begin() -> Writer:
+            writer = self._current_writer()
             writer.begin(ids)
+            began.append(writer)
             return writer
 
-        return _Write(self, begin, writer.end, writer.driver_errors)
+        def end(command: str) -> None:
+            began[0].end(command)
+
+        return _Write(self, begin, end, self._write_errors)
 
     def delete_user(self, name: str) -> int:
         """Erase user ``name`` and all their data, atomically; returns rows removed.
@@ -1022,7 +1047,12 @@ class Writer:
         self._store = store
 
     def begin(self, user_ids: Sequence[int]) -> None:
-        self._rounds.begin(user_ids)
+        try:
+            self._rounds.begin(user_ids)
+        except BaseException:
+            if not self._rounds.usable():  # closed by the server since the last write
+                self._store._lose_writer()
+            raise
 
     def user_exists(self, user_id: int) -> bool:
         """Whether user ``user_id`` is still in the store (another process may
@@ -1035,7 +1065,7 @@ class Writer:
             self._rounds.end(command)
         finally:
             if not self._rounds.usable():
-                self._store._replace_writer()
+                self._store._lose_writer()
 
     def data_version(self) -> int | None:
         """A value that changes whenever another connection may have written.

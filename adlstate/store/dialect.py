@@ -411,15 +411,23 @@ class PostgresRounds(Rounds):
         self._unverified: set[int] = set()
 
     def begin(self, user_ids: Sequence[int]) -> None:
-        self._pipeline = self._driver.pipeline()
-        self._pipeline.__enter__()
         self._ids = list(user_ids)
         self._locked = self._newest = None
         self._unverified = set(self._ids)
-        lock, newest, _ = self._cursors
-        lock.execute("BEGIN")
-        lock.execute(self._sql["lock_users"], {"ids": self._ids})
-        newest.execute(self._sql["last_ids"], {"ids": self._ids})
+        try:
+            self._pipeline = self._driver.pipeline()
+            self._pipeline.__enter__()
+            lock, newest, _ = self._cursors
+            lock.execute("BEGIN")
+            lock.execute(self._sql["lock_users"], {"ids": self._ids})
+            newest.execute(self._sql["last_ids"], {"ids": self._ids})
+        except BaseException:
+            # a connection the server closed between transactions fails here:
+            # leave the pipeline, so that usable() says so
+            pipeline, self._pipeline = self._pipeline, None
+            with suppress(self._driver.Error):
+                self._abandon(pipeline)
+            raise
 
     def _results(self) -> tuple[set[int], dict[int, int]]:
         if self._locked is None or self._newest is None:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from adlstate.errors import SchemaError, StoreError
 
-__all__ = ["check_sqlite_file", "file_problems"]
+__all__ = ["check_sqlite_file"]
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 #: Files up to this size get the whole quick_check at every open (~30 ms).
@@ -24,7 +24,7 @@ _FULL_CHECK_BYTES = 16 << 20
 _SMALL_TABLES = ("adlstate_meta", "alembic_version", "seeds", "users", "class_stats")
 
 
-def file_problems(
+def _file_problems(
     probe: sqlite3.Connection, header: bytes, path: Path, tables: set[str]
 ) -> list[str]:
     """What is wrong with the SQLite file at ``path`` (empty when sound), read only.
@@ -88,7 +88,7 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
     Runs before any connection that could write (switching to WAL mode
     rewrites the header): the header, the tables, the marker row, the
     schema revision's table, and the file's soundness
-    (:func:`file_problems`: all of ``PRAGMA quick_check`` when the file
+    (``_file_problems``: all of ``PRAGMA quick_check`` when the file
     was not closed cleanly, a few cheap probes when it was).
     """
     where = str(path)
@@ -155,7 +155,7 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
                     "alembic_version table is missing); it was left untouched.",
                     where,
                 )
-            problems = file_problems(probe, header, path, names)
+            problems = _file_problems(probe, header, path, names)
             if problems:
                 raise SchemaError(
                     f"{where!r} is a corrupt adlstate store ({problems}); it was left untouched.",
