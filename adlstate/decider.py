@@ -50,17 +50,9 @@ __all__ = ["Decider"]
 
 #: (t_unseen, t_atypical, the calibration's size, whether it is the user's own, its scores)
 Thresholds = tuple[float, float, int, bool, NDArray[np.float64]]
-#: The columns decided per nearest class (the rest come from the space's scores).
-_GROUP_COLUMNS = (
-    "state",
-    "score",
-    "p_value",
-    "t_unseen",
-    "t_atypical",
-    "n_calibration",
-    "personal",
-    "off_span",
-    "t_shape",
+#: The columns decided per nearest class; the rest come from the space's scores.
+_GROUP_COLUMNS = tuple(
+    key for key in DECISION_COLUMNS if key not in ("label", "s", "d_min", "d_k", "var_k", "n_k")
 )
 
 

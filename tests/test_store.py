@@ -466,6 +466,19 @@ def test_a_small_store_gets_the_whole_check_at_every_open(make_tracker, tmp_path
         Store(path)
 
 
+def stats_row(user: int, n: int = 1) -> dict:
+    """A class_stats row of user ``user``'s class "walk" of n members."""
+    return {
+        "user_id": user,
+        "label": "walk",
+        "n": n,
+        "centroid": b"\x00" * 8,
+        "mean_distance": 0.0,
+        "variance": 0.0,
+        "last_observation": 0,
+    }
+
+
 def test_a_failed_write_never_leaves_the_writer_unable_to_write(postgres_url) -> None:
     # On PostgreSQL a statement that fails inside the writer's pipeline could leave
     # the connection in pipeline mode with results unread, and every later write
@@ -473,15 +486,7 @@ def test_a_failed_write_never_leaves_the_writer_unable_to_write(postgres_url) ->
     # then for good); the store now replaces such a connection.
     with Store(postgres_url) as store:
         user = store.user_id("ann", create=True)
-        stats = {
-            "user_id": user,
-            "label": "walk",
-            "n": 1,
-            "centroid": b"\x00" * 8,
-            "mean_distance": 0.0,
-            "variance": 0.0,
-            "last_observation": 0,
-        }
+        stats = stats_row(user)
         for n in range(1, 601):
             with pytest.raises(StoreError, match="refused a write"), store.writing([user]) as w:
                 w.put_stats([{**stats, "n": -n}])
@@ -495,17 +500,8 @@ def test_a_failed_write_never_leaves_the_writer_unable_to_write(postgres_url) ->
 
 
 def _write_stats(store: Store, user: int, n: int) -> None:
-    row = {
-        "user_id": user,
-        "label": "walk",
-        "n": n,
-        "centroid": b"\x00" * 8,
-        "mean_distance": 0.0,
-        "variance": 0.0,
-        "last_observation": 0,
-    }
     with store.writing([user]) as writer:
-        writer.put_stats([row])
+        writer.put_stats([stats_row(user, n)])
 
 
 def test_a_writer_whose_connection_the_server_closed_gets_a_new_one(
@@ -557,15 +553,7 @@ def test_both_write_paths_commit_roll_back_and_refuse_alike(store_url) -> None:
     StoreError naming the store, and the next write works."""
     with Store(store_url) as store:
         user = store.user_id("ann", create=True)
-        stats = {
-            "user_id": user,
-            "label": "walk",
-            "n": 1,
-            "centroid": b"\x00" * 8,
-            "mean_distance": 0.0,
-            "variance": 0.0,
-            "last_observation": 0,
-        }
+        stats = stats_row(user)
         with pytest.raises(StoreError, match="refused a write"), store.transaction() as connection:
             connection.execute(sa.insert(class_stats).values(**stats))
             connection.execute(sa.insert(class_stats).values(**{**stats, "user_id": -1}))
