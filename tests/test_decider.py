@@ -41,6 +41,18 @@ def batch(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     return e, m
 
 
+def tolerance(key: str) -> float:
+    """How far a value of a row alone may lie from the same row's in a batch.
+
+    A block's products sum in another order than one row's. b (off_span) is
+    a ratio whose denominator, the offset's energy along the class's own
+    directions, is a small projection of a long offset when the offset lies
+    off them: its relative error is eps times their ratio (1.4e-12 measured
+    at b = 3.2e7).
+    """
+    return 1e-9 if key == "off_span" else 1e-12
+
+
 @settings(max_examples=25)
 @given(seed=st.integers(0, 10**6), n=st.integers(1, 12))
 def test_a_batch_decides_each_row_as_a_batch_of_one_would(tracker, seed, n) -> None:
@@ -58,7 +70,7 @@ def test_a_batch_decides_each_row_as_a_batch_of_one_would(tracker, seed, n) -> N
             a, b = alone[key][0], together[key][i]
             assert (a is None) == (b is None), key
             if a is not None:
-                assert a == pytest.approx(b, rel=1e-12, abs=1e-12), key
+                assert a == pytest.approx(b, rel=tolerance(key), abs=1e-12), key
 
 
 def test_gated_rows_are_non_adl_with_no_values_and_the_rest_decided(tracker) -> None:
@@ -130,7 +142,7 @@ def test_a_row_alone_is_its_row_of_the_batch_exactly(tracker, seed, user) -> Non
         for key, column in together.items():
             assert type(alone[key][0]) is type(column[i]), key
             if isinstance(column[i], float):
-                assert alone[key][0] == pytest.approx(column[i], rel=1e-12, abs=1e-12), key
+                assert alone[key][0] == pytest.approx(column[i], rel=tolerance(key), abs=1e-12), key
             else:
                 assert alone[key] == [column[i]], key
         far += alone["off_span"][0] is not None
