@@ -187,14 +187,8 @@ class Decider:
                 population_ratio,
                 calibration.few_shot_ratio(distances, mean_distance, own.count),
             )
-        # while the user's class k rests on a few-shot centre (no habit of their own
-        # yet), beyond the population's range is unseen whatever b says
         unlike = unlike_known(
-            off_span,
-            self.t_shape[label],
-            shapeless or label not in profile.active,
-            population_ratio,
-            t_population,
+            off_span, self.t_shape[label], shapeless, population_ratio, t_population
         )
         return unlike, off_span, self.t_shape[label]
 

@@ -46,11 +46,9 @@ def unlike_known(
 ) -> Any:
     """Whether a far performance is unlike its nearest known ADL (step 2).
 
-    ``off_span`` is b and ``t_shape`` its threshold; ``shapeless`` marks
-    where the population's range decides as well: a class whose b cannot
-    separate (the equal error of its split exceeds
-    :data:`adlstate.population.SHAPELESS_ERROR`), or a user's class that
-    rests on a few-shot centre (no habit of their own yet);
+    ``off_span`` is b and ``t_shape`` its threshold; ``shapeless`` marks a
+    class whose b cannot separate (the equal error of its split exceeds
+    :data:`adlstate.population.SHAPELESS_ERROR`);
     there ``population_ratio`` (r against the population's own class: the
     distance to the population's centre in its D_k) above
     ``t_population`` (the population's own t_unseen) decides. Scalars or

@@ -148,32 +148,3 @@ def test_a_row_alone_is_its_row_of_the_batch_exactly(tracker, seed, user) -> Non
         far += alone["off_span"][0] is not None
     if user == "ann":
         assert far > 0  # the noisy rows of batch() reach the second number
-
-
-def test_beyond_the_population_along_a_few_shot_class_is_unseen_and_atypical_once_own() -> None:
-    # Shaped classes (two directions of their own each): b alone cannot tell a
-    # performance pushed far along the class's directions from a new ADL there.
-    # While the user's class rests on a few-shot centre (no habit of their own),
-    # beyond everyone's range is unseen; once the class is theirs, the same push
-    # from their own centre is their ADL performed unusually: atypical.
-    rng = np.random.default_rng(8)
-    dim, per_class = 8, 200
-    centres = np.eye(3, dim) * 80.0
-    scales = np.array([6.0, 4.0, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3])
-    labels = [f"adl_{j}" for j in range(3) for _ in range(per_class)]
-    seed = np.concatenate([c + rng.normal(size=(per_class, dim)) * scales for c in centres])
-    push = np.zeros(dim)
-    push[1] = 40.0  # ten spreads along the class's second direction
-    with Tracker(alpha_unseen=0.05, alpha_atypical=0.05) as tracker:
-        tracker.seed(labels, seed, rng.uniform(0.5, 1.5, (len(labels), 19)))
-        decider = tracker._require_decider()
-        assert not decider._range["adl_0"][0]  # b decides in this class
-        tracker.observe("few", centres[0], np.ones(19), label="adl_0")
-        few = tracker.observe("few", centres[0] + push, np.ones(19))
-        own = centres[0] + rng.normal(size=(8, dim)) * scales * 0.5
-        tracker.observe_many("own", own, np.ones((8, 19)), labels=["adl_0"] * 8)
-        habit = tracker.observe("own", own.mean(axis=0) + push, np.ones(19))
-    assert few.label == habit.label == "adl_0"
-    assert few.off_span <= few.t_shape and habit.off_span <= habit.t_shape  # along the span
-    assert few.state.value == "unseen"
-    assert habit.state.value == "atypical"
