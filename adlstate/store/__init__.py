@@ -238,9 +238,10 @@ class Store:
         self._writer_state: Writer | None = None
         # the writer's connection was discarded; the next write opens another
         self._writer_lost = False
-        #: What a write may raise that is the store's: the driver's errors, and
-        #: SQLAlchemy's for a writer connection that cannot be opened.
-        self._write_errors: tuple[type[BaseException], ...] = (
+        #: What the database can raise through the store: the driver's errors (on
+        #: its cursors) and SQLAlchemy's (on its connections, one that cannot be
+        #: opened included).
+        self._database_errors: tuple[type[BaseException], ...] = (
             self.engine.dialect.loaded_dbapi.Error,
             sa.exc.DBAPIError,
         )
@@ -335,11 +336,10 @@ class Store:
     @contextmanager
     def trend_reads(self) -> Iterator[TrendReads]:
         """The trend queries (:mod:`adlstate.store.trend_reads`) in one read transaction."""
-        driver_error = self.engine.dialect.loaded_dbapi.Error
         try:
             with open_trend_reads(self.engine, self.dialect, self._trend_statements) as reads:
                 yield reads
-        except (sa.exc.DBAPIError, driver_error) as exc:
+        except self._database_errors as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} could not be read: {exc}", self._shown()
             ) from None
@@ -373,7 +373,6 @@ class Store:
                 name: str(statement.compile(dialect=compiler))
                 for name, statement in _user_statements().items()
             }
-        driver_error = self.engine.dialect.loaded_dbapi.Error
         try:
             with ExitStack() as stack:
                 if self._writer is None:
@@ -396,7 +395,7 @@ class Store:
                     return cursor.fetchall()
 
                 yield rows
-        except (sa.exc.DBAPIError, driver_error) as exc:
+        except self._database_errors as exc:
             cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) else exc
             raise StoreError(
                 f"The store at {self._shown()!r} could not be read: {cause}", self._shown()
@@ -739,7 +738,7 @@ class Store:
         def end(command: str) -> None:
             began[0].end(command)
 
-        return _Write(self, begin, end, self._write_errors)
+        return _Write(self, begin, end, self._database_errors)
 
     def delete_user(self, name: str) -> int:
         """Erase user ``name`` and all their data, atomically; returns rows removed.
@@ -791,7 +790,7 @@ class Store:
         tables = [table.name for table in (observations, class_stats, users, seeds)]
         try:
             self.dialect.vacuum(self.engine, tables)
-        except (sa.exc.DBAPIError, self.engine.dialect.loaded_dbapi.Error) as exc:
+        except self._database_errors as exc:
             raise StoreError(
                 f"The store at {self._shown()!r} could not be vacuumed: {exc}", self._shown()
             ) from None
@@ -1035,8 +1034,6 @@ class Writer:
     """
 
     def __init__(self, store: Store, connection: Any) -> None:
-        #: The driver's base exception class.
-        self.driver_errors: tuple[type[Exception], ...] = (store.engine.dialect.loaded_dbapi.Error,)
         compiler = store.dialect.compiler(store.engine)
         statements = {**_statements(), **store.dialect.statements()}
         self._sql = {

@@ -390,10 +390,9 @@ def _trend(
     adl = scope.adl
     oldest = newest = 0.0
     if start is None or end is None:
-        found = period
-        if found is None:
+        if period is None:
             raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
-        oldest, newest = found
+        oldest, newest = period
     first = as_datetime(oldest if start is None else start, "start")
     last = as_datetime(newest + 1e-6 if end is None else end, "end")
     if not first < last:
