@@ -32,6 +32,14 @@ So D_k is within a relative error of ``_TOLERANCE`` (9e-7) of eq. 8, plus
 float64 rounding of the sums (about n eps), together under 1e-6; var_k and
 the centroid are exact up to rounding.
 
+A *windowed* class (``window`` W, at most :data:`MAX_WINDOW`) is its last W
+members: the oldest leaves as each new one comes. Its statistics are eq. 5
+and eq. 8 over the window, computed from scratch when asked after a
+change (one pass over at most W members, as the exact regime's), so they
+depend only on the W members in order: a class rebuilt from the last W
+members of the log is bit-identical to the one that wrote it, whatever
+came before them.
+
 A full pass uses cached squared norms,
 
     ||y - c||^2 = ||y||^2 - 2 y.c + ||c||^2,
@@ -72,6 +80,8 @@ _TOLERANCE = 9e-7
 _NEAR = 1.0 / 16.0
 _MAX_LOOKAHEAD = 256
 _MIN_LOOKAHEAD = 8
+#: The largest window a class may keep: its statistics cost one pass over it per change.
+MAX_WINDOW = _TRACK_FROM
 
 
 def _accumulate(start: Any, terms: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -106,11 +116,13 @@ class ClassMembers:
         "_centred",
         "_dist_sum",
         "_inv_sum",
+        "_mean",
         "_near_count",
         "_near_radius",
         "_pivot",
         "_sq_norms",
         "_sq_sum",
+        "_start",
         "_stats",
         "_sum",
         "_summary",
@@ -119,11 +131,18 @@ class ClassMembers:
         "count",
         "dim",
         "frozen",
+        "window",
     )  # fmt: skip
 
-    def __init__(self, dim: int) -> None:
+    def __init__(self, dim: int, window: int | None = None) -> None:
         self.dim = dim
+        #: The number of latest members kept (None: every member).
+        self.window = window
         self.count = 0
+        # A windowed class: its members are rows [_start, _start + count) of
+        # _centred, absolute (no anchor), oldest first; _mean caches eq. 5.
+        self._start = 0
+        self._mean: NDArray[np.float64] | None = None
         self._anchor = np.zeros(dim)
         self._centred = np.empty((0, dim))
         self._sq_norms = np.empty(0)
@@ -200,6 +219,11 @@ class ClassMembers:
             raise RuntimeError("a shared or summary class cannot be modified")
         if embeddings.shape[0] == 0:
             return self
+        if self.window is not None:
+            self._append_window(embeddings)
+            self._stats = self._mean = None
+            self.cache.clear()
+            return self
         if self.count == 0:
             self._anchor = embeddings[0].copy()
         if embeddings.shape[0] == 1 and self._pivot is not None:
@@ -237,6 +261,27 @@ class ClassMembers:
     def add(self, embedding: NDArray[np.float64]) -> None:
         """Append one (dim,) float64 row: :meth:`update` of a batch of one."""
         self.update(embedding[None, :])
+
+    def _append_window(self, embeddings: NDArray[np.float64]) -> None:
+        """Append rows, keeping the last ``window`` members (oldest first)."""
+        assert self.window is not None
+        rows = embeddings[-self.window :]
+        n = rows.shape[0]
+        kept = min(self.count, self.window - n)
+        stop = self._start + self.count
+        if stop + n > self._centred.shape[0]:
+            # Move the kept members to the front of a buffer of twice what the
+            # window will hold (at most 2W): a copy every ~W members, O(dim) each.
+            capacity = max(_INITIAL_CAPACITY, 2 * (kept + n))
+            buffer = np.empty((capacity, self.dim))
+            buffer[:kept] = self._centred[stop - kept : stop]
+            self._centred, stop = buffer, kept
+        self._start = stop - kept
+        self._centred[stop : stop + n] = rows
+        self.count = kept + n
+
+    def _window_members(self) -> NDArray[np.float64]:
+        return self._centred[self._start : self._start + self.count]
 
     def _append_exact(self, embeddings: NDArray[np.float64]) -> None:
         n = embeddings.shape[0]
@@ -347,12 +392,18 @@ class ClassMembers:
         """Eq. 5: the mean of the members, shape (dim,)."""
         if self._summary is not None:
             return self._summary[1]
+        if self.window is not None:
+            if self._mean is None:
+                self._mean = np.add.reduce(self._window_members(), axis=0) / self.count
+            return self._mean.copy()
         return self._anchor + self._sum / self.count
 
     def members(self) -> NDArray[np.float64]:
         """A fresh (count, dim) array of the members (order of insertion)."""
         if self._summary is not None:
             raise RuntimeError("the members of a summary class are not loaded")
+        if self.window is not None:
+            return self._window_members().copy()
         return self._centred[: self.count] + self._anchor
 
     def _distances_squared(self) -> NDArray[np.float64]:
@@ -371,7 +422,15 @@ class ClassMembers:
         """``(D_k, var_k)``: mean distance (eq. 8) and mean squared distance."""
         if self._stats is None:
             count = self.count
-            if self._pivot is None:
+            if self.window is not None:
+                # eq. 8 and var_k over the window, by direct subtraction
+                offsets = self._window_members() - self.centroid()
+                squared = _row_dots(offsets, offsets)
+                self._stats = (
+                    float(np.add.reduce(np.sqrt(squared))) / count,
+                    float(np.add.reduce(squared)) / count,
+                )
+            elif self._pivot is None:
                 squared = self._distances_squared()
                 # np.mean's own arithmetic (one add.reduce, one division),
                 # without its per-call overhead: the same bits

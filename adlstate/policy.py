@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from adlstate._members import MAX_WINDOW
 from adlstate.errors import ParameterError
 from adlstate.nonconformity import Nonconformity
 from adlstate.state import State
@@ -51,6 +52,7 @@ class Policy:
     adapt: bool = True
     calibration: str = "auto"
     rule: Nonconformity | None = None
+    habit_window: int | None = None
 
     @classmethod
     def checked(
@@ -65,6 +67,7 @@ class Policy:
         adapt: bool,
         calibration: str,
         rule: Nonconformity | None = None,
+        habit_window: int | None = None,
     ) -> Policy:
         """The policy of the Tracker parameters of the same names, validated."""
         choice = check_choice(calibration, "calibration", CALIBRATIONS)
@@ -92,16 +95,23 @@ class Policy:
                 f"{rule!r} instead.",
                 rule,
             )
+        personal = check_positive_int(personal_min, "personal_min", minimum=NEW_CLASS_MIN)
+        if habit_window is not None:
+            # at least a class's size at activation; at most what one pass per change affords
+            habit_window = check_positive_int(
+                habit_window, "habit_window", minimum=personal, maximum=MAX_WINDOW
+            )
         return cls(
             alpha_unseen=unseen,
             alpha_atypical=atypical,
-            personal_min=check_positive_int(personal_min, "personal_min", minimum=NEW_CLASS_MIN),
+            personal_min=personal,
             own_calibration_min=check_positive_int(own_calibration_min, "own_calibration_min"),
             calibration_window=check_positive_int(calibration_window, "calibration_window"),
             update_on=frozenset(State(value) for value in update_on),
             adapt=bool(adapt),
             calibration=choice,
             rule=rule,
+            habit_window=habit_window,
         )
 
     def class_min(self, known: bool) -> int:

@@ -90,8 +90,9 @@ class UserProfile:
         log = store.user_log(user_id)
         profile = cls(user_id, name, population, policy, store, space, log.last_id)
         snapshots = log.snapshots
+        window = policy.habit_window
         for label, count, last in log.classes:
-            snapshot = snapshots.get(label)
+            snapshot = None if window is not None else snapshots.get(label)
             if snapshot is not None and snapshot.n == count and snapshot.last_observation == last:
                 own = ClassMembers.from_summary(
                     count, snapshot.centroid, snapshot.mean_distance, snapshot.variance
@@ -107,8 +108,9 @@ class UserProfile:
         return profile
 
     def _read_members(self, label: str) -> ClassMembers:
-        _, embeddings = self.store.members(self.id, label, self.population.dim)
-        own = ClassMembers(self.population.dim)
+        window = self.policy.habit_window
+        _, embeddings = self.store.members(self.id, label, self.population.dim, newest=window)
+        own = ClassMembers(self.population.dim, window)
         own.add_many(embeddings.astype(np.float64))
         return own
 
@@ -116,7 +118,7 @@ class UserProfile:
         """The user's class ``label`` with its members in memory (new if empty)."""
         own = self.own.get(label)
         if own is None:
-            own = self.own[label] = ClassMembers(self.population.dim)
+            own = self.own[label] = ClassMembers(self.population.dim, self.policy.habit_window)
         elif not own.loaded:
             own = self.own[label] = self._read_members(label)
             if label in self.active:
@@ -225,6 +227,8 @@ class UserProfile:
             self._add(label, rows[split:])
         else:
             self._add(label, rows)
+        if own.window is not None:  # a snapshot is of the whole class (adlstate.store.integrity)
+            return []
         return [label] if own.count // SNAPSHOT_EVERY > before // SNAPSHOT_EVERY else []
 
     def stored(self, ids: list[int], destinations: list[str | None]) -> None:
@@ -258,7 +262,7 @@ class UserProfile:
         return [
             label
             for label, own in self.own.items()
-            if own.loaded and self.snapped.get(label) != own.count
+            if own.loaded and own.window is None and self.snapped.get(label) != own.count
         ]
 
     def snapshot(self, label: str) -> dict[str, Any]:

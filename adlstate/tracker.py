@@ -165,6 +165,14 @@ class Tracker:
         computed when the seed is loaded; the second number (b) and the
         gate decide as with r. A user's own labelled performances do not
         calibrate a rule.
+    habit_window:
+        Keep only the latest ``habit_window`` members of each of a user's
+        own classes (default None: every member, a lifetime's habit): the
+        centroid (eq. 5), D_k (eq. 8) and var_k are then today's habit,
+        exact over the window. Between ``personal_min`` and 1024 (each
+        change of a class costs one pass over its window). A store written
+        with one window and reopened with another (or none) decides on the
+        classes that window gives; the log keeps every member either way.
     """
 
     def __init__(
@@ -183,6 +191,7 @@ class Tracker:
         calibration: str = "auto",
         max_resident_users: int | None = 1000,
         rule: Nonconformity | None = None,
+        habit_window: int | None = None,
     ) -> None:
         self.policy = Policy.checked(
             alpha_unseen=alpha_unseen,
@@ -194,6 +203,7 @@ class Tracker:
             adapt=adapt,
             calibration=calibration,
             rule=rule,
+            habit_window=habit_window,
         )
         self.register_users = bool(register_users)
         self.max_resident_users = (

@@ -13,7 +13,8 @@ against the user's space, the decision, the class update and the commit.
 The tracker runs in steady state: one user with their own class for each
 of 11 ADLs (about 300 members each), performing the ADLs in turn. The
 history figures take one user with ~100, ~2,000 and ~20,000 members in each
-of 3 classes, measured in turn in each round against the same raw inserts.
+of 3 classes, measured in turn in each round against the same raw inserts,
+and the same ~20,000 with ``habit_window=200`` (classes of the latest 200).
 """
 
 from __future__ import annotations
@@ -187,7 +188,8 @@ def report(
     )
 
 
-HISTORY_SIZES = (100, 2_000, 20_000)
+#: (members per class, habit window)
+HISTORY_CASES = ((100, None), (2_000, None), (20_000, None), (20_000, 200))
 HISTORY_ADLS = 3
 N_HISTORY = 300
 
@@ -208,10 +210,12 @@ def enrol(tracker: Tracker, world: World, user: str, per_class: int) -> None:
     )
 
 
-def history_tracker(path: Path, per_class: int) -> tuple[World, Tracker]:
+def history_tracker(
+    path: Path, per_class: int, habit_window: int | None = None
+) -> tuple[World, Tracker]:
     """A tracker whose user 'ann' has about ``per_class`` members in each class."""
     world = World(dim=128, n_adls=HISTORY_ADLS, seed=13)
-    tracker = Tracker(path)
+    tracker = Tracker(path, habit_window=habit_window)
     tracker.seed(*world.seed_set(per_class=200))
     enrol(tracker, world, "ann", per_class)
     return world, tracker
@@ -219,27 +223,31 @@ def history_tracker(path: Path, per_class: int) -> tuple[World, Tracker]:
 
 def history(folder: Path) -> None:
     """Durable observe against raw one-row transactions as the class grows."""
-    trackers = {size: history_tracker(folder / f"h_{size}.db", size) for size in HISTORY_SIZES}
-    streams = {size: stream(world, N_HISTORY) for size, (world, _) in trackers.items()}
-    pairs: dict[int, list[tuple[float, float]]] = {size: [] for size in HISTORY_SIZES}
-    cpu: dict[int, list[float]] = {size: [] for size in HISTORY_SIZES}
-    members = {size: [size] for size in HISTORY_SIZES}
+    trackers = {
+        case: history_tracker(folder / f"h_{case[0]}_{case[1]}.db", *case) for case in HISTORY_CASES
+    }
+    streams = {case: stream(world, N_HISTORY) for case, (world, _) in trackers.items()}
+    pairs: dict[tuple[int, int | None], list[tuple[float, float]]] = {c: [] for c in HISTORY_CASES}
+    cpu: dict[tuple[int, int | None], list[float]] = {c: [] for c in HISTORY_CASES}
+    members = {case: [case[0]] for case in HISTORY_CASES}
     for k in range(PAIRS):
-        for size, (world, tracker) in trackers.items():
-            embeddings, motions = streams[size]
+        for case, (world, tracker) in trackers.items():
+            embeddings, motions = streams[case]
             rows = raw_rows(embeddings, motions, world.labels)
-            raw = raw_single(folder / f"raw_history_{size}_{k}.db", rows, "normal")
+            raw = raw_single(folder / f"raw_history_{case[0]}_{case[1]}_{k}.db", rows, "normal")
             start = 2e9 + k * N_HISTORY
             ours = ours_single(tracker, embeddings, motions, start=start)
-            pairs[size].append((ours, raw))
-            cpu[size] += CPU[-2:]
-    for size, (_, tracker) in trackers.items():
-        members[size].append(tracker.history("ann").column("n_k")[-1])
-    for size in HISTORY_SIZES:
+            pairs[case].append((ours, raw))
+            cpu[case] += CPU[-2:]
+    for case, (_, tracker) in trackers.items():
+        members[case].append(len(tracker.history("ann")) // HISTORY_ADLS)
+    for case in HISTORY_CASES:
+        size, window = case
         target = 0.5 if size <= 100 else 0.4
-        first, last = members[size]
-        report(f"durable observe, {first:,.0f}-{last:,.0f} members/class", pairs[size], target)
-        CPU.extend(cpu[size])
+        first, last = members[case]
+        name = f"durable observe, {first:,.0f}-{last:,.0f} members/class"
+        report(name if window is None else f"{name}, window {window}", pairs[case], target)
+        CPU.extend(cpu[case])
         print("    " + cpu_pairs(PAIRS))
     for _, tracker in trackers.values():
         tracker.close()

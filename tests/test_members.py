@@ -184,3 +184,63 @@ def test_the_one_row_update_is_the_general_path_bit_for_bit(members) -> None:
     # a sequence whose every add took a pass compared nothing the passes did not
     # recompute (a share of such adds is not guaranteed: 3 of 40 was drawn once)
     assume(no_pass > 0)
+
+
+windows = st.tuples(sequences, st.integers(1, 40))
+
+
+@settings(max_examples=25, deadline=None)
+@given(windows, st.data())
+def test_a_windowed_class_is_its_last_members_exactly(drawn, data) -> None:
+    members, window = drawn
+    cls = ClassMembers(members.shape[1], window)
+    cuts = sorted(data.draw(st.lists(st.integers(0, members.shape[0]), max_size=6)))
+    for start, stop in zip([0, *cuts], [*cuts, members.shape[0]], strict=True):
+        cls.update(members[start:stop])
+        if stop:
+            kept = members[max(0, stop - window) : stop]
+            # eq. 5 and eq. 8 over the window, from scratch: exact up to rounding
+            centroid, mean_distance, variance = scratch(kept)
+            scale = float(np.abs(kept - centroid).max()) + 1e-300
+            assert cls.count == kept.shape[0]
+            np.testing.assert_array_equal(cls.members(), kept)
+            np.testing.assert_allclose(cls.centroid(), centroid, rtol=RTOL, atol=1e-12 * scale)
+            got_distance, got_variance = cls.statistics()
+            assert got_distance == pytest.approx(mean_distance, rel=RTOL, abs=1e-12 * scale)
+            assert got_variance == pytest.approx(variance, rel=RTOL, abs=1e-12 * scale**2)
+
+
+@settings(max_examples=25, deadline=None)
+@given(windows, st.data())
+def test_a_windowed_class_rebuilt_from_its_last_members_is_bit_identical(drawn, data) -> None:
+    # a reopened store reads the last W members of the log, whatever came before
+    members, window = drawn
+    one_by_one = ClassMembers(members.shape[1], window)
+    for row in members:
+        one_by_one.add(row)
+    cut = data.draw(st.integers(0, members.shape[0]))
+    blocks = ClassMembers(members.shape[1], window)
+    blocks.add_many(members[:cut])
+    blocks.add_many(members[cut:])
+    rebuilt = ClassMembers(members.shape[1], window).update(members[-window:].copy())
+    for other in (blocks, rebuilt):
+        assert other.count == one_by_one.count
+        assert other.members().tobytes() == one_by_one.members().tobytes()
+        assert other.centroid().tobytes() == one_by_one.centroid().tobytes()
+        assert other.statistics() == one_by_one.statistics()
+
+
+def test_a_windowed_class_follows_a_changed_habit_and_its_copy_is_independent(rng) -> None:
+    old, new = rng.normal(size=(300, 8)), 10.0 + rng.normal(size=(30, 8))
+    lifetime, windowed = ClassMembers(8), ClassMembers(8, 30)
+    for cls in (lifetime, windowed):
+        cls.update(old)
+        cls.update(new)
+    np.testing.assert_allclose(windowed.centroid(), new.mean(axis=0), rtol=1e-12)
+    assert np.linalg.norm(lifetime.centroid() - new.mean(axis=0)) > 8.0
+    twin = windowed.copy()
+    twin.update(old[:5])
+    assert windowed.count == 30 and windowed.members().tobytes() == new.tobytes()
+    # the centroid handed out is a copy: changing it changes nothing
+    windowed.centroid()[:] = 0.0
+    np.testing.assert_allclose(windowed.centroid(), new.mean(axis=0), rtol=1e-12)

@@ -18,6 +18,7 @@ GOOD = {
     "update_on": ("seen",),
     "adapt": True,
     "calibration": "auto",
+    "habit_window": None,
 }
 
 
@@ -43,6 +44,10 @@ def test_the_defaults_are_the_trackers() -> None:
         ("update_on", "seen", "update_on"),
         ("update_on", ("seen", "non_adl"), "update_on"),
         ("calibration", "median", "calibration"),
+        ("habit_window", 4, r"habit_window.*>= 5.*got 4"),  # below personal_min
+        ("habit_window", 1025, r"habit_window.*<= 1024.*got 1025"),
+        ("habit_window", 50.0, "habit_window"),
+        ("habit_window", True, "habit_window"),
     ],
 )
 def test_a_bad_parameter_is_named_with_its_value(name, bad, match) -> None:
@@ -59,3 +64,10 @@ def test_class_min_is_personal_min_for_a_seed_class_and_three_for_a_new_one() ->
     policy = Policy.checked(**dict(GOOD, personal_min=7, update_on=("seen", "atypical")))
     assert (policy.class_min(True), policy.class_min(False)) == (7, NEW_CLASS_MIN)
     assert policy.update_on == frozenset({State.SEEN, State.ATYPICAL})
+
+
+def test_a_habit_window_from_personal_min_to_1024() -> None:
+    assert Policy.checked(**dict(GOOD, personal_min=7, habit_window=7)).habit_window == 7
+    assert Policy.checked(**dict(GOOD, habit_window=1024)).habit_window == 1024
+    with pytest.raises(ParameterError, match="got 6"):
+        Policy.checked(**dict(GOOD, personal_min=7, habit_window=6))

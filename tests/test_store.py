@@ -188,6 +188,14 @@ def test_reads_are_columns_by_name_and_snapshots_by_label(make_tracker, store_ur
     )
     assert snapshot.mean_distance > 0 and snapshot.variance > 0
     assert store.class_stats(store.user_id("bob", create=True)) == {}
+    # a class's members, oldest first, and its latest few alone (a habit window)
+    member_ids, members = store.members(ann, "adl_00", 16)
+    assert member_ids.tolist() == ids
+    np.testing.assert_array_equal(members, history["embedding"])
+    for newest in (1, 10, 64, 100):
+        latest_ids, latest = store.members(ann, "adl_00", 16, newest=newest)
+        assert latest_ids.tolist() == ids[-newest:]
+        np.testing.assert_array_equal(latest, members[-newest:])
 
 
 def test_a_users_log_in_one_read_equals_its_reads_one_by_one(make_tracker, store_url) -> None:

@@ -266,6 +266,59 @@ def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_ur
     assert third.observe("ann", e[0], m[0]).score == reference.observe("ann", e[0], m[0]).score
 
 
+def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
+    make_tracker, durable_url, world
+) -> None:
+    window = 20
+    seed = world.seed_set(per_class=40)
+    before, after = world.style(offset=0.0, spread=0.5), world.style(offset=1.5, spread=0.5)
+    old_e, old_m = world.performances("adl_00", 40, before)
+    new_e, new_m = world.performances("adl_00", 30, after)
+    e, m = np.concatenate([old_e, new_e]), np.concatenate([old_m, new_m])
+    more_e, more_m = world.performances("adl_00", 15, after)
+    labels = ["adl_00"] * e.shape[0]
+
+    reference = make_tracker(seed=seed, habit_window=window)
+    reference.observe_many("ann", e, m, labels=labels, timestamps=np.arange(70.0))
+    expected = [
+        reference.observe("ann", more_e[i], more_m[i], timestamp=100.0 + i) for i in range(15)
+    ]
+
+    first = make_tracker(durable_url, seed=seed, habit_window=window)
+    first.observe_many("ann", e, m, labels=labels, timestamps=np.arange(70.0))
+    got = [first.observe("ann", more_e[i], more_m[i], timestamp=100.0 + i) for i in range(5)]
+    user_id = first.store.user_id("ann")
+    # D_k of the class a performance met: eq. 8 over the last 20 stored members
+    _, stored = first.store.members(user_id, "adl_00", DIM)
+    kept = stored[-window - 1 : -1].astype(np.float64)
+    distances = np.linalg.norm(kept - kept.mean(axis=0), axis=1)
+    assert got[-1].n_k == window
+    assert got[-1].d_k == pytest.approx(float(distances.mean()), rel=1e-12)
+    first.close()
+    # a snapshot is of the whole class: a windowed tracker writes none
+    assert first_snapshots(durable_url, user_id) == {}
+
+    second = make_tracker(durable_url, seed=False, habit_window=window)
+    got += [second.observe("ann", more_e[i], more_m[i], timestamp=100.0 + i) for i in range(5, 15)]
+    assert [dataclasses.replace(o, id=0) for o in got] == [
+        dataclasses.replace(o, id=0) for o in expected
+    ]
+    second.close()
+    # the log keeps every member: without the window the class is all 85 of them
+    lifetime = make_tracker(durable_url, seed=False)
+    assert lifetime.observe("ann", more_e[0], more_m[0]).n_k == 85
+
+
+def first_snapshots(url: str, user_id: int) -> dict[str, object]:
+    from adlstate.store import Store
+
+    store = Store(url)
+    try:
+        return dict(store.class_stats(user_id))
+    finally:
+        store.close()
+
+
 def test_discovery_and_naming_a_new_activity(tracker, world) -> None:
     novel_e, novel_m = world.novel(15)
     for i in range(15):

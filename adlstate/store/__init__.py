@@ -606,11 +606,16 @@ class Store:
             return _snapshots(rows("class_stats", user_id=user_id))
 
     def members(
-        self, user_id: int, label: str, dim: int
+        self, user_id: int, label: str, dim: int, *, newest: int | None = None
     ) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
-        """Ids and embeddings (n, dim) of the observations that joined class ``label``."""
+        """Ids and embeddings (n, dim) of the observations that joined class ``label``,
+        oldest first; with ``newest``, only the latest ``newest`` of them."""
         with self._user_reads() as rows:
-            found = rows("members", user_id=user_id, label=label)
+            if newest is None:
+                found = rows("members", user_id=user_id, label=label)
+            else:
+                latest = dict(user_id=user_id, label=label, newest=newest, skip=0)
+                found = rows("newest_members", **latest)[::-1]
         ids = np.array([row[0] for row in found], dtype=np.intp)
         return ids, decode_rows([row[1] for row in found], dim, name="embedding")
 
@@ -921,6 +926,12 @@ def _user_statements() -> dict[str, Any]:
         "members": sa.select(observations.c.id, observations.c.embedding)
         .where(user, observations.c.entered == sa.bindparam("label"))
         .order_by(observations.c.id),
+        "newest_members": sa.select(observations.c.id, observations.c.embedding)
+        .where(user, observations.c.entered == sa.bindparam("label"))
+        .order_by(observations.c.id.desc())
+        # an explicit offset: SQLite's compiler adds one of its own, unnamed, with a limit
+        .limit(sa.bindparam("newest", type_=sa.Integer))
+        .offset(sa.bindparam("skip", type_=sa.Integer)),
     }
 
 
