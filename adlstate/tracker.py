@@ -583,7 +583,7 @@ class Tracker:
             ids, columns = self._transact(
                 [name],
                 lambda u, w, _: self._insert(
-                    u, w, vector[None, :], motion_vector[None, :], [when], [given]
+                    u, w, vector[None, :], motion_vector[None, :], [when], [given], final=True
                 ),
             )[0]
             return Observation.from_row(name, ids[0], {k: v[0] for k, v in columns.items()})
@@ -642,7 +642,9 @@ class Tracker:
             if len(order) == 1:
                 ids, columns = self._transact(
                     names[:1],
-                    lambda u, w, _: self._insert(u, w, vectors, motion_vectors, whens, given),
+                    lambda u, w, _: self._insert(
+                        u, w, vectors, motion_vectors, whens, given, final=True
+                    ),
                 )[0]
                 return Observations(names[0], ids, columns)
             all_ids: list[int] = [0] * n
@@ -726,10 +728,13 @@ class Tracker:
         motions: NDArray[np.float64],
         whens: list[float],
         given: list[str | None],
+        *,
+        final: bool = False,
     ) -> tuple[list[int], dict[str, list[Any]]]:
         """Decide, apply and insert a batch of one user's rows, in a write transaction.
 
-        Returns the ids and the stored values, one list per column.
+        ``final``: the transaction writes nothing for anyone else. Returns the
+        ids and the stored values, one list per column.
         """
         n = vectors.shape[0]
         means = self._means(motions)
@@ -751,7 +756,8 @@ class Tracker:
             entered=destinations,
             calibration_score=calibration_scores,
         )
-        ids = writer.insert_columns(columns)
+        # with no snapshot due, the rows are the transaction's last write
+        ids = writer.insert_columns(columns, final=final and not due)
         user.stored(ids, destinations)
         writer.put_stats([user.snapshot(label) for label in due])
         return ids, columns

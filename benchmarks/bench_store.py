@@ -320,8 +320,9 @@ def postgres() -> None:
         # Short turns taken in alternation: the commit's fsync dominates both,
         # and its latency drifts with the machine's other disk traffic.
         pairs = []
-        turn = N_POSTGRES // 10
-        for k in range(10):
+        turns = 20
+        turn = N_POSTGRES // turns
+        for k in range(turns):
             chunk = slice(k * turn, (k + 1) * turn)
             start = time.perf_counter()
             for row in rows[chunk]:  # BEGIN, INSERT, COMMIT: psycopg's one-row transaction

@@ -742,7 +742,7 @@ def test_a_failed_write_names_its_cause_not_the_rollback(make_tracker, tmp_path)
     page_count = pages.exec_driver_sql("PRAGMA page_count").scalar()
     pages.close()
     with tracker.store.writing([]) as writer:  # cap the file where it stands
-        writer._cursor.execute(f"PRAGMA max_page_count = {page_count}")
+        writer._rounds.statement_cursor().execute(f"PRAGMA max_page_count = {page_count}")
     e, m = performances(400)
     with pytest.raises(StoreError, match="full") as raised:
         tracker.observe_many("ann", e, m, timestamps=1e9 + np.arange(400.0))

@@ -578,3 +578,128 @@ def test_both_write_paths_commit_roll_back_and_refuse_alike(store_url) -> None:
         with store.transaction() as connection:
             connection.execute(sa.delete(class_stats).where(class_stats.c.label == "walk"))
         assert store.class_stats(user) == {}
+
+
+def _count_round_trips(rounds, monkeypatch) -> dict[str, int]:
+    """How often a PostgreSQL writer sends its one message, and enters its pipeline."""
+    counts = {"message": 0, "pipeline": 0}
+    execute, send_checks = rounds._message.execute, rounds._send_checks
+
+    def message(*args, **kwargs):
+        counts["message"] += 1
+        return execute(*args, **kwargs)
+
+    def pipeline():
+        counts["pipeline"] += 1
+        send_checks()
+
+    monkeypatch.setattr(rounds._message, "execute", message)
+    monkeypatch.setattr(rounds, "_send_checks", pipeline)
+    return counts
+
+
+def test_a_usual_observe_on_postgresql_is_one_message_and_stores_exactly(
+    make_tracker, postgres_url, monkeypatch
+) -> None:
+    world = World(dim=16, n_adls=2, seed=8)
+    tracker = make_tracker(postgres_url, world=world)
+    e, m = world.performances("adl_00", 70)
+    label = "λ" * 200  # the longest label, in two-byte characters
+    whens = 1.7e9 + np.arange(70) / 3.0  # no short decimal: a text float must be repr-exact
+    # the first write of a user checks the log (the pipeline)
+    tracker.observe("ann", e[0], m[0], label=label, new_activity=True, timestamp=whens[0])
+    counts = _count_round_trips(tracker.store._current_writer()._rounds, monkeypatch)
+    made = [
+        tracker.observe("ann", e[i], m[i], label=label, timestamp=whens[i]) for i in range(1, 70)
+    ]
+    # one message each (BEGIN, the lock, the checked insert, COMMIT), but where a
+    # snapshot fell due (the 64th member): that message leaves the transaction open
+    # for the snapshot, and its COMMIT follows
+    assert counts == {"message": 69, "pipeline": 0}
+    snapshot = tracker.store.class_stats(tracker.store.user_id("ann"))[label]
+    assert (snapshot.n, snapshot.last_observation) == (64, made[62].id)
+    history = tracker.history("ann")
+    assert list(history.ids[1:]) == [o.id for o in made]
+    with Store(postgres_url) as other, other.engine.connect() as connection:
+        rows = connection.execute(sa.select(observations).order_by(observations.c.id)).all()
+    for row, observation, i in zip(rows[1:], made, range(1, 70), strict=True):
+        assert decode(row.embedding).tobytes() == e[i].astype(np.float32).tobytes()
+        assert decode(row.motion).tobytes() == m[i].astype(np.float32).tobytes()
+        assert row.given_label == label and row.entered == label
+        # floats bound into the message as text come back bit for bit
+        assert row.ts == whens[i]
+        for name in ("s", "d_min", "d_k", "var_k", "score", "p_value", "t_unseen", "mean_motion"):
+            assert getattr(row, name) == getattr(observation, name), name
+        # a labelled row's score against its class, once the class is scorable (3 members)
+        assert (row.calibration_score is not None) == (i >= 3)
+
+
+def test_a_failed_one_message_write_commits_nothing_and_the_next_write_works(
+    make_tracker, postgres_url, monkeypatch
+) -> None:
+    world = World(dim=16, n_adls=2, seed=8)
+    tracker = make_tracker(postgres_url, world=world)
+    e, m = world.performances("adl_00", 4)
+    user = tracker.store.user_id("ann", create=True)
+    row = {column.name: None for column in observations.columns if column.name != "id"}
+    row.update(
+        user_id=user, seed_id=10**6, ts=0.0, embedding=b"", motion=b"", mean_motion=0.0, state=0
+    )  # no such seed: the insert's foreign key fails inside the message
+    # batches go through the pipeline: psycopg would prepare their statements, and on
+    # the rollback below drop every prepared statement, the message's too
+    stored = [int(i) for _ in range(6) for i in tracker.observe_many("ann", e[:2], m[:2]).ids]
+    counts = _count_round_trips(tracker.store._current_writer()._rounds, monkeypatch)
+    for i, final in enumerate((True, False)):
+        stored.append(tracker.observe("ann", e[i], m[i]).id)  # this writer has seen the user
+        sent = counts["message"]
+        with pytest.raises(StoreError, match="refused a write"), tracker.store.writing([user]) as w:
+            w.insert_columns({name: [value] for name, value in row.items()}, final=final)
+        assert counts["message"] == sent + 1  # the failure was the message's
+        assert sorted(tracker.history("ann").ids) == stored
+    # after a failure the writer checks the log again (its pipeline), then writes;
+    # the next observe is one message again
+    pipelines, sent = counts["pipeline"], counts["message"]
+    stored.append(tracker.observe("ann", e[3], m[3]).id)
+    assert counts["pipeline"] > pipelines and counts["message"] == sent
+    stored.append(tracker.observe("ann", e[2], m[2]).id)
+    assert counts["message"] == sent + 1
+    assert sorted(tracker.history("ann").ids) == stored
+
+
+def test_a_one_message_write_refuses_a_stale_decision_and_decides_again(
+    make_tracker, postgres_url
+) -> None:
+    world = World(dim=16, n_adls=2, seed=8)
+    first = make_tracker(postgres_url, world=world)
+    second = make_tracker(postgres_url, seed=False)
+    e, m = world.performances("adl_00", 8)
+    labels = ["adl_00"] * 8
+    first.observe_many("ann", e[:5], m[:5], labels=labels[:5])
+    first.observe("ann", e[5], m[5], label="adl_00")  # steady: the next one is one message
+    second.observe("ann", e[6], m[6], label="adl_00")  # behind the first's back
+    made = first.observe("ann", e[7], m[7], label="adl_00")
+    # the first's message inserted nothing (its user's newest id had moved), and the
+    # observation was decided again on the log as it is: 7 members before it
+    assert made.n_k == 7
+    assert len(first.history("ann")) == 8
+    second.store.delete_user("ann")
+    # gone under the first's lock: nothing inserted, and (users registering on first
+    # use) the observation is the first of a new "ann", as on SQLite
+    again = first.observe("ann", e[0], m[0])
+    assert list(first.history("ann").ids) == [again.id]
+
+
+def test_an_observe_whose_connection_the_server_closed_is_refused_then_written(
+    make_tracker, postgres_admin, postgres_url
+) -> None:
+    world = World(dim=16, n_adls=2, seed=8)
+    tracker = make_tracker(postgres_url, world=world)
+    e, m = world.performances("adl_00", 4)
+    stored = [tracker.observe("ann", e[i], m[i]).id for i in range(2)]  # the next: one message
+    pid = tracker.store._writer.driver_connection.info.backend_pid
+    with postgres_admin.connect() as connection:
+        connection.exec_driver_sql(f"SELECT pg_terminate_backend({pid})")
+    with pytest.raises(StoreError, match="refused a write"):
+        tracker.observe("ann", e[2], m[2])
+    stored.append(tracker.observe("ann", e[3], m[3]).id)  # on a new connection
+    assert list(tracker.history("ann").ids) == stored

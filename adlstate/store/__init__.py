@@ -1051,7 +1051,6 @@ class Writer:
             name: str(statement.compile(dialect=compiler)) for name, statement in statements.items()
         }
         self._rounds: Rounds = store.dialect.rounds(connection, self._sql)
-        self._cursor = self._rounds.cursor
         self._store = store
 
     def begin(self, user_ids: Sequence[int]) -> None:
@@ -1093,23 +1092,31 @@ class Writer:
         """The newest observation id of a user (0 when none)."""
         return self._rounds.last_id(user_id)
 
-    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
-        """Insert observation rows given as one sequence per column; returns their ids."""
-        return self._rounds.insert_columns(columns)
+    def insert_columns(
+        self, columns: Mapping[str, Sequence[Any]], *, final: bool = False
+    ) -> list[int]:
+        """Insert observation rows given as one sequence per column; returns their ids.
+
+        ``final``: nothing else is written in this transaction, so it may be
+        committed with the rows (PostgreSQL: one round trip); an error after
+        a final insert can no longer roll it back.
+        """
+        return self._rounds.insert_columns(columns, final=final)
 
     def put_stats(self, rows: list[dict[str, Any]]) -> None:
         """Write class statistics snapshots (replacing older ones)."""
         if not rows:
             return
-        self._cursor.executemany(
+        cursor = self._rounds.statement_cursor()
+        cursor.executemany(
             self._sql["delete_stats"],
             [{"user_id": r["user_id"], "label": r["label"]} for r in rows],
         )
-        self._cursor.executemany(self._sql["insert_stats"], rows)
+        cursor.executemany(self._sql["insert_stats"], rows)
 
     def set_entered(self, ids: Sequence[int], label: str) -> None:
         """Record that observations ``ids`` joined class ``label``."""
-        self._cursor.executemany(
+        self._rounds.statement_cursor().executemany(
             self._sql["set_entered"], [{"id": int(i), "label": label} for i in ids]
         )
 

@@ -296,8 +296,20 @@ class Rounds(ABC):
         """A number that changes when another connection commits."""
 
     @abstractmethod
-    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
-        """Insert the rows given column by column; their ids, in order."""
+    def insert_columns(
+        self, columns: Mapping[str, Sequence[Any]], *, final: bool = False
+    ) -> list[int]:
+        """Insert the rows given column by column; their ids, in order.
+
+        ``final``: nothing else is written in this transaction, so the backend
+        may commit it with the rows (:meth:`end` then only confirms); an error
+        after a final insert can no longer roll it back.
+        """
+
+    def statement_cursor(self) -> Any:
+        """The DBAPI cursor for the writer's other statements, inside the
+        transaction :meth:`begin` opened."""
+        return self.cursor
 
     @abstractmethod
     def end(self, command: str) -> None:
@@ -342,7 +354,9 @@ class SqliteRounds(Rounds):
         self._cursor.execute("PRAGMA data_version")
         return int(self._cursor.fetchone()[0])
 
-    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+    def insert_columns(
+        self, columns: Mapping[str, Sequence[Any]], *, final: bool = False
+    ) -> list[int]:
         n = len(columns["ts"])
         if n == 1:
             self._cursor.execute(self._insert, [columns[name][0] for name in self._insert_names])
@@ -381,27 +395,90 @@ def observation_insert() -> Any:
     )
 
 
-class PostgresRounds(Rounds):
-    """PostgreSQL write transactions in two round trips, whatever they check.
+#: The columns of an observation row besides its id, in the prepared insert's order.
+_ROW_COLUMNS = tuple(column for column in observations.columns if column.name != "id")
 
-    The connection runs in autocommit at the driver, and the transaction's
-    statements are sent in psycopg's pipeline mode: ``BEGIN``, the users'
-    row locks (``SELECT ... FOR UPDATE``, in id order, so writers never
-    deadlock), their newest observation ids (a statement of its own, so
-    under READ COMMITTED it sees every commit made before the locks were
-    granted) and the first insert go out together and come back together;
-    ``COMMIT`` is the second. The newest ids are checked against those this
-    writer last saw for each user: a user another connection wrote for (or
-    deleted) meanwhile makes :meth:`insert` raise
-    :class:`ConcurrentWriteError`, before anything is committed.
+
+def _prepared_statements() -> dict[str, Any]:
+    """The statements a writer prepares on its PostgreSQL connection: the lock
+    of one user (``$1``) and the insert of one observation row (``$1``..``$n``
+    in :data:`_ROW_COLUMNS`' order), made only if the user still exists and
+    their newest observation id is ``$n+1``."""
+    user: sa.ColumnClause[Any] = sa.literal_column("$1")
+    seen: sa.ColumnClause[Any] = sa.literal_column(f"${len(_ROW_COLUMNS) + 1}")
+    newest = (
+        sa.select(sa.func.coalesce(sa.func.max(observations.c.id), sa.literal_column("0")))
+        .where(observations.c.user_id == user)
+        .scalar_subquery()
+    )
+    # typed: a value of a SELECT list (a NULL, a float) has no column to take a type
+    # from; text unbounded, so that the column refuses an overlong value, not the cast
+    values = sa.select(
+        *(
+            sa.cast(
+                sa.literal_column(f"${position}"),
+                sa.String() if isinstance(column.type, sa.String) else column.type,
+            )
+            for position, column in enumerate(_ROW_COLUMNS, start=1)
+        )
+    ).where(newest == seen, sa.exists().where(users.c.id == user))
+    return {
+        "adlstate_lock": sa.select(users.c.id).where(users.c.id == user).with_for_update(),
+        "adlstate_insert": sa.insert(observations)
+        .from_select([column.name for column in _ROW_COLUMNS], values)
+        .returning(observations.c.id),
+    }
+
+
+class PostgresRounds(Rounds):
+    """PostgreSQL write transactions: one round trip for a writer's usual
+    observe, two whatever else they check.
+
+    The connection runs in autocommit at the driver. Each transaction locks
+    its users' rows (``SELECT ... FOR UPDATE``, in id order, so writers never
+    deadlock) and checks, in a statement of its own (so that under READ
+    COMMITTED it sees every commit made before the locks were granted), that
+    each user's newest observation id is the one this writer last saw or
+    wrote: a user another connection wrote for (or deleted) meanwhile makes
+    the insert raise :class:`ConcurrentWriteError`, before anything is
+    committed.
+
+    * The usual observe (one user this writer has seen, one row, nothing else
+      written: a *final* insert) is one message, one round trip: ``BEGIN``,
+      the lock, an insert that takes place only if the user's newest id is
+      the one this writer saw (and the user exists), and ``COMMIT``, bound on
+      the client; the lock and the insert are statements the writer prepared
+      on its connection, planned once. An insert that did not take place
+      commits nothing.
+    * Otherwise the statements go out in psycopg's pipeline mode: ``BEGIN``,
+      the locks, the newest ids and the first insert go out together and
+      come back together; ``COMMIT`` is the second round trip. A one-row
+      insert that is not final goes out as the message without its
+      ``COMMIT``; the other statements and ``COMMIT`` follow it.
     """
 
     def __init__(self, connection: Any, sql: Mapping[str, str]) -> None:
+        import psycopg  # the postgres extra's: needed once a PostgreSQL writer is made
+
         self.cursor = connection.cursor()
         self._driver = connection.driver_connection
         self._driver.autocommit = True
+        # psycopg prepares statements of its own after a few runs, and drops every
+        # prepared statement of the connection (DEALLOCATE ALL) when one of its
+        # transactions rolls back: ours with them. So this connection prepares ours alone.
+        self._driver.prepare_threshold = None
         self._sql = sql
         self._cursors = [self._driver.cursor() for _ in range(3)]
+        # bound on the client: several statements in one message, each of them
+        # prepared (planned once per connection)
+        self._message = psycopg.ClientCursor(self._driver)
+        dialect = pg_dialects.dialect()  # type: ignore[no-untyped-call]
+        for name, statement in _prepared_statements().items():
+            self._driver.execute(f"PREPARE {name} AS {statement.compile(dialect=dialect)}")
+        row = ", ".join(f"%({column.name})s" for column in _ROW_COLUMNS)
+        self._one_message = (
+            f"BEGIN; EXECUTE adlstate_lock(%(locked)s); EXECUTE adlstate_insert({row}, %(seen)s)"
+        )
         self._pipeline: Any = None
         self._ids: list[int] = []
         self._locked: set[int] | None = None
@@ -409,11 +486,21 @@ class PostgresRounds(Rounds):
         # per user: the newest observation id this writer saw or wrote
         self._seen: dict[int, int] = {}
         self._unverified: set[int] = set()
+        # "deferred": begun, nothing sent yet; "pipeline"; "open": the message
+        # went out without COMMIT; "committed": the message committed
+        self._phase = "deferred"
 
     def begin(self, user_ids: Sequence[int]) -> None:
         self._ids = list(user_ids)
         self._locked = self._newest = None
         self._unverified = set(self._ids)
+        self._phase = "deferred"
+        if len(self._ids) != 1 or self._ids[0] not in self._seen:
+            self._send_checks()
+
+    def _send_checks(self) -> None:
+        """Enter the pipeline: ``BEGIN``, the locks and the newest ids, sent."""
+        self._phase = "pipeline"
         try:
             self._pipeline = self._driver.pipeline()
             self._pipeline.__enter__()
@@ -429,7 +516,14 @@ class PostgresRounds(Rounds):
                 self._abandon(pipeline)
             raise
 
+    def statement_cursor(self) -> Any:
+        if self._phase == "deferred":
+            self._send_checks()
+        return self.cursor
+
     def _results(self) -> tuple[set[int], dict[int, int]]:
+        if self._phase == "deferred":
+            self._send_checks()
         if self._locked is None or self._newest is None:
             lock, newest, _ = self._cursors
             self._locked = {int(row[0]) for row in lock.fetchall()}
@@ -454,12 +548,44 @@ class PostgresRounds(Rounds):
         # user's newest observation is still the one this writer last saw
         return 0
 
-    def insert_columns(self, columns: Mapping[str, Sequence[Any]]) -> list[int]:
+    def insert_columns(
+        self, columns: Mapping[str, Sequence[Any]], *, final: bool = False
+    ) -> list[int]:
         names = list(columns)
         rows = [
             dict(zip(names, values, strict=True)) for values in zip(*columns.values(), strict=True)
         ]
+        if self._phase == "deferred" and len(rows) == 1 and rows[0]["user_id"] == self._ids[0]:
+            return [self._insert_in_one_message(rows[0], final)]
+        if self._phase == "deferred":
+            self._send_checks()
         return self.insert_many(rows)
+
+    def _insert_in_one_message(self, row: dict[str, Any], final: bool) -> int:
+        """The transaction's lock and ``row``'s insert, checked against the newest
+        id this writer saw of its user, in one message (with ``COMMIT`` if
+        ``final``)."""
+        user_id = self._ids[0]
+        message = f"{self._one_message}; COMMIT" if final else self._one_message
+        cursor = self._message
+        self._phase = "open"
+        cursor.execute(message, {**row, "locked": user_id, "seen": self._seen[user_id]})
+        cursor.nextset()  # BEGIN's status, then the lock's rows
+        cursor.nextset()
+        found = cursor.fetchone()
+        if found is None:
+            # nothing inserted: their newest observation is not the one this writer
+            # saw, or they were deleted (a final message committed nothing)
+            self._seen.pop(user_id, None)
+            raise ConcurrentWriteError(
+                f"Another connection wrote for (or deleted) user id {user_id} since this "
+                "one last read them; the transaction was rolled back.",
+                user_id,
+            )
+        self._phase = "committed" if final else "open"
+        row_id = int(found[0])
+        self._seen[user_id] = row_id
+        return row_id
 
     def insert(self, row: dict[str, Any]) -> int:
         insert = self._cursors[2]
@@ -512,9 +638,15 @@ class PostgresRounds(Rounds):
 
     def end(self, command: str) -> None:
         """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
+        phase, self._phase = self._phase, "deferred"
         pipeline, self._pipeline = self._pipeline, None
+        if phase == "committed" or (phase == "deferred" and command == "COMMIT"):
+            return  # committed with the message, or nothing was sent
         try:
-            if command == "COMMIT":
+            if command == "COMMIT" and phase == "open":
+                self._driver.execute("COMMIT")
+                return
+            if command == "COMMIT" and phase == "pipeline":
                 self._cursors[0].execute("COMMIT")
                 pipeline.__exit__(None, None, None)  # the second wait; raises what failed
                 return
