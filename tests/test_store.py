@@ -16,7 +16,7 @@ from alembic.runtime.migration import MigrationContext
 from adlstate import ParameterError, SchemaError, StoreError, Tracker, UnknownUserError
 from adlstate.simulate import World
 from adlstate.store import Store, _migrate
-from adlstate.store.codec import decode
+from adlstate.store.codec import decode, encode
 from adlstate.store.integrity import rebuild, verify
 from adlstate.store.schema import class_stats, metadata, observations
 
@@ -616,6 +616,7 @@ def test_a_usual_observe_on_postgresql_is_one_message_and_stores_exactly(
     # snapshot fell due (the 64th member): that message leaves the transaction open
     # for the snapshot, and its COMMIT follows
     assert counts == {"message": 69, "pipeline": 0}
+
     snapshot = tracker.store.class_stats(tracker.store.user_id("ann"))[label]
     assert (snapshot.n, snapshot.last_observation) == (64, made[62].id)
     history = tracker.history("ann")
@@ -703,3 +704,21 @@ def test_an_observe_whose_connection_the_server_closed_is_refused_then_written(
         tracker.observe("ann", e[2], m[2])
     stored.append(tracker.observe("ann", e[3], m[3]).id)  # on a new connection
     assert list(tracker.history("ann").ids) == stored
+
+
+def test_nothing_may_follow_a_final_insert(make_tracker, postgres_url) -> None:
+    world = World(dim=16, n_adls=2, seed=8)
+    tracker = make_tracker(postgres_url, world=world)
+    e, m = world.performances("adl_00", 1)
+    made = tracker.observe("ann", e[0], m[0])
+    stored = tracker.store.rows([made.id])
+    row = {name: list(values) for name, values in stored.items() if name != "id"}
+    row.update(embedding=[encode(e[0])], motion=[encode(m[0])])
+    user = tracker.store.user_id("ann")
+    refused = pytest.raises(RuntimeError, match="after a final insert")
+    with refused, tracker.store.writing([user]) as writer:
+        writer.insert_columns(row, final=True)
+        writer.put_stats([stats_row(user)])  # would run outside the committed transaction
+    # the final insert is committed, as documented: an error after it cannot undo it
+    assert len(tracker.history("ann")) == 2
+    assert tracker.store.class_stats(user) == {}

@@ -517,6 +517,8 @@ class PostgresRounds(Rounds):
             raise
 
     def statement_cursor(self) -> Any:
+        if self._phase == "committed":  # it would run outside the transaction
+            raise RuntimeError("a statement after a final insert: the transaction is committed")
         if self._phase == "deferred":
             self._send_checks()
         return self.cursor
