@@ -16,6 +16,7 @@ import shutil
 import tempfile
 import uuid
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -81,6 +82,8 @@ class TrackerMachine(RuleBasedStateMachine):
     the server behind ``admin`` (an engine the test sets)."""
 
     admin: sa.Engine | None = None
+    #: The Tracker options of the tracker under test and its twin.
+    options: ClassVar[dict[str, Any]] = {}
 
     def __init__(self) -> None:
         super().__init__()
@@ -101,9 +104,9 @@ class TrackerMachine(RuleBasedStateMachine):
 
     @initialize()
     def seed(self) -> None:
-        self.tracker = Tracker(self.url)
+        self.tracker = Tracker(self.url, **self.options)
         self.tracker.seed(LABELS, EMBEDDINGS, MOTIONS)
-        self.twin = Tracker(":memory:")
+        self.twin = Tracker(":memory:", **self.options)
         self.twin.seed(LABELS, EMBEDDINGS, MOTIONS)
 
     def _record(self, user: str, embedding, motion, when: float, label) -> None:
@@ -188,7 +191,7 @@ class TrackerMachine(RuleBasedStateMachine):
     @rule()
     def reopen(self) -> None:
         self.tracker.close()
-        self.tracker = Tracker(self.url)
+        self.tracker = Tracker(self.url, **self.options)
 
     @rule()
     def rebuild_snapshots(self) -> None:
@@ -266,3 +269,10 @@ def test_tracker_matches_its_model_on_postgres(postgres_admin) -> None:
     machine = type("PostgresTrackerMachine", (TrackerMachine,), {"admin": postgres_admin})
     # fewer runs: each step is a round trip to the server
     run_state_machine_as_test(machine, settings=settings(SETTINGS, max_examples=10))
+
+
+def test_a_tracker_with_a_habit_window_matches_its_model_on_sqlite() -> None:
+    # a window of personal_min: exports, imports, reopening and snapshot rebuilds
+    # change no windowed decision either (tests/test_tracker.py rolls one over a reopen)
+    machine = type("WindowedTrackerMachine", (TrackerMachine,), {"options": {"habit_window": 5}})
+    run_state_machine_as_test(machine, settings=SETTINGS)
