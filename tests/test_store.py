@@ -196,6 +196,9 @@ def test_reads_are_columns_by_name_and_snapshots_by_label(make_tracker, store_ur
         latest_ids, latest = store.members(ann, "adl_00", 16, newest=newest)
         assert latest_ids.tolist() == ids[-newest:]
         np.testing.assert_array_equal(latest, members[-newest:])
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ParameterError, match="'newest'"):
+            store.members(ann, "adl_00", 16, newest=bad)
 
 
 def test_a_users_log_in_one_read_equals_its_reads_one_by_one(make_tracker, store_url) -> None:

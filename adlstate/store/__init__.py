@@ -66,7 +66,13 @@ from adlstate.store.schema import (
     users,
 )
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
-from adlstate.validation import check_choice, check_name, check_path, check_text
+from adlstate.validation import (
+    check_choice,
+    check_name,
+    check_path,
+    check_positive_int,
+    check_text,
+)
 
 __all__ = [
     "ClassSnapshot",
@@ -609,7 +615,9 @@ class Store:
         self, user_id: int, label: str, dim: int, *, newest: int | None = None
     ) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings (n, dim) of the observations that joined class ``label``,
-        oldest first; with ``newest``, only the latest ``newest`` of them."""
+        oldest first; with ``newest`` (an int >= 1), only the latest ``newest`` of them."""
+        if newest is not None:
+            newest = check_positive_int(newest, "newest")
         with self._user_reads() as rows:
             if newest is None:
                 found = rows("members", user_id=user_id, label=label)
