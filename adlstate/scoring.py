@@ -170,7 +170,7 @@ class ScoringRule(Protocol):
 
 def _divide(numerator: Any, denominator: Any) -> Any:
     """numerator / denominator, NaN where the denominator is 0."""
-    if np.ndim(denominator) == 0:
+    if not isinstance(denominator, np.ndarray):  # a scalar (np.ndim costs more than this)
         return numerator / denominator if denominator > 0.0 else numerator * np.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(denominator > 0.0, numerator / denominator, np.nan)

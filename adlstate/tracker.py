@@ -453,7 +453,8 @@ class Tracker:
                 motions.shape,
             )
         stored, stored_motions = as_stored(vectors, name), as_stored(motions, motion_name)
-        if stored_motions.size and stored_motions.min() < 0:
+        # minimum.reduce: ndarray.min's arithmetic without its wrapper's overhead
+        if stored_motions.size and np.minimum.reduce(stored_motions, axis=None) < 0:
             raise ParameterError(
                 f"The {motion_name!r} parameter holds path lengths, which cannot be negative.",
                 motion_name,
