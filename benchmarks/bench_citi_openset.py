@@ -1,6 +1,7 @@
 """Open-set decisions on the real CITI skeletons, cross-subject (issue 13).
 
-Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--encoder features|features-raw|povnet]
+Run: python benchmarks/bench_citi_openset.py [--pairs 21]
+     [--encoder features|features-raw|features-no-trend|povnet]
      [--rule r|nearest|mahalanobis|subspace]
      [--in-sample] [--ungrouped] [--still-as-adl]   (about 1 minute on 2 cores for the features)
 
@@ -40,9 +41,12 @@ study: 80% seen, 80% unseen, 86.7% atypical; different data and
 protocol), and the share of clips the gate calls non-ADL.
 
 The encoder is pluggable (``ENCODERS``): ``features`` is the hand-made
-baseline (per-joint path length and the mean and spread of the normalised
-pose, standardised on the seed clips) projected on the seed's
-discriminant directions; ``features-raw`` without the projection;
+baseline (per-joint path length, the mean and spread of the normalised
+pose and each joint coordinate's change over the clip, standardised on
+the seed clips) projected on the seed's discriminant directions;
+``features-raw`` without the projection; ``features-no-trend`` without
+the change over the clip (the earlier baseline, blind to the direction
+of time);
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -76,23 +80,44 @@ PAPER = {"seen": 0.800, "unseen": 0.800, "atypical": 0.867}
 Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
-def raw_features_encoder(seed: am.SkeletonSet) -> Embedder:
-    reference = bench_citi.features(seed)
+def clip_features(clips: am.SkeletonSet, trend: bool = True) -> np.ndarray:
+    """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
+    the window) and, with ``trend``, each joint coordinate's change over the window
+    (its least-squares slope in time times the window's length).
+
+    The path, mean and spread are the same for a clip played backwards, so
+    without the trend an activity and its reverse embed alike: sit down was
+    taken for stand up in 56 of the users' 76 known sit-down clips, and a
+    held-out activity whose reverse is known came out seen as it.
+    """
+    static = bench_citi.features(clips)
+    if not trend:
+        return static
+    joints = bench_citi.prepared(clips)  # (N, T, 19, 3), body frame
+    frames = joints.shape[1]
+    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
+    weights = time / (float(time @ time) or 1.0) * (frames - 1)
+    change = np.einsum("t,ntjc->njc", weights, joints).reshape(len(clips), -1)
+    return np.concatenate([static, change], axis=1)
+
+
+def raw_features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
+    reference = clip_features(seed, trend)
     mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (bench_citi.features(clips) - mean) / std
+    return lambda clips: (clip_features(clips, trend) - mean) / std
 
 
-def features_encoder(seed: am.SkeletonSet) -> Embedder:
+def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
 
     Standardised as ``raw_features_encoder``, then whitened by the seed's
-    pooled within-activity covariance (Ledoit-Wolf shrunk: 133 features,
-    about 150 clips) and projected on the leading directions of the
+    pooled within-activity covariance (Ledoit-Wolf shrunk: 190 features,
+    132 clips) and projected on the leading directions of the
     whitened activity means (Fisher's LDA, K - 1 of them): directions in
     which the known activities differ, in units of how much one activity
     varies. Fitted on the seed's clips and labels alone.
     """
-    standardise = raw_features_encoder(seed)
+    standardise = raw_features_encoder(seed, trend)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
@@ -129,6 +154,7 @@ RULES: dict[str, Nonconformity | None] = {
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features": features_encoder,
     "features-raw": raw_features_encoder,
+    "features-no-trend": lambda seed: features_encoder(seed, trend=False),
     "povnet": povnet_encoder,
 }
 
