@@ -53,9 +53,12 @@ __all__ = [
     "centred_gram",
     "conformal_thresholds",
     "cross_fit",
+    "few_shot_draws",
     "few_shot_ratio",
     "few_shot_scores",
+    "grouped_few_shot_draws",
     "grouped_few_shot_scores",
+    "held_out_range_ratios",
     "leave_one_out_scores",
     "normalised_ratio",
     "p_value",
@@ -129,6 +132,14 @@ def few_shot_scores(
     false-alarm rate). Needs ``n + 1 <= len(members)``; draws with
     replacement across draws, without within one.
     """
+    return np.sort(few_shot_draws(members, n, rng, draws)[0])
+
+
+def few_shot_draws(
+    members: NDArray[np.float64], n: int, rng: np.random.Generator, draws: int = _DRAWS
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """The draws of :func:`few_shot_scores`, unsorted, with each draw's held-out
+    member (its row of ``members``)."""
     total = members.shape[0]
     n = min(n, total - 1)
     centroid = members.mean(axis=0)
@@ -137,7 +148,8 @@ def few_shot_scores(
     drawn = _span_coordinates(members)[picks]
     offset = drawn[:, n] - drawn[:, :n].mean(axis=1)
     distance = np.sqrt(np.einsum("bd,bd->b", offset, offset))
-    return np.sort(few_shot_ratio(distance, np.full(draws, mean_distance), np.full(draws, n)))
+    ratios = few_shot_ratio(distance, np.full(draws, mean_distance), np.full(draws, n))
+    return ratios, picks[:, n]
 
 
 def grouped_few_shot_scores(
@@ -162,6 +174,19 @@ def grouped_few_shot_scores(
     chosen in proportion to its held-out choices. The spread D_k is the
     whole class's, as in :func:`few_shot_ratio`.
     """
+    found = grouped_few_shot_draws(members, groups, n, rng, draws)
+    return None if found is None else np.sort(found[0])
+
+
+def grouped_few_shot_draws(
+    members: NDArray[np.float64],
+    groups: NDArray[np.int64],
+    n: int,
+    rng: np.random.Generator,
+    draws: int = _DRAWS,
+) -> tuple[NDArray[np.float64], NDArray[np.intp]] | None:
+    """The draws of :func:`grouped_few_shot_scores`, unsorted, with each draw's
+    held-out member (its row of ``members``); None where no group has n + 1."""
     centroid = members.mean(axis=0)
     mean_distance = float(np.linalg.norm(members - centroid, axis=1).mean())
     pools = [np.flatnonzero(groups == g) for g in np.unique(groups)]
@@ -170,21 +195,52 @@ def grouped_few_shot_scores(
         return None
     combinations = sum(rows.shape[0] * math.comb(rows.shape[0] - 1, n) for rows in pools)
     offsets = []
+    held_rows: list[int] = []
     if combinations <= draws:
         for rows in pools:
             for position, held in enumerate(rows):
                 others = np.delete(rows, position)
                 for subset in itertools.combinations(others.tolist(), n):
                     offsets.append(members[held] - members[list(subset)].mean(axis=0))
+                    held_rows.append(int(held))
     else:
         weights = np.array([rows.shape[0] * math.comb(rows.shape[0] - 1, n) for rows in pools])
         chosen = rng.choice(len(pools), size=draws, p=weights / weights.sum())
         for index in chosen.tolist():
             picked = rng.choice(pools[index], size=n + 1, replace=False)
             offsets.append(members[picked[n]] - members[picked[:n]].mean(axis=0))
+            held_rows.append(int(picked[n]))
     distance = np.linalg.norm(np.asarray(offsets), axis=1)
     m = distance.shape[0]
-    return np.sort(few_shot_ratio(distance, np.full(m, mean_distance), np.full(m, n)))
+    ratios = few_shot_ratio(distance, np.full(m, mean_distance), np.full(m, n))
+    return ratios, np.asarray(held_rows, dtype=np.intp)
+
+
+def held_out_range_ratios(
+    members: NDArray[np.float64], groups: NDArray[np.int64] | None = None
+) -> NDArray[np.float64]:
+    """Each member's :func:`normalised_ratio` against its class without it, (N,): without
+    its whole group (its seed subject) where ``groups`` names them.
+
+    The population's range of an ADL is judged for a user (who is not in
+    the seed) by this ratio against the whole class; a held-out member, or
+    with groups a held-out subject's member, is exchangeable with that.
+    Where a group leaves fewer than two members, each member is held out
+    alone. Needs N >= 3.
+    """
+    if groups is None:
+        return leave_one_out_scores(members)
+    ratios = np.empty(members.shape[0])
+    for group in np.unique(groups):
+        mine = groups == group
+        rest = members[~mine]
+        if rest.shape[0] < 2:
+            return leave_one_out_scores(members)
+        centroid = rest.mean(axis=0)
+        mean_distance = float(np.linalg.norm(rest - centroid, axis=1).mean())
+        distance = np.linalg.norm(members[mine] - centroid, axis=1)
+        ratios[mine] = normalised_ratio(distance, mean_distance, rest.shape[0])
+    return ratios
 
 
 def size_bucket(n: int) -> int:

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate import calibration
-from adlstate.decision import state_codes, unlike_known
+from adlstate.decision import joint_scale, state_codes, unlike_known
 from adlstate.nonconformity import class_scores, cross_fitted_scores
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.policy import Policy
@@ -87,6 +87,9 @@ class Decider:
         self.t_shape: dict[str, float] = {}
         # Per population class: (shapeless, D_k, the population's t_unseen).
         self._range: dict[str, tuple[bool, float, float]] = {}
+        # Per (population class without a shape, few-shot key): the factor on both thresholds
+        # of step 2 that makes the pair a test at alpha_unseen (decision.joint_scale).
+        self._joint: dict[tuple[str, int], float] = {}
         # With a rule: the thresholds of its calibration per population class (None: pooled).
         self._rule_thresholds: dict[str | None, Thresholds] = {}
 
@@ -115,6 +118,16 @@ class Decider:
                 alpha,
             )[0]
             self._range[label] = (shapeless, shared.statistics()[0], t_population)
+            if shapeless:
+                for size in range(-1, -self.policy.personal_min, -1):
+                    reaches = population.range_scores(label, size)
+                    if reaches is None:
+                        continue
+                    ratios = population.r_scores(label, size)
+                    t_unseen = calibration.conformal_thresholds(ratios, alpha, alpha)[0]
+                    self._joint[(label, size)] = joint_scale(
+                        ratios, reaches, t_unseen, t_population, alpha
+                    )
         rule = self.policy.rule
         if rule is not None:
             parts = {
@@ -161,10 +174,12 @@ class Decider:
         label: str,
         vectors: NDArray[np.float64],
         distances: NDArray[np.float64],
+        scale: float = 1.0,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
         """Whether ``vectors`` (N, dim), at ``distances`` from the user's centre of
         ``label``, are unlike that ADL; with their b and t_shape (step 2 of
-        :mod:`adlstate.decision`). A class of this user alone is unlike everything."""
+        :mod:`adlstate.decision`), the population's range at ``scale`` times its
+        threshold. A class of this user alone is unlike everything."""
         shape = self.population.shapes.get(label)
         off_span = off_span_ratio(vectors - profile.space.centroid(label), shape)
         if label not in self._range:
@@ -188,7 +203,7 @@ class Decider:
                 calibration.few_shot_ratio(distances, mean_distance, own.count),
             )
         unlike = unlike_known(
-            off_span, self.t_shape[label], shapeless, population_ratio, t_population
+            off_span, self.t_shape[label], shapeless, population_ratio, scale * t_population
         )
         return unlike, off_span, self.t_shape[label]
 
@@ -302,6 +317,7 @@ class Decider:
             ratio = take(class_scores(rule, vectors, self._rule_members(profile, label), label))
             # a class of the user's alone takes the pool
             found = self._rule_thresholds.get(label, self._rule_thresholds[None])
+            joint_key: tuple[str, int] | None = None
         else:
             size_key = profile.calibration_key(label, counts.item(0))
             ratio = (
@@ -310,7 +326,12 @@ class Decider:
                 else calibration.few_shot_ratio(d_min, take(spreads), -size_key)
             )
             found = self.thresholds(profile, label, size_key)
+            joint_key = (label, size_key)
         tu, ta, used, own, calibration_scores = found
+        # a few-shot centre of a class without a shape: both tests of step 2 at once
+        # at level alpha_unseen (decision.joint_scale), not each alone
+        scale = 1.0 if joint_key is None or own else self._joint.get(joint_key, 1.0)
+        tu = scale * tu
         far = ratio > tu
         far_rows: list[int] = ([0] if far else []) if g == 1 else np.flatnonzero(far).tolist()
         unlike = np.zeros(g, dtype=bool)
@@ -318,7 +339,7 @@ class Decider:
         t_shape: list[Any] = [None] * g
         if far_rows:  # the second number is only read beyond t_unseen
             found_unlike, found_off_span, shape_threshold = self._unlike(
-                profile, label, vectors[far_rows], distances[far_rows]
+                profile, label, vectors[far_rows], distances[far_rows], scale
             )
             unlike[far_rows] = found_unlike
             for row, value in zip(far_rows, found_off_span.tolist(), strict=True):

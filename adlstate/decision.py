@@ -19,7 +19,9 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
    (b > t_shape), or, for a class with no directions of its own (nearly
    isotropic, where b cannot tell), beyond the population's range of the
    ADL (around the population's centre); with M >= M_max as well, **non_adl** (movement
-   unlike any ADL);
+   unlike any ADL). At a user's few-shot centre of a class without a shape,
+   both thresholds are scaled by :func:`joint_scale`, so that the pair is
+   one test at alpha_unseen;
 3. **atypical** when r > t_atypical (the right ADL, performed unusually:
    out along its own directions), or M >= M_max;
 4. **seen** otherwise.
@@ -36,9 +38,15 @@ the thresholds, and it needs no class of the user's own.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-__all__ = ["state_codes", "unlike_known"]
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate import calibration
+
+__all__ = ["joint_scale", "state_codes", "unlike_known"]
 
 
 def unlike_known(
@@ -55,6 +63,34 @@ def unlike_known(
     arrays of one shape.
     """
     return (off_span > t_shape) | (shapeless & (population_ratio > t_population))
+
+
+def joint_scale(
+    ratios: NDArray[np.float64],
+    reaches: NDArray[np.float64],
+    t_unseen: float,
+    t_population: float,
+    alpha: float,
+) -> float:
+    """The factor lambda <= 1 on both thresholds of step 2 for a class without a shape:
+    the conformal threshold at ``alpha`` of ``min(r / t_unseen, p / t_population)`` over
+    calibration draws of r (``ratios``) and of the same held-out performance's ratio to
+    the population's range (``reaches``, in the same order).
+
+    Step 2 asks for both r > t_unseen and the range beyond t_population, each a
+    test at level alpha; both at once are passed by typical performances far
+    more rarely than alpha (on CITI's users 0.3% at alpha 0.05). Scaling both
+    thresholds by lambda makes the pair a test at level alpha itself:
+    P(r > lambda t_unseen and p > lambda t_population) <= alpha for a typical
+    performance exchangeable with the draws. 1 where a threshold is infinite.
+    """
+    if not (math.isfinite(t_unseen) and math.isfinite(t_population)) or t_population <= 0.0:
+        return 1.0
+    if t_unseen <= 0.0:
+        return 1.0
+    joint = np.sort(np.minimum(ratios / t_unseen, reaches / t_population))
+    found = calibration.conformal_thresholds(joint, alpha, alpha)[0]
+    return min(found, 1.0)
 
 
 def state_codes(ratio: Any, t_unseen: Any, t_atypical: Any, unlike: Any, high: Any) -> Any:

@@ -308,33 +308,46 @@ class Population:
         computed: dict[CalibrationKey, NDArray[np.float64]] = {}
         labels = list(self.members)
         grams: dict[str, NDArray[np.float64]] = {}
+        reaches: dict[tuple[str, bool], NDArray[np.float64]] = {}
         for size in self.sizes(personal_min):
-            if ("r", None, size) in self.scores:
+            if ("r", None, size) in self.scores and (size > 0 or ("p", None, size) in self.scores):
                 continue
-            parts = []
+            parts, ranges = [], []
             for index, label in enumerate(labels):
                 rng = np.random.default_rng([self.seed_id, index, size + 1000])
                 members = self.members[label]
                 if size < 0:
-                    grouped = (
+                    groups = None if self.groups is None else self.groups[label]
+                    found = (
                         None
-                        if self.groups is None
-                        else calibration.grouped_few_shot_scores(
-                            members, self.groups[label], -size, rng
-                        )
+                        if groups is None
+                        else calibration.grouped_few_shot_draws(members, groups, -size, rng)
                     )
-                    part = (
-                        calibration.few_shot_scores(members, -size, rng)
-                        if grouped is None
-                        else grouped
-                    )
+                    if found is None:
+                        groups = None
+                        found = calibration.few_shot_draws(members, -size, rng)
+                    ratios, held = found
+                    order = np.argsort(ratios, kind="stable")
+                    part = ratios[order]
+                    # the held-out member's ratio to the population's range, draw by draw
+                    # in the order of r's scores: the joint law of the two numbers
+                    key = (label, groups is not None)
+                    if key not in reaches:
+                        reaches[key] = calibration.held_out_range_ratios(members, groups)
+                    reach = reaches[key][held[order]]
+                    ranges.append(reach)
+                    computed[("p", label, size)] = reach
                 else:
                     if label not in grams and members.shape[0] <= calibration.LOO_MAX:
                         grams[label] = calibration.centred_gram(members)
                     part = calibration.population_scores(members, size, rng, grams.get(label))
                 parts.append(part)
                 computed[("r", label, size)] = part
-            computed[("r", None, size)] = np.sort(np.concatenate(parts))
+            together = np.concatenate(parts)
+            order = np.argsort(together, kind="stable")
+            computed[("r", None, size)] = together[order]
+            if size < 0:
+                computed[("p", None, size)] = np.concatenate(ranges)[order]
         for label in labels:
             self.shapes[label] = fit_shape(self.members[label])
         if ("b", None, SHAPE_REVISION) not in self.scores:
@@ -355,6 +368,15 @@ class Population:
         if own is not None and self.calibrates_itself(own.shape[0]):
             return own
         return self.scores[("r", None, size)]
+
+    def range_scores(self, label: str, size: int) -> NDArray[np.float64] | None:
+        """For a few-shot key ``size`` (< 0): the ratio to the population's range of the
+        held-out performance of each of :meth:`r_scores`'s draws, in their order
+        (None for other keys, or a calibration stored without them)."""
+        own = self.scores.get(("r", label, size))
+        if own is not None and self.calibrates_itself(own.shape[0]):
+            return self.scores.get(("p", label, size))
+        return self.scores.get(("p", None, size))
 
     def b_scores(self, label: str) -> NDArray[np.float64]:
         """The calibration of b for ``label`` (its own, or the pool, as for r)."""

@@ -176,3 +176,44 @@ def test_grouped_few_shot_scores_sample_when_combinations_are_many() -> None:
     scores = calibration.grouped_few_shot_scores(members, groups, 2, rng, draws=99)
     assert scores is not None and scores.shape == (99,)
     assert np.all(np.diff(scores) >= 0)
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["draws", "grouped draws"])
+def test_few_shot_draws_name_the_member_each_ratio_holds_out(grouped) -> None:
+    rng = np.random.default_rng(2)
+    members = rng.normal(size=(24, 5))
+    groups = np.repeat(np.arange(6), 4)
+    found = (
+        calibration.grouped_few_shot_draws(members, groups, 1, np.random.default_rng(3))
+        if grouped
+        else calibration.few_shot_draws(members, 1, np.random.default_rng(3), draws=50)
+    )
+    assert found is not None
+    ratios, held = found
+    scores = (
+        calibration.grouped_few_shot_scores(members, groups, 1, np.random.default_rng(3))
+        if grouped
+        else calibration.few_shot_scores(members, 1, np.random.default_rng(3), draws=50)
+    )
+    np.testing.assert_array_equal(np.sort(ratios), scores)  # the same draws
+    mean_distance = np.linalg.norm(members - members.mean(axis=0), axis=1).mean()
+    # each ratio is its held-out member's distance to one other member
+    distances = np.linalg.norm(members[held][:, None] - members[None], axis=2)
+    nearest = np.abs(distances / mean_distance * np.sqrt(0.5) - ratios[:, None]).min(axis=1)
+    assert nearest.max() < 1e-9
+
+
+def test_held_out_range_ratios_equal_a_direct_recomputation() -> None:
+    rng = np.random.default_rng(4)
+    members = rng.normal(size=(12, 3))
+    groups = np.repeat(np.arange(4), 3)
+    np.testing.assert_allclose(
+        calibration.held_out_range_ratios(members), calibration.leave_one_out_scores(members)
+    )
+    found = calibration.held_out_range_ratios(members, groups)
+    for i in range(12):
+        rest = members[groups != groups[i]]
+        centre = rest.mean(axis=0)
+        spread = np.linalg.norm(rest - centre, axis=1).mean()
+        expected = np.linalg.norm(members[i] - centre) / spread * np.sqrt(8 / 10)
+        assert found[i] == pytest.approx(expected)

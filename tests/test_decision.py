@@ -15,10 +15,30 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from adlstate import State, Tracker
-from adlstate.decision import state_codes, unlike_known
+from adlstate.decision import joint_scale, state_codes, unlike_known
 from adlstate.simulate import SHAPES, covariance_root
 
 NON_ADL, SEEN, UNSEEN, ATYPICAL = 0, 1, 2, 3
+
+
+@pytest.mark.parametrize("correlation", [0.0, 0.5, 0.95])
+def test_joint_scale_makes_the_pair_of_tests_one_at_alpha(correlation) -> None:
+    rng = np.random.default_rng(5)
+    m, alpha = 999, 0.05
+    common = rng.standard_normal(m)
+    ratios = np.exp(correlation * common + math.sqrt(1 - correlation**2) * rng.standard_normal(m))
+    reaches = np.exp(common)
+    order = np.argsort(ratios, kind="stable")
+    ratios, reaches = ratios[order], reaches[order]
+    t_unseen = float(ratios[math.ceil((1 - alpha) * (m + 1)) - 1])
+    t_population = float(np.sort(reaches)[math.ceil((1 - alpha) * (m + 1)) - 1])
+    scale = joint_scale(ratios, reaches, t_unseen, t_population, alpha)
+    both = (ratios > scale * t_unseen) & (reaches > scale * t_population)
+    assert scale <= 1.0
+    # the conformal level on the draws themselves, and no lower than needed
+    assert both.mean() <= alpha
+    assert both.mean() >= alpha - 2 / (m + 1)
+    assert joint_scale(ratios, reaches, math.inf, t_population, alpha) == 1.0
 
 
 @given(

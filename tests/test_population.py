@@ -226,7 +226,7 @@ def test_calibration_is_stored_with_the_seed_and_never_computed_in_observe(
     with Tracker(path) as tracker:
         tracker.seed(*world.seed_set(per_class=30))
         stored = tracker.store.calibration(1)
-        assert {kind for kind, _, _ in stored} == {"r", "b"}
+        assert {kind for kind, _, _ in stored} == {"r", "p", "b"}
     written = len(stored)
 
     def refuse(*_args, **_kwargs):
@@ -235,6 +235,8 @@ def test_calibration_is_stored_with_the_seed_and_never_computed_in_observe(
     for module, name in (
         (calibration, "population_scores"),
         (calibration, "few_shot_scores"),
+        (calibration, "few_shot_draws"),
+        (calibration, "held_out_range_ratios"),
         (calibration, "leave_one_out_scores"),
         (population, "shape_scores"),
     ):
