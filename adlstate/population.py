@@ -310,7 +310,10 @@ class Population:
         grams: dict[str, NDArray[np.float64]] = {}
         reaches: dict[tuple[str, bool], NDArray[np.float64]] = {}
         for size in self.sizes(personal_min):
-            if ("r", None, size) in self.scores and (size > 0 or ("p", None, size) in self.scores):
+            # r's scores stored without the range of their draws (a store calibrated
+            # before them, perhaps with groups not given now) are kept as they are:
+            # step 2 keeps its two tests apart there, and decides as it did
+            if ("r", None, size) in self.scores:
                 continue
             parts, ranges = [], []
             for index, label in enumerate(labels):

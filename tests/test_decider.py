@@ -148,3 +148,40 @@ def test_a_row_alone_is_its_row_of_the_batch_exactly(tracker, seed, user) -> Non
         far += alone["off_span"][0] is not None
     if user == "ann":
         assert far > 0  # the noisy rows of batch() reach the second number
+
+
+def test_a_few_shot_centre_of_a_shapeless_class_tests_step_2_at_one_level(tmp_path) -> None:
+    # Isotropic classes: step 2 is r and the range; at a few-shot centre both
+    # thresholds are scaled by the joint calibration's factor (stored t_unseen is
+    # the scaled one). A store calibrated without the range of r's draws keeps
+    # the two tests apart (factor 1), as it decided before.
+    import sqlalchemy as sa
+
+    from adlstate import calibration
+    from adlstate.store.schema import seed_calibration
+
+    rng = np.random.default_rng(8)
+    dim, per_class = 8, 100
+    centres = np.eye(3, dim) * 60.0
+    labels = [f"adl_{j}" for j in range(3) for _ in range(per_class)]
+    seed = np.concatenate([c + rng.normal(size=(per_class, dim)) for c in centres])
+    path = tmp_path / "store.db"
+    unscaled: dict[str, float] = {}
+    with Tracker(path, alpha_unseen=0.05, alpha_atypical=0.05) as tracker:
+        tracker.seed(labels, seed, rng.uniform(0.5, 1.5, (len(labels), 19)))
+        decider = tracker._require_decider()
+        assert set(decider._joint) == {(f"adl_{j}", -n) for j in range(3) for n in range(1, 5)}
+        assert all(0.0 < scale < 1.0 for scale in decider._joint.values())
+        tracker.observe_many("ann", centres, np.ones((3, 19)), labels=labels[::per_class])
+        made = tracker.observe("ann", centres[0] + rng.normal(size=dim), np.ones(19))
+        scores = decider.population.r_scores(made.label, -1)
+        unscaled[made.label] = calibration.conformal_thresholds(scores, 0.05, 0.05)[0]
+        scale = decider._joint[(made.label, -1)]
+        assert made.t_unseen == pytest.approx(scale * unscaled[made.label])
+        with tracker.store.transaction() as connection:
+            connection.execute(sa.delete(seed_calibration).where(seed_calibration.c.kind == "p"))
+    with Tracker(path, alpha_unseen=0.05, alpha_atypical=0.05) as reopened:
+        assert reopened._require_decider()._joint == {}
+        made = reopened.observe("bea", centres[0], np.ones(19), label="adl_0")
+        made = reopened.observe("bea", centres[0] + rng.normal(size=dim), np.ones(19))
+        assert made.t_unseen == pytest.approx(unscaled[made.label])
