@@ -60,7 +60,8 @@ seed_embeddings = sa.Table(
 )
 
 #: The decision's calibration scores of a seed (adlstate.population), computed
-#: once when the seed is made: (kind "r" or "b", label, "" for the pool, size).
+#: once when the seed is made: (kind "r", "b" or "p" (the population's range of
+#: r's few-shot draws), label, "" for the pool, size).
 seed_calibration = sa.Table(
     "seed_calibration",
     metadata,
