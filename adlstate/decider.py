@@ -119,7 +119,8 @@ class Decider:
             )[0]
             self._range[label] = (shapeless, shared.statistics()[0], t_population)
             if shapeless:
-                for size in range(-1, -self.policy.personal_min, -1):
+                few_shot = [size for size in population.sizes(self.policy.personal_min) if size < 0]
+                for size in few_shot:
                     reaches = population.range_scores(label, size)
                     if reaches is None:
                         continue

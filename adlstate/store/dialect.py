@@ -578,13 +578,9 @@ class PostgresRounds(Rounds):
         if found is None:
             # nothing inserted: their newest observation is not the one this writer
             # saw, or they were deleted (a final message committed nothing)
-            self._seen.pop(user_id, None)
-            raise ConcurrentWriteError(
-                f"Another connection wrote for (or deleted) user id {user_id} since this "
-                "one last read them; the transaction was rolled back.",
-                user_id,
-            )
-        self._phase = "committed" if final else "open"
+            raise self._stale(user_id)
+        if final:
+            self._phase = "committed"
         row_id = int(found[0])
         self._seen[user_id] = row_id
         return row_id
@@ -630,13 +626,18 @@ class PostgresRounds(Rounds):
         the one this writer last saw."""
         locked, newest = self._results()
         if user_id not in locked or newest.get(user_id, 0) != self._seen.get(user_id):
-            self._seen.pop(user_id, None)
-            raise ConcurrentWriteError(
-                f"Another connection wrote for (or deleted) user id {user_id} since this "
-                "one last read them; the transaction was rolled back.",
-                user_id,
-            )
+            raise self._stale(user_id)
         self._unverified.discard(user_id)
+
+    def _stale(self, user_id: int) -> ConcurrentWriteError:
+        """Forget what this writer saw of user ``user_id``, whose log moved under it;
+        the error to raise."""
+        self._seen.pop(user_id, None)
+        return ConcurrentWriteError(
+            f"Another connection wrote for (or deleted) user id {user_id} since this "
+            "one last read them; the transaction was rolled back.",
+            user_id,
+        )
 
     def end(self, command: str) -> None:
         """``COMMIT`` or ``ROLLBACK``, and leave the pipeline (a failed commit rolls back)."""
