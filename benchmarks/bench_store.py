@@ -15,10 +15,14 @@ of 11 ADLs (about 300 members each), performing the ADLs in turn. The
 history figures take one user with ~100, ~2,000 and ~20,000 members in each
 of 3 classes, measured in turn in each round against the same raw inserts,
 and the same ~20,000 with ``habit_window=200`` (classes of the latest 200).
+Every timed run starts with the machine's dirty pages written back
+(``settled``), and synchronous FULL, whose commits wait on the disk, is
+taken in 20 short alternating turns, as PostgreSQL is.
 """
 
 from __future__ import annotations
 
+import os
 import sqlite3
 import sys
 import tempfile
@@ -38,6 +42,7 @@ COLUMNS = [c.name for c in observations.columns if c.name != "id"]
 N_SINGLE = 3000
 N_BATCH = 100_000
 N_FULL = 1000
+FULL_TURNS = 20
 PAIRS = 3
 
 
@@ -125,8 +130,17 @@ SQL = f"INSERT INTO observations ({', '.join(COLUMNS)}) VALUES ({', '.join('?' *
 CPU: list[float] = []
 
 
+def settled() -> None:
+    """Write back every dirty page before a timed run: otherwise the kernel's
+    writeback of what a set-up or the previous run wrote (ext4 orders data
+    before the journal commit) lands in whichever run's next fsync comes, and
+    under synchronous FULL it measured several times the commit itself."""
+    os.sync()
+
+
 def raw_single(path: Path, rows, synchronous: str) -> float:
     connection = raw_connection(path, synchronous)
+    settled()
     start, cpu = time.perf_counter(), time.process_time()
     for row in rows:
         connection.execute("BEGIN")
@@ -149,6 +163,7 @@ def raw_memory_connection() -> sqlite3.Connection:
 def raw_many(path: Path | None, rows) -> float:
     """Rows per second of one executemany transaction (``path`` None: in memory)."""
     connection = raw_memory_connection() if path is None else raw_connection(path, "normal")
+    settled()
     start = time.perf_counter()
     connection.execute("BEGIN")
     connection.executemany(SQL, rows)
@@ -159,6 +174,7 @@ def raw_many(path: Path | None, rows) -> float:
 
 
 def ours_single(tracker: Tracker, embeddings, motions, start: float = 2e9) -> float:
+    settled()
     began, cpu = time.perf_counter(), time.process_time()
     for i in range(embeddings.shape[0]):
         tracker.observe("ann", embeddings[i], motions[i], timestamp=start + i)
@@ -324,6 +340,7 @@ def postgres() -> None:
         turn = N_POSTGRES // turns
         for k in range(turns):
             chunk = slice(k * turn, (k + 1) * turn)
+            settled()  # as ours_single does before its turn
             start = time.perf_counter()
             for row in rows[chunk]:  # BEGIN, INSERT, COMMIT: psycopg's one-row transaction
                 cursor.execute(insert, row)
@@ -370,6 +387,7 @@ def main() -> None:
         for k in range(PAIRS):
             raw = raw_many(folder / f"raw_many_{k}.db", batch_rows)
             _, many_tracker = world_and_tracker(folder / f"ours_many_{k}.db")
+            settled()
             start = time.perf_counter()
             many_tracker.observe_many("ann", batch_e, batch_m, timestamps=np.arange(N_BATCH) + 2e9)
             pairs.append((N_BATCH / (time.perf_counter() - start), raw))
@@ -377,15 +395,25 @@ def main() -> None:
         report("observe_many 100,000 in one transaction", pairs, 0.6)
 
         _, full_tracker = world_and_tracker(folder / "ours_full.db", "full")
+        # Short turns taken in alternation, as on PostgreSQL: each commit waits on
+        # an fsync whose latency drifts several-fold with the disk's other traffic.
         pairs = []
-        for k in range(PAIRS):
-            raw = raw_single(folder / f"raw_full_{k}.db", rows[:N_FULL], "full")
+        turn = N_FULL // FULL_TURNS
+        for k in range(FULL_TURNS):
+            chunk = slice(k * turn, (k + 1) * turn)
+            raw = raw_single(folder / f"raw_full_{k}.db", rows[chunk], "full")
             ours = ours_single(
-                full_tracker, embeddings[:N_FULL], motions[:N_FULL], start=2e9 + k * N_FULL
+                full_tracker, embeddings[chunk], motions[chunk], start=2e9 + k * turn
             )
             pairs.append((ours, raw))
         report("durable observe, synchronous FULL", pairs, 0.8)
-        print("    " + cpu_pairs(PAIRS))
+        cpu_ours, cpu_raw = (
+            np.median(CPU[-2 * FULL_TURNS + 1 :: 2]),
+            np.median(CPU[-2 * FULL_TURNS :: 2]),
+        )
+        print(
+            f"    CPU per call, medians: ours {cpu_ours * 1e6:.0f} us, raw {cpu_raw * 1e6:.0f} us"
+        )
         full_tracker.close()
         if "--million" in sys.argv:
             million(folder)

@@ -205,14 +205,18 @@ RESIDENT_USERS = 600
 RESIDENT_BOUND = 100
 ENROLLED_PER_CLASS = 10
 COLD_PER_CLASS = 100
+#: Cold users timed; a median of a handful moved by 2x between runs of one machine.
+COLD_USERS = 9
 
 
 def build_store(path: Path, world: World) -> None:
     """RESIDENT_USERS users with ENROLLED_PER_CLASS labelled performances of each
-    ADL, and three 'cold_<i>' users with COLD_PER_CLASS."""
+    ADL, and COLD_USERS 'cold_<i>' users with COLD_PER_CLASS."""
     tracker = Tracker(path)
     tracker.seed(*world.seed_set(per_class=100))
-    names = [f"user_{u:04d}" for u in range(RESIDENT_USERS)] + [f"cold_{u}" for u in range(3)]
+    names = [f"user_{u:04d}" for u in range(RESIDENT_USERS)] + [
+        f"cold_{u}" for u in range(COLD_USERS)
+    ]
     for name in names:
         per_class = COLD_PER_CLASS if name.startswith("cold") else ENROLLED_PER_CLASS
         bench_store.enrol(tracker, world, name, per_class)
@@ -249,11 +253,12 @@ def touch_all(path: Path, world: World, bound: int | None) -> None:
 
 def cold_first_observe(path: Path, world: World) -> None:
     """The first observe of a user (not resident) with COLD_PER_CLASS per class."""
-    e, m = world.performances(world.labels[1], 3)
+    e, m = world.performances(world.labels[1], COLD_USERS)
     tracker = Tracker(path, max_resident_users=1)
     tracker.observe("user_0000", e[0], m[0], timestamp=3e9)
+    bench_store.settled()  # the store was just written: its writeback is not a read's cost
     times = []
-    for u in range(3):
+    for u in range(COLD_USERS):
         start = time.perf_counter()
         tracker.observe(f"cold_{u}", e[u], m[u], timestamp=3e9 + 1 + u)
         times.append(time.perf_counter() - start)
