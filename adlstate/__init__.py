@@ -28,6 +28,7 @@ from adlstate.errors import (
     UnknownLabelError,
     UnknownUserError,
 )
+from adlstate.features import FeatureEncoder, clip_features
 from adlstate.motion import GateExplanation, MotionGate, mean_motion, motion_embedding
 from adlstate.scoring import (
     ClassStatistics,
@@ -51,6 +52,7 @@ __all__ = [
     "EmbeddingSpace",
     "EmptySpaceError",
     "Encoder",
+    "FeatureEncoder",
     "GateExplanation",
     "MahalanobisScore",
     "MotionGate",
@@ -73,6 +75,7 @@ __all__ = [
     "UnknownLabelError",
     "UnknownUserError",
     "__version__",
+    "clip_features",
     "mean_motion",
     "motion_embedding",
     "skeleton",

@@ -1,0 +1,337 @@
+"""Hand-made skeleton features: an ADL encoder without a trained model.
+
+A clip's features (:func:`clip_features`) are, in the body frame of
+:func:`adlstate.skeleton.prepare` (per-frame centring, body units): each
+joint's path length (eq. 1 / eq. 4, the motion embedding of the prepared
+clip), the mean and the spread over the window of each joint coordinate,
+and each joint coordinate's change over the window (its least-squares
+slope in time times the window's length). Path, mean and spread are the
+same for a clip played backwards; the change is what tells sitting down
+from standing up.
+
+:class:`FeatureEncoder` standardises them on seed clips and projects them
+on the seed's discriminant directions (Fisher's LDA with a Ledoit-Wolf
+shrunk within-activity covariance: K - 1 directions for K activities, in
+units of how much one activity varies). It is an
+:class:`~adlstate.Encoder`, so it feeds a :class:`~adlstate.Tracker` as a
+trained model would; on CITI's real skeletons it tells held-out activities
+from known ones better than the pose-only POVNet+ trained on the same seed
+(``benchmarks/bench_citi_openset.py``; docs/decisions.md).
+
+An encoder fitted on the seed embeds the seed's own clips closer to their
+activity than it will a new person's, so thresholds calibrated on those
+embeddings are too tight. :meth:`FeatureEncoder.fit_seed` returns the seed's
+embeddings *cross-fitted*: each group's (subject's) clips embedded by an
+encoder fitted without that group, mapped into the full encoder's space.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adlstate.errors import ParameterError, ShapeError
+from adlstate.population import ledoit_wolf_shrinkage
+from adlstate.skeleton import N_JOINTS, prepare
+from adlstate.validation import check_sequence
+
+__all__ = ["FeatureEncoder", "clip_features", "feature_count"]
+
+_STATE_KEYS = ("mean", "scale", "projection")
+#: Added to each feature's spread over the seed (body units) before dividing by it.
+_SPREAD_FLOOR = 1e-9
+
+
+def feature_count(joints: int = N_JOINTS) -> int:
+    """The length of :func:`clip_features`' rows: ``10 * joints`` (190 for 19 joints)."""
+    return 10 * joints
+
+
+def _windows(clips: Any) -> NDArray[np.float64]:
+    """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3)."""
+    array = np.asarray(clips)
+    prepared = prepare(clips)
+    batch = prepared if array.ndim == 4 else prepared[None]
+    if batch.shape[1] < 2:
+        raise ShapeError(
+            f"The 'clips' parameter needs windows of at least 2 frames; got shape {array.shape}.",
+            array.shape,
+        )
+    return batch
+
+
+def clip_features(clips: Any) -> NDArray[np.float64]:
+    """The hand-made features of clips: (N, 190) for (N, T, 19, 3), (190,) for one window.
+
+    Columns, 19 joints each (57 for a joint's three coordinates, in
+    :data:`adlstate.skeleton.JOINT_NAMES` order, x y z): path length (19),
+    mean position (57), spread (standard deviation over the window, 57),
+    change over the window (57), all in body units of the prepared clip.
+    Windows of one set should share their length and frame rate: the path
+    length grows with both.
+
+    Raises
+    ------
+    ShapeError
+        For another shape, fewer than 2 frames, or a degenerate skeleton.
+    NonFiniteError
+        For NaN or infinite positions.
+    """
+    batch = _windows(clips)
+    n, frames = batch.shape[:2]
+    steps = np.diff(batch, axis=1)
+    path = np.sqrt(np.einsum("ntjc,ntjc->ntj", steps, steps)).sum(axis=1)
+    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
+    weights = time / float(time @ time) * (frames - 1)
+    change = np.einsum("t,ntjc->njc", weights, batch)
+    features = np.concatenate(
+        [
+            path,
+            batch.mean(axis=1).reshape(n, -1),
+            batch.std(axis=1).reshape(n, -1),
+            change.reshape(n, -1),
+        ],
+        axis=1,
+    )
+    return features if np.asarray(clips).ndim == 4 else features[0]
+
+
+def _labels(labels: Any, n: int, name: str) -> NDArray[Any]:
+    values = check_sequence(labels, name)
+    if len(values) != n:
+        raise ShapeError(
+            f"The {name!r} parameter must have one entry per clip ({n}); got {len(values)}.",
+            len(values),
+        )
+    return np.asarray(values, dtype=object)
+
+
+def _discriminant(features: NDArray[np.float64], labels: NDArray[Any]) -> NDArray[np.float64]:
+    """The (F, K - 1) map from standardised features to Fisher's discriminant space."""
+    classes = list(dict.fromkeys(labels.tolist()))
+    masks = [labels == c for c in classes]
+    means = np.stack([features[mask].mean(axis=0) for mask in masks])
+    within = np.concatenate([features[mask] - means[i] for i, mask in enumerate(masks)])
+    shrinkage = ledoit_wolf_shrinkage(within)
+    scatter = within.T @ within / within.shape[0]
+    level = float(np.trace(scatter)) / scatter.shape[0]
+    values, vectors = np.linalg.eigh(
+        (1 - shrinkage) * scatter + shrinkage * level * np.eye(scatter.shape[0])
+    )
+    # A feature constant over the seed has no spread to whiten by: it stays out.
+    keep = values > 1e-12 * max(float(values.max()), 1e-300)
+    whiten = vectors[:, keep] / np.sqrt(values[keep])
+    centred = (means - means.mean(axis=0)) @ whiten
+    directions = np.linalg.svd(centred, full_matrices=False)[2][: len(classes) - 1]
+    projection: NDArray[np.float64] = whiten @ directions.T
+    return projection
+
+
+class FeatureEncoder:
+    """Standardised :func:`clip_features` projected on a seed's discriminant directions.
+
+    Made by :meth:`fit` (or :meth:`fit_seed`, or :meth:`load`); the
+    constructor takes the learned arrays. ``embedding_dim`` is K - 1 for a
+    seed of K activities.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> from adlstate import Encoder
+    >>> rng = np.random.default_rng(0)
+    >>> encoder = FeatureEncoder(np.zeros(190), np.ones(190), rng.normal(size=(190, 4)))
+    >>> encoder.embedding_dim, isinstance(encoder, Encoder)
+    (4, True)
+    """
+
+    def __init__(self, mean: Any, scale: Any, projection: Any) -> None:
+        self.mean, self.scale, self.projection = _checked_state(
+            {"mean": mean, "scale": scale, "projection": projection}, "FeatureEncoder"
+        )
+        self.embedding_dim = int(self.projection.shape[1])
+
+    @classmethod
+    def fit(cls, clips: Any, labels: Any) -> FeatureEncoder:
+        """Fit on clips (N, T, 19, 3) of at least two activities ``labels`` (N,).
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            For clips :func:`clip_features` refuses, or labels of another length.
+        ParameterError
+            For fewer than two activities.
+        """
+        features = clip_features(clips)
+        if features.ndim != 2:
+            raise ShapeError(
+                f"The 'clips' parameter of FeatureEncoder.fit must be a batch (N, T, 19, 3); "
+                f"got shape {np.asarray(clips).shape}.",
+                np.asarray(clips).shape,
+            )
+        return cls._fit_features(features, _labels(labels, features.shape[0], "labels"))
+
+    @classmethod
+    def _fit_features(cls, features: NDArray[np.float64], labels: NDArray[Any]) -> FeatureEncoder:
+        found = list(dict.fromkeys(labels.tolist()))
+        if len(found) < 2:
+            raise ParameterError(
+                f"FeatureEncoder needs clips of at least two activities; got {found}.", found
+            )
+        mean = features.mean(axis=0)
+        # In body units, plus a floor: a feature fixed by the body frame (the hips'
+        # height is 0 up to rounding, ~1e-17) stays near 0 rather than having its
+        # rounding noise blown up to the spread of a real feature.
+        scale = features.std(axis=0) + _SPREAD_FLOOR
+        projection = _discriminant((features - mean) / scale, labels)
+        return cls(mean, scale, projection)
+
+    @classmethod
+    def fit_seed(
+        cls, clips: Any, labels: Any, groups: Any
+    ) -> tuple[FeatureEncoder, NDArray[np.float32]]:
+        """The encoder fitted on every clip, and the clips' embeddings as a new
+        person's would be, for :meth:`adlstate.Tracker.seed`.
+
+        Each group's clips (``groups`` (N,): who performed each clip) are
+        embedded by an encoder fitted on the other groups, then mapped into
+        the full encoder's space by the least-squares linear map (with an
+        intercept) that takes the other groups' embeddings there. Pass the
+        same ``groups`` to :meth:`~adlstate.Tracker.seed`.
+
+        Returns
+        -------
+        (FeatureEncoder, numpy.ndarray)
+            The encoder for new clips; the seed's embeddings (N, K - 1), float32.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            As :meth:`fit`, or groups of another length.
+        ParameterError
+            For fewer than two groups, or a group whose absence leaves fewer
+            than two activities.
+        """
+        features = clip_features(clips)
+        if features.ndim != 2:
+            raise ShapeError(
+                f"The 'clips' parameter of FeatureEncoder.fit_seed must be a batch "
+                f"(N, T, 19, 3); got shape {np.asarray(clips).shape}.",
+                np.asarray(clips).shape,
+            )
+        n = features.shape[0]
+        label_array = _labels(labels, n, "labels")
+        group_array = _labels(groups, n, "groups")
+        names = list(dict.fromkeys(group_array.tolist()))
+        if len(names) < 2:
+            raise ParameterError(
+                f"FeatureEncoder.fit_seed needs clips of at least two groups; got {names}.", names
+            )
+        encoder = cls._fit_features(features, label_array)
+        full = encoder._embed(features)
+        crossed = np.empty_like(full)
+        for name in names:
+            mine = group_array == name
+            fold = cls._fit_features(features[~mine], label_array[~mine])
+            others = np.hstack([fold._embed(features[~mine]), np.ones((n - mine.sum(), 1))])
+            mapping = np.linalg.lstsq(others, full[~mine], rcond=None)[0]
+            crossed[mine] = np.hstack([fold._embed(features[mine]), np.ones((mine.sum(), 1))]) @ (
+                mapping
+            )
+        return encoder, crossed.astype(np.float32)
+
+    def _embed(self, features: NDArray[np.float64]) -> NDArray[np.float64]:
+        embedded: NDArray[np.float64] = (features - self.mean) / self.scale @ self.projection
+        return embedded
+
+    def encode(self, joints: Any, **inputs: Any) -> NDArray[np.float32]:
+        """The (embedding_dim,) float32 embedding of one window (T, 19, 3); other
+        inputs (video, objects) are ignored."""
+        window = np.asarray(joints)
+        if window.ndim != 3:
+            raise ShapeError(
+                f"The 'joints' parameter of FeatureEncoder.encode must be one window "
+                f"(T, 19, 3); got shape {window.shape} (encode_many takes a batch).",
+                window.shape,
+            )
+        embedding: NDArray[np.float32] = self.encode_many(window[None])[0]
+        return embedding
+
+    def encode_many(self, clips: Any) -> NDArray[np.float32]:
+        """The (N, embedding_dim) float32 embeddings of clips (N, T, 19, 3)."""
+        features = clip_features(clips)
+        if features.ndim != 2:
+            raise ShapeError(
+                f"The 'clips' parameter of FeatureEncoder.encode_many must be a batch "
+                f"(N, T, 19, 3); got shape {np.asarray(clips).shape}.",
+                np.asarray(clips).shape,
+            )
+        return self._embed(features).astype(np.float32)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the learned arrays to ``path`` (a ``.npz`` file, no pickled objects)."""
+        with open(path, "wb") as file:
+            np.savez(file, mean=self.mean, scale=self.scale, projection=self.projection)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> FeatureEncoder:
+        """An encoder saved by :meth:`save`; nothing in the file is executed.
+
+        Raises
+        ------
+        ParameterError
+            For a file that is not such an encoder (named, with what is wrong).
+        """
+        try:
+            with np.load(path, allow_pickle=False) as arrays:
+                state = {key: arrays[key] for key in arrays.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+            raise ParameterError(
+                f"{os.fspath(path)!r} is not a saved FeatureEncoder: {error}", os.fspath(path)
+            ) from error
+        mean, scale, projection = _checked_state(state, repr(os.fspath(path)))
+        return cls(mean, scale, projection)
+
+    def __repr__(self) -> str:
+        return f"FeatureEncoder(features={self.mean.shape[0]}, embedding_dim={self.embedding_dim})"
+
+
+def _checked_state(
+    state: dict[str, Any], where: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """mean (F,), scale (F,) > 0 and projection (F, D >= 1), finite float64, or a named error."""
+    if sorted(state) != sorted(_STATE_KEYS):
+        raise ParameterError(
+            f"{where} must hold exactly the arrays {', '.join(_STATE_KEYS)}; got "
+            f"{', '.join(sorted(state)) or 'none'}.",
+            sorted(state),
+        )
+    arrays = []
+    for key in _STATE_KEYS:
+        try:
+            array = np.array(state[key], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ParameterError(f"{where}: {key!r} is not numeric ({error}).", key) from error
+        if not np.isfinite(array).all():
+            raise ParameterError(f"{where}: {key!r} holds NaN or infinity.", key)
+        arrays.append(array)
+    mean, scale, projection = arrays
+    features = feature_count()
+    if mean.shape != (features,) or scale.shape != (features,):
+        raise ParameterError(
+            f"{where}: 'mean' and 'scale' must have shape ({features},); got {mean.shape} and "
+            f"{scale.shape}.",
+            (mean.shape, scale.shape),
+        )
+    if (scale <= 0).any():
+        raise ParameterError(f"{where}: 'scale' must be positive.", "scale")
+    if projection.ndim != 2 or projection.shape[0] != features or projection.shape[1] < 1:
+        raise ParameterError(
+            f"{where}: 'projection' must have shape ({features}, D) with D >= 1; got "
+            f"{projection.shape}.",
+            projection.shape,
+        )
+    return mean, scale, projection

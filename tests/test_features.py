@@ -1,0 +1,237 @@
+"""The hand-made feature encoder: its features, its fit, its cross-fitted seed, its file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adlstate import Encoder, ParameterError, ShapeError, Tracker, motion_embedding, skeleton
+from adlstate.features import FeatureEncoder, clip_features, feature_count
+
+J = skeleton.joint_index
+# A standing body, right-handed, z up, facing +y, in metres.
+_BODY = {
+    "head": (0, 0, 0.75), "left_shoulder": (-0.2, 0, 0.5), "right_shoulder": (0.2, 0, 0.5),
+    "left_elbow": (-0.25, 0, 0.22), "right_elbow": (0.25, 0, 0.22),
+    "left_wrist": (-0.27, 0.05, -0.02), "right_wrist": (0.27, 0.05, -0.02),
+    "left_hand": (-0.28, 0.07, -0.1), "right_hand": (0.28, 0.07, -0.1),
+    "left_hip": (-0.12, 0, 0), "right_hip": (0.12, 0, 0),
+    "left_knee": (-0.12, 0.03, -0.45), "right_knee": (0.12, 0.03, -0.45),
+    "left_ankle": (-0.12, 0, -0.88), "right_ankle": (0.12, 0, -0.88),
+}  # fmt: skip
+#: Activities: which joints move, and where to, over the clip (metres).
+_ACTIVITIES = {
+    "raise right hand": {"right_hand": (0, 0.2, 0.9), "right_wrist": (0, 0.15, 0.8)},
+    "raise left hand": {"left_hand": (0, 0.2, 0.9), "left_wrist": (0, 0.15, 0.8)},
+    "reach forward": {"right_hand": (0, 0.5, 0.5), "left_hand": (0, 0.5, 0.5)},
+    "kick": {"right_ankle": (0, 0.5, 0.3), "right_knee": (0, 0.3, 0.2)},
+    "drink": {"right_hand": (0.1, 0.1, 0.8), "right_wrist": (0.1, 0.1, 0.7)},
+}
+FRAMES = 24
+
+
+def clip(activity: str, person: np.random.Generator, trial: np.random.Generator) -> np.ndarray:
+    """One performance: the body of ``person`` (its size and habits), moving as
+    ``activity`` does, with the trial's own speed and noise; converted joints."""
+    base = np.zeros((19, 3))
+    for name, position in _BODY.items():
+        base[J(name)] = position
+    habit = person.normal(scale=0.04, size=(19, 3))
+    size = person.uniform(0.8, 1.2)
+    t = np.linspace(0, 1, FRAMES) ** trial.uniform(0.7, 1.4)
+    window = np.repeat(base[None], FRAMES, axis=0)
+    for name, target in _ACTIVITIES[activity].items():
+        amount = trial.uniform(0.7, 1.3) * (np.asarray(target) + habit[J(name)])
+        window[:, J(name)] += np.sin(np.pi * t)[:, None] * amount
+    window = window + trial.normal(scale=0.01, size=window.shape)
+    return skeleton.convert(size * window, layout="nuitrack")
+
+
+def clips_of(people: range, trials: int, seed: int = 0):
+    clips, labels, groups = [], [], []
+    for p in people:
+        person = np.random.default_rng([seed, p])
+        for activity in _ACTIVITIES:
+            for k in range(trials):
+                clips.append(clip(activity, person, np.random.default_rng([seed, p, k, 7])))
+                labels.append(activity)
+                groups.append(p)
+    return np.stack(clips), labels, groups
+
+
+def test_features_are_path_mean_spread_and_change_of_the_prepared_clip() -> None:
+    window = clip("kick", np.random.default_rng(1), np.random.default_rng(2))
+    prepared = skeleton.prepare(window)
+    features = clip_features(window)
+    assert features.shape == (feature_count(),) == (190,)
+    np.testing.assert_allclose(features[:19], motion_embedding(prepared), rtol=1e-12)
+    np.testing.assert_allclose(features[19:76], prepared.mean(axis=0).ravel(), atol=1e-12)
+    np.testing.assert_allclose(features[76:133], prepared.std(axis=0).ravel(), atol=1e-12)
+    slope = np.polyfit(np.arange(FRAMES), prepared.reshape(FRAMES, -1), 1)[0]
+    np.testing.assert_allclose(features[133:], slope * (FRAMES - 1), atol=1e-9)
+    batch = clip_features(np.stack([window, window]))
+    assert batch.shape == (2, 190)
+    np.testing.assert_allclose(batch[1], features, atol=1e-12)
+
+
+def test_a_clip_played_backwards_differs_only_in_its_change() -> None:
+    window = clip("drink", np.random.default_rng(3), np.random.default_rng(4))
+    forward, backward = clip_features(window), clip_features(window[::-1])
+    np.testing.assert_allclose(backward[:133], forward[:133], atol=1e-9)
+    np.testing.assert_allclose(backward[133:], -forward[133:], atol=1e-9)
+    assert np.abs(forward[133:]).max() > 0.1
+
+
+def test_features_ignore_where_the_sensor_stands_and_the_unit() -> None:
+    window = clip("reach forward", np.random.default_rng(5), np.random.default_rng(6))
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(
+        clip_features(100.0 * window @ turn.T + 3.0), clip_features(window), atol=1e-9
+    )
+
+
+def test_bad_clips_are_refused_by_name() -> None:
+    window = clip("kick", np.random.default_rng(1), np.random.default_rng(2))
+    with pytest.raises(ShapeError, match="2 frames"):
+        clip_features(window[:1])
+    with pytest.raises(ShapeError, match="19, 3"):
+        clip_features(window[:, :18])
+    broken = window.copy()
+    broken[3, 4, 1] = np.nan
+    with pytest.raises(ValueError, match="joints"):
+        clip_features(broken)
+
+
+def test_the_encoder_separates_the_activities_of_people_it_never_saw() -> None:
+    clips, labels, _ = clips_of(range(6), trials=3)
+    encoder = FeatureEncoder.fit(clips, labels)
+    assert isinstance(encoder, Encoder)
+    assert encoder.embedding_dim == len(_ACTIVITIES) - 1
+    embedded = encoder.encode_many(clips)
+    assert embedded.dtype == np.float32 and embedded.shape == (len(labels), 4)
+    np.testing.assert_array_equal(encoder.encode(clips[0]), embedded[0])
+    names = list(_ACTIVITIES)
+    centres = np.stack([embedded[np.asarray(labels) == a].mean(axis=0) for a in names])
+    new_clips, new_labels, _ = clips_of(range(100, 104), trials=2, seed=1)
+    new = encoder.encode_many(new_clips)
+    nearest = np.linalg.norm(new[:, None] - centres[None], axis=2).argmin(axis=1)
+    accuracy = np.mean([names[i] == label for i, label in zip(nearest, new_labels, strict=True)])
+    assert accuracy >= 0.9
+
+
+def test_rounding_in_the_body_frame_does_not_move_an_embedding() -> None:
+    """Features the body frame fixes (the hips' height is 0 up to rounding) must not
+    be standardised into unit-spread noise: a turned sensor moves nothing."""
+    clips, labels, _ = clips_of(range(3), trials=2)
+    encoder = FeatureEncoder.fit(clips, labels)
+    turn = np.array([[0.6, -0.8, 0.0], [0.8, 0.6, 0.0], [0.0, 0.0, 1.0]])
+    embedded = encoder.encode_many(clips)
+    np.testing.assert_allclose(
+        encoder.encode_many(clips @ turn.T + 2.5), embedded, atol=1e-5 * np.abs(embedded).max()
+    )
+
+
+def test_cross_fitted_seed_embeddings_spread_as_new_peoples_do() -> None:
+    """In-sample embeddings sit closer to their activity than a new person's;
+    cross-fitted ones do not (the claim fit_seed makes)."""
+    clips, labels, groups = clips_of(range(6), trials=2)
+    encoder, crossed = FeatureEncoder.fit_seed(clips, labels, groups)
+    assert crossed.dtype == np.float32 and crossed.shape == (len(labels), encoder.embedding_dim)
+    in_sample = encoder.encode_many(clips)
+    new_clips, new_labels, _ = clips_of(range(200, 206), trials=2, seed=2)
+    new = encoder.encode_many(new_clips)
+
+    def spread(embedded: np.ndarray, of: list[str]) -> float:
+        of_array = np.asarray(of)
+        distances = [
+            np.linalg.norm(
+                embedded[of_array == a] - in_sample[np.asarray(labels) == a].mean(axis=0), axis=1
+            )
+            for a in _ACTIVITIES
+        ]
+        return float(np.median(np.concatenate(distances)))
+
+    tight, crossed_spread, new_spread = (
+        spread(in_sample, labels),
+        spread(crossed, labels),
+        spread(new, new_labels),
+    )
+    assert tight < 0.8 * new_spread
+    assert abs(np.log(crossed_spread / new_spread)) < abs(np.log(tight / new_spread))
+
+
+def test_the_encoder_feeds_a_tracker() -> None:
+    clips, labels, groups = clips_of(range(6), trials=2)
+    encoder, crossed = FeatureEncoder.fit_seed(clips, labels, groups)
+    motions = np.stack([motion_embedding(c) for c in clips])
+    with Tracker(":memory:") as tracker:
+        tracker.seed(labels, crossed, motions, groups=groups)
+        performance = clip("kick", np.random.default_rng([9, 9]), np.random.default_rng(10))
+        observation = tracker.observe(
+            "ann", encoder.encode(performance), motion_embedding(performance)
+        )
+    assert observation.label == "kick"
+
+
+def test_save_and_load_give_the_same_encoder(tmp_path) -> None:
+    clips, labels, _ = clips_of(range(3), trials=2)
+    encoder = FeatureEncoder.fit(clips, labels)
+    path = tmp_path / "encoder.npz"
+    encoder.save(path)
+    loaded = FeatureEncoder.load(path)
+    np.testing.assert_array_equal(loaded.encode_many(clips), encoder.encode_many(clips))
+    assert repr(loaded) == "FeatureEncoder(features=190, embedding_dim=4)"
+
+
+def test_a_foreign_or_hostile_file_is_refused_by_name(tmp_path) -> None:
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a zip at all")
+    with pytest.raises(ParameterError, match=r"garbage\.npz"):
+        FeatureEncoder.load(garbage)
+    pickled = tmp_path / "pickled.npz"
+    np.savez(pickled, mean=np.array([object()]), scale=np.ones(190), projection=np.ones((190, 2)))
+    with pytest.raises(ParameterError, match=r"pickled\.npz"):
+        FeatureEncoder.load(pickled)
+    wrong = tmp_path / "wrong.npz"
+    np.savez(wrong, mean=np.zeros(190), scale=np.ones(190), projection=np.ones((12, 2)))
+    with pytest.raises(ParameterError, match="projection"):
+        FeatureEncoder.load(wrong)
+    nan = tmp_path / "nan.npz"
+    np.savez(nan, mean=np.full(190, np.nan), scale=np.ones(190), projection=np.ones((190, 2)))
+    with pytest.raises(ParameterError, match="'mean' holds NaN"):
+        FeatureEncoder.load(nan)
+    other = tmp_path / "other.npz"
+    np.savez(other, weights=np.ones(3))
+    with pytest.raises(ParameterError, match="exactly the arrays"):
+        FeatureEncoder.load(other)
+
+
+def test_bad_fits_are_refused_by_name() -> None:
+    clips, labels, _ = clips_of(range(2), trials=1)
+    with pytest.raises(ParameterError, match="two activities"):
+        FeatureEncoder.fit(clips[:2], ["kick", "kick"])
+    with pytest.raises(ShapeError, match="one entry per clip"):
+        FeatureEncoder.fit(clips, labels[:-1])
+    with pytest.raises(ParameterError, match="two groups"):
+        FeatureEncoder.fit_seed(clips, labels, [0] * len(labels))
+    with pytest.raises(ShapeError, match="batch"):
+        FeatureEncoder.fit(clips[0], labels[:1])
+    encoder = FeatureEncoder.fit(clips, labels)
+    with pytest.raises(ShapeError, match="one window"):
+        encoder.encode(clips)
+
+
+def test_citi_held_out_subjects_are_recognised(citi_clips) -> None:
+    """Real skeletons: fitted on CITI subjects 1-6, the nearest activity centre
+    names the activity of 85% of the clips of subjects 7-10 or more (15 activities;
+    chance 7%; 95% measured)."""
+    joints = np.stack([skeleton.from_citi(c["positions"]) for c in citi_clips])
+    actions = np.array([c["action"] for c in citi_clips])
+    subjects = np.array([c["subject"] for c in citi_clips])
+    seed = subjects <= 6
+    encoder = FeatureEncoder.fit(joints[seed], actions[seed].tolist())
+    embedded = encoder.encode_many(joints)
+    names = np.unique(actions[seed])
+    centres = np.stack([embedded[seed & (actions == a)].mean(axis=0) for a in names])
+    nearest = names[np.linalg.norm(embedded[~seed][:, None] - centres[None], axis=2).argmin(axis=1)]
+    assert np.mean(nearest == actions[~seed]) >= 0.85
