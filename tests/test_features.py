@@ -207,7 +207,7 @@ def test_a_foreign_or_hostile_file_is_refused_by_name(tmp_path) -> None:
 
 
 def test_bad_fits_are_refused_by_name() -> None:
-    clips, labels, _ = clips_of(range(2), trials=1)
+    clips, labels, groups = clips_of(range(2), trials=1)
     with pytest.raises(ParameterError, match="two activities"):
         FeatureEncoder.fit(clips[:2], ["kick", "kick"])
     with pytest.raises(ShapeError, match="one entry per clip"):
@@ -216,6 +216,10 @@ def test_bad_fits_are_refused_by_name() -> None:
         FeatureEncoder.fit_seed(clips, labels, [0] * len(labels))
     with pytest.raises(ShapeError, match="batch"):
         FeatureEncoder.fit(clips[0], labels[:1])
+    # without person 0, only one activity is left to fit on
+    lonely = [labels[0] if p == 1 else label for label, p in zip(labels, groups, strict=True)]
+    with pytest.raises(ParameterError, match="two activities"):
+        FeatureEncoder.fit_seed(clips, lonely, groups)
     encoder = FeatureEncoder.fit(clips, labels)
     with pytest.raises(ShapeError, match="one window"):
         encoder.encode(clips)
