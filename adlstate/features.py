@@ -4,10 +4,12 @@ A clip's features (:func:`clip_features`) are, in the body frame of
 :func:`adlstate.skeleton.prepare` (per-frame centring, body units): each
 joint's path length (eq. 1 / eq. 4, the motion embedding of the prepared
 clip), the mean and the spread over the window of each joint coordinate,
-and each joint coordinate's change over the window (its least-squares
-slope in time times the window's length). Path, mean and spread are the
-same for a clip played backwards; the change is what tells sitting down
-from standing up.
+each joint coordinate's change over the window (its least-squares slope in
+time times the window's length), and how the hands, head, trunk and feet
+are held against each other (the distance between every two of
+:data:`LANDMARKS`: its mean, spread, least and greatest value and change
+over the window). Path, mean and spread are the same for a clip played
+backwards; the change is what tells sitting down from standing up.
 
 :class:`FeatureEncoder` standardises them on seed clips and projects them
 on the seed's discriminant directions (Fisher's LDA with a Ledoit-Wolf
@@ -27,6 +29,7 @@ encoder fitted without that group, mapped into the full encoder's space.
 
 from __future__ import annotations
 
+import itertools
 import os
 import zipfile
 from typing import Any
@@ -36,19 +39,20 @@ from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
-from adlstate.skeleton import N_JOINTS, prepare
+from adlstate.skeleton import JOINT_NAMES, N_JOINTS, prepare
 from adlstate.validation import check_sequence
 
-__all__ = ["FeatureEncoder", "clip_features", "feature_count"]
+__all__ = ["LANDMARKS", "N_FEATURES", "FeatureEncoder", "clip_features"]
+
+#: The joints whose distances to each other are features (every pair of them).
+LANDMARKS = ("head", "collar", "waist", "left_hand", "right_hand", "left_ankle", "right_ankle")
+_PAIRS = np.array(list(itertools.combinations([JOINT_NAMES.index(n) for n in LANDMARKS], 2)))
+#: The length of a row of :func:`clip_features`: 10 per joint and 5 per pair of landmarks.
+N_FEATURES = 10 * N_JOINTS + 5 * len(_PAIRS)
 
 _STATE_KEYS = ("mean", "scale", "projection")
 #: Added to each feature's spread over the seed (body units) before dividing by it.
 _SPREAD_FLOOR = 1e-9
-
-
-def feature_count(joints: int = N_JOINTS) -> int:
-    """The length of :func:`clip_features`' rows: ``10 * joints`` (190 for 19 joints)."""
-    return 10 * joints
 
 
 def _windows(clips: Any) -> NDArray[np.float64]:
@@ -64,15 +68,24 @@ def _windows(clips: Any) -> NDArray[np.float64]:
     return batch
 
 
-def clip_features(clips: Any) -> NDArray[np.float64]:
-    """The hand-made features of clips: (N, 190) for (N, T, 19, 3), (190,) for one window.
+def _change(frames: int) -> NDArray[np.float64]:
+    """Weights (frames,): a series' least-squares slope in time times the window's length."""
+    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
+    weights: NDArray[np.float64] = time / float(time @ time) * (frames - 1)
+    return weights
 
-    Columns, 19 joints each (57 for a joint's three coordinates, in
-    :data:`adlstate.skeleton.JOINT_NAMES` order, x y z): path length (19),
-    mean position (57), spread (standard deviation over the window, 57),
-    change over the window (57), all in body units of the prepared clip.
-    Windows of one set should share their length and frame rate: the path
-    length grows with both.
+
+def clip_features(clips: Any) -> NDArray[np.float64]:
+    """The hand-made features of clips: (N, 295) for (N, T, 19, 3), (295,) for one window.
+
+    Columns, in body units of the prepared clip (a joint's three coordinates
+    x y z together, joints in :data:`adlstate.skeleton.JOINT_NAMES` order):
+    path length (19), mean position (57), spread (standard deviation over
+    the window, 57), change over the window (57); then, for each of the 21
+    pairs of :data:`LANDMARKS` (in ``itertools.combinations`` order), their
+    distance's mean (21), spread (21), least (21) and greatest (21) value
+    and change over the window (21). Windows of one set should share their
+    length and frame rate: the path length grows with both.
 
     Raises
     ------
@@ -85,15 +98,19 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     n, frames = batch.shape[:2]
     steps = np.diff(batch, axis=1)
     path = np.sqrt(np.einsum("ntjc,ntjc->ntj", steps, steps)).sum(axis=1)
-    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
-    weights = time / float(time @ time) * (frames - 1)
-    change = np.einsum("t,ntjc->njc", weights, batch)
+    change = _change(frames)
+    gaps = np.linalg.norm(batch[:, :, _PAIRS[:, 0]] - batch[:, :, _PAIRS[:, 1]], axis=3)
     features = np.concatenate(
         [
             path,
             batch.mean(axis=1).reshape(n, -1),
             batch.std(axis=1).reshape(n, -1),
-            change.reshape(n, -1),
+            np.einsum("t,ntjc->njc", change, batch).reshape(n, -1),
+            gaps.mean(axis=1),
+            gaps.std(axis=1),
+            gaps.min(axis=1),
+            gaps.max(axis=1),
+            np.einsum("t,ntp->np", change, gaps),
         ],
         axis=1,
     )
@@ -143,7 +160,7 @@ class FeatureEncoder:
     >>> import numpy as np
     >>> from adlstate import Encoder
     >>> rng = np.random.default_rng(0)
-    >>> encoder = FeatureEncoder(np.zeros(190), np.ones(190), rng.normal(size=(190, 4)))
+    >>> encoder = FeatureEncoder(np.zeros(295), np.ones(295), rng.normal(size=(295, 4)))
     >>> encoder.embedding_dim, isinstance(encoder, Encoder)
     (4, True)
     """
@@ -319,7 +336,7 @@ def _checked_state(
             raise ParameterError(f"{where}: {key!r} holds NaN or infinity.", key)
         arrays.append(array)
     mean, scale, projection = arrays
-    features = feature_count()
+    features = N_FEATURES
     if mean.shape != (features,) or scale.shape != (features,):
         raise ParameterError(
             f"{where}: 'mean' and 'scale' must have shape ({features},); got {mean.shape} and "

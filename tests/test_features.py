@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from adlstate import Encoder, ParameterError, ShapeError, Tracker, motion_embedding, skeleton
-from adlstate.features import FeatureEncoder, clip_features, feature_count
+from adlstate.features import LANDMARKS, N_FEATURES, FeatureEncoder, clip_features
 
 J = skeleton.joint_index
 # A standing body, right-handed, z up, facing +y, in metres.
@@ -59,27 +61,37 @@ def clips_of(people: range, trials: int, seed: int = 0):
     return np.stack(clips), labels, groups
 
 
-def test_features_are_path_mean_spread_and_change_of_the_prepared_clip() -> None:
+def test_features_are_path_mean_spread_change_and_relations_of_the_prepared_clip() -> None:
     window = clip("kick", np.random.default_rng(1), np.random.default_rng(2))
     prepared = skeleton.prepare(window)
     features = clip_features(window)
-    assert features.shape == (feature_count(),) == (190,)
+    assert features.shape == (N_FEATURES,) == (295,)
     np.testing.assert_allclose(features[:19], motion_embedding(prepared), rtol=1e-12)
     np.testing.assert_allclose(features[19:76], prepared.mean(axis=0).ravel(), atol=1e-12)
     np.testing.assert_allclose(features[76:133], prepared.std(axis=0).ravel(), atol=1e-12)
     slope = np.polyfit(np.arange(FRAMES), prepared.reshape(FRAMES, -1), 1)[0]
-    np.testing.assert_allclose(features[133:], slope * (FRAMES - 1), atol=1e-9)
+    np.testing.assert_allclose(features[133:190], slope * (FRAMES - 1), atol=1e-9)
+    head, right_hand = J("head"), J("right_hand")
+    pair = [(a, b) for a, b in itertools.combinations(LANDMARKS, 2)].index(("head", "right_hand"))
+    gap = np.linalg.norm(prepared[:, head] - prepared[:, right_hand], axis=1)
+    relations = features[190:].reshape(5, 21)[:, pair]
+    gap_slope = np.polyfit(np.arange(FRAMES), gap, 1)[0] * (FRAMES - 1)
+    np.testing.assert_allclose(
+        relations, [gap.mean(), gap.std(), gap.min(), gap.max(), gap_slope], atol=1e-9
+    )
     batch = clip_features(np.stack([window, window]))
-    assert batch.shape == (2, 190)
+    assert batch.shape == (2, N_FEATURES)
     np.testing.assert_allclose(batch[1], features, atol=1e-12)
 
 
-def test_a_clip_played_backwards_differs_only_in_its_change() -> None:
+def test_a_clip_played_backwards_differs_only_in_its_changes() -> None:
     window = clip("drink", np.random.default_rng(3), np.random.default_rng(4))
     forward, backward = clip_features(window), clip_features(window[::-1])
-    np.testing.assert_allclose(backward[:133], forward[:133], atol=1e-9)
-    np.testing.assert_allclose(backward[133:], -forward[133:], atol=1e-9)
-    assert np.abs(forward[133:]).max() > 0.1
+    changes = np.zeros(N_FEATURES, dtype=bool)
+    changes[133:190] = changes[190 + 4 * 21 :] = True
+    np.testing.assert_allclose(backward[~changes], forward[~changes], atol=1e-9)
+    np.testing.assert_allclose(backward[changes], -forward[changes], atol=1e-9)
+    assert np.abs(forward[changes]).max() > 0.1
 
 
 def test_features_ignore_where_the_sensor_stands_and_the_unit() -> None:
@@ -180,7 +192,7 @@ def test_save_and_load_give_the_same_encoder(tmp_path) -> None:
     encoder.save(path)
     loaded = FeatureEncoder.load(path)
     np.testing.assert_array_equal(loaded.encode_many(clips), encoder.encode_many(clips))
-    assert repr(loaded) == "FeatureEncoder(features=190, embedding_dim=4)"
+    assert repr(loaded) == "FeatureEncoder(features=295, embedding_dim=4)"
 
 
 def test_a_foreign_or_hostile_file_is_refused_by_name(tmp_path) -> None:
@@ -189,15 +201,27 @@ def test_a_foreign_or_hostile_file_is_refused_by_name(tmp_path) -> None:
     with pytest.raises(ParameterError, match=r"garbage\.npz"):
         FeatureEncoder.load(garbage)
     pickled = tmp_path / "pickled.npz"
-    np.savez(pickled, mean=np.array([object()]), scale=np.ones(190), projection=np.ones((190, 2)))
+    np.savez(
+        pickled,
+        mean=np.array([object()]),
+        scale=np.ones(N_FEATURES),
+        projection=np.ones((N_FEATURES, 2)),
+    )
     with pytest.raises(ParameterError, match=r"pickled\.npz"):
         FeatureEncoder.load(pickled)
     wrong = tmp_path / "wrong.npz"
-    np.savez(wrong, mean=np.zeros(190), scale=np.ones(190), projection=np.ones((12, 2)))
+    np.savez(
+        wrong, mean=np.zeros(N_FEATURES), scale=np.ones(N_FEATURES), projection=np.ones((12, 2))
+    )
     with pytest.raises(ParameterError, match="projection"):
         FeatureEncoder.load(wrong)
     nan = tmp_path / "nan.npz"
-    np.savez(nan, mean=np.full(190, np.nan), scale=np.ones(190), projection=np.ones((190, 2)))
+    np.savez(
+        nan,
+        mean=np.full(N_FEATURES, np.nan),
+        scale=np.ones(N_FEATURES),
+        projection=np.ones((N_FEATURES, 2)),
+    )
     with pytest.raises(ParameterError, match="'mean' holds NaN"):
         FeatureEncoder.load(nan)
     other = tmp_path / "other.npz"
