@@ -57,8 +57,14 @@ _SPREAD_FLOOR = 1e-9
 
 def _windows(clips: Any) -> NDArray[np.float64]:
     """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3)."""
-    array = np.asarray(clips)
-    prepared = prepare(clips)
+    try:
+        array = np.asarray(clips)
+    except ValueError as error:  # windows of different lengths
+        raise ShapeError(
+            f"The 'clips' parameter must be (N, T, 19, 3): windows of one length; got {error}",
+            None,
+        ) from error
+    prepared = prepare(array)
     batch = prepared if array.ndim == 4 else prepared[None]
     if batch.shape[1] < 2:
         raise ShapeError(
@@ -103,9 +109,9 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     features = np.concatenate(
         [
             path,
-            batch.mean(axis=1).reshape(n, -1),
-            batch.std(axis=1).reshape(n, -1),
-            np.einsum("t,ntjc->njc", change, batch).reshape(n, -1),
+            batch.mean(axis=1).reshape(n, 3 * N_JOINTS),
+            batch.std(axis=1).reshape(n, 3 * N_JOINTS),
+            np.einsum("t,ntjc->njc", change, batch).reshape(n, 3 * N_JOINTS),
             gaps.mean(axis=1),
             gaps.std(axis=1),
             gaps.min(axis=1),
@@ -117,20 +123,30 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     return features if np.asarray(clips).ndim == 4 else features[0]
 
 
-def _labels(labels: Any, n: int, name: str) -> NDArray[Any]:
+def _codes(labels: Any, n: int, name: str) -> tuple[NDArray[np.int64], list[Any]]:
+    """Each entry's index among the distinct entries (first seen first), and those."""
     values = check_sequence(labels, name)
     if len(values) != n:
         raise ShapeError(
             f"The {name!r} parameter must have one entry per clip ({n}); got {len(values)}.",
             len(values),
         )
-    return np.asarray(values, dtype=object)
+    index: dict[Any, int] = {}
+    try:
+        codes = np.array([index.setdefault(value, len(index)) for value in values], np.int64)
+    except TypeError:
+        bad = next(v for v in values if getattr(type(v), "__hash__", None) is None)
+        raise ParameterError(
+            f"The {name!r} parameter must hold names (str, int: hashable); got {bad!r}.", bad
+        ) from None
+    return codes.reshape(n), list(index)
 
 
-def _discriminant(features: NDArray[np.float64], labels: NDArray[Any]) -> NDArray[np.float64]:
-    """The (F, K - 1) map from standardised features to Fisher's discriminant space."""
-    classes = list(dict.fromkeys(labels.tolist()))
-    masks = [labels == c for c in classes]
+def _discriminant(features: NDArray[np.float64], codes: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The (F, K - 1) map from standardised features to Fisher's discriminant space
+    (``codes`` (N,): each row's activity, 0 to K - 1)."""
+    k = int(codes.max()) + 1
+    masks = [codes == c for c in range(k)]
     means = np.stack([features[mask].mean(axis=0) for mask in masks])
     within = np.concatenate([features[mask] - means[i] for i, mask in enumerate(masks)])
     shrinkage = ledoit_wolf_shrinkage(within)
@@ -143,7 +159,7 @@ def _discriminant(features: NDArray[np.float64], labels: NDArray[Any]) -> NDArra
     keep = values > 1e-12 * max(float(values.max()), 1e-300)
     whiten = vectors[:, keep] / np.sqrt(values[keep])
     centred = (means - means.mean(axis=0)) @ whiten
-    directions = np.linalg.svd(centred, full_matrices=False)[2][: len(classes) - 1]
+    directions = np.linalg.svd(centred, full_matrices=False)[2][: k - 1]
     projection: NDArray[np.float64] = whiten @ directions.T
     return projection
 
@@ -189,12 +205,15 @@ class FeatureEncoder:
                 f"got shape {np.asarray(clips).shape}.",
                 np.asarray(clips).shape,
             )
-        return cls._fit_features(features, _labels(labels, features.shape[0], "labels"))
+        return cls._fit_features(features, *_codes(labels, features.shape[0], "labels"))
 
     @classmethod
-    def _fit_features(cls, features: NDArray[np.float64], labels: NDArray[Any]) -> FeatureEncoder:
-        found = list(dict.fromkeys(labels.tolist()))
-        if len(found) < 2:
+    def _fit_features(
+        cls, features: NDArray[np.float64], codes: NDArray[np.int64], names: list[Any]
+    ) -> FeatureEncoder:
+        present = np.unique(codes)
+        if present.shape[0] < 2:
+            found = [names[c] for c in present]
             raise ParameterError(
                 f"FeatureEncoder needs clips of at least two activities; got {found}.", found
             )
@@ -203,7 +222,8 @@ class FeatureEncoder:
         # height is 0 up to rounding, ~1e-17) stays near 0 rather than having its
         # rounding noise blown up to the spread of a real feature.
         scale = features.std(axis=0) + _SPREAD_FLOOR
-        projection = _discriminant((features - mean) / scale, labels)
+        # codes renumbered 0..K-1 over the activities present
+        projection = _discriminant((features - mean) / scale, np.searchsorted(present, codes))
         return cls(mean, scale, projection)
 
     @classmethod
@@ -240,19 +260,18 @@ class FeatureEncoder:
                 np.asarray(clips).shape,
             )
         n = features.shape[0]
-        label_array = _labels(labels, n, "labels")
-        group_array = _labels(groups, n, "groups")
-        names = list(dict.fromkeys(group_array.tolist()))
+        codes, activities = _codes(labels, n, "labels")
+        group_codes, names = _codes(groups, n, "groups")
         if len(names) < 2:
             raise ParameterError(
                 f"FeatureEncoder.fit_seed needs clips of at least two groups; got {names}.", names
             )
-        encoder = cls._fit_features(features, label_array)
+        encoder = cls._fit_features(features, codes, activities)
         full = encoder._embed(features)
         crossed = np.empty_like(full)
-        for name in names:
-            mine = group_array == name
-            fold = cls._fit_features(features[~mine], label_array[~mine])
+        for group in range(len(names)):
+            mine = group_codes == group
+            fold = cls._fit_features(features[~mine], codes[~mine], activities)
             others = np.hstack([fold._embed(features[~mine]), np.ones((n - mine.sum(), 1))])
             mapping = np.linalg.lstsq(others, full[~mine], rcond=None)[0]
             crossed[mine] = np.hstack([fold._embed(features[mine]), np.ones((mine.sum(), 1))]) @ (

@@ -502,6 +502,8 @@ def prepare(joints: Any, *, centring: str = "frame") -> NDArray[np.float64]:
             array.shape,
         )
     if array.ndim == 4:
+        if array.shape[0] == 0:
+            return array.copy()
         return np.stack([_prepare_window(window, centring) for window in array])
     return _prepare_window(array, centring)
 

@@ -240,6 +240,12 @@ def test_bad_fits_are_refused_by_name() -> None:
         FeatureEncoder.fit_seed(clips, labels, [0] * len(labels))
     with pytest.raises(ShapeError, match="batch"):
         FeatureEncoder.fit(clips[0], labels[:1])
+    with pytest.raises(ShapeError, match="windows of one length"):
+        FeatureEncoder.fit([clips[0], clips[1][:10]], labels[:2])
+    with pytest.raises(ParameterError, match=r"hashable\); got \[1\]"):
+        FeatureEncoder.fit(clips, [[1]] * len(labels))
+    with pytest.raises(ParameterError, match=r"two activities; got \[\]"):
+        FeatureEncoder.fit(np.empty((0, FRAMES, 19, 3)), [])
     # without person 0, only one activity is left to fit on
     lonely = [labels[0] if p == 1 else label for label, p in zip(labels, groups, strict=True)]
     with pytest.raises(ParameterError, match="two activities"):
@@ -247,6 +253,8 @@ def test_bad_fits_are_refused_by_name() -> None:
     encoder = FeatureEncoder.fit(clips, labels)
     with pytest.raises(ShapeError, match="one window"):
         encoder.encode(clips)
+    assert encoder.encode_many(np.empty((0, FRAMES, 19, 3))).shape == (0, 4)
+    assert clip_features(np.empty((0, FRAMES, 19, 3))).shape == (0, N_FEATURES)
 
 
 def test_citi_held_out_subjects_are_recognised(citi_clips) -> None:

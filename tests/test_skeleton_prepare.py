@@ -132,3 +132,7 @@ def test_citi_left_is_left(citi_clips) -> None:
             hands = prepared[:, [J("left_hand"), J("right_hand")], 2].max(axis=0)
             raised_right.append(hands[1] > hands[0])
     assert np.mean(raised_right) >= 0.8
+
+
+def test_an_empty_batch_prepares_to_an_empty_batch() -> None:
+    assert skeleton.prepare(np.empty((0, 5, 19, 3))).shape == (0, 5, 19, 3)
