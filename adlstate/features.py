@@ -55,8 +55,9 @@ _STATE_KEYS = ("mean", "scale", "projection")
 _SPREAD_FLOOR = 1e-9
 
 
-def _windows(clips: Any) -> NDArray[np.float64]:
-    """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3)."""
+def _windows(clips: Any) -> tuple[NDArray[np.float64], bool]:
+    """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3);
+    and whether it was one window."""
     try:
         array = np.asarray(clips)
     except ValueError as error:  # windows of different lengths
@@ -71,7 +72,7 @@ def _windows(clips: Any) -> NDArray[np.float64]:
             f"The 'clips' parameter needs windows of at least 2 frames; got shape {array.shape}.",
             array.shape,
         )
-    return batch
+    return batch, array.ndim != 4
 
 
 def _change(frames: int) -> NDArray[np.float64]:
@@ -100,7 +101,7 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     NonFiniteError
         For NaN or infinite positions.
     """
-    batch = _windows(clips)
+    batch, one = _windows(clips)
     n, frames = batch.shape[:2]
     steps = np.diff(batch, axis=1)
     path = np.sqrt(np.einsum("ntjc,ntjc->ntj", steps, steps)).sum(axis=1)
@@ -120,7 +121,7 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
         ],
         axis=1,
     )
-    return features if np.asarray(clips).ndim == 4 else features[0]
+    return features[0] if one else features
 
 
 def _codes(labels: Any, n: int, name: str) -> tuple[NDArray[np.int64], list[Any]]:
@@ -132,14 +133,17 @@ def _codes(labels: Any, n: int, name: str) -> tuple[NDArray[np.int64], list[Any]
             len(values),
         )
     index: dict[Any, int] = {}
-    try:
-        codes = np.array([index.setdefault(value, len(index)) for value in values], np.int64)
-    except TypeError:
-        bad = next(v for v in values if getattr(type(v), "__hash__", None) is None)
-        raise ParameterError(
-            f"The {name!r} parameter must hold names (str, int: hashable); got {bad!r}.", bad
-        ) from None
-    return codes.reshape(n), list(index)
+    codes = np.empty(n, dtype=np.int64)
+    for row, value in enumerate(values):
+        try:
+            codes[row] = index.setdefault(value, len(index))
+        except TypeError:
+            raise ParameterError(
+                f"The {name!r} parameter must hold names (str, int: hashable); got {value!r} "
+                f"at index {row}.",
+                value,
+            ) from None
+    return codes, list(index)
 
 
 def _discriminant(features: NDArray[np.float64], codes: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -155,7 +159,7 @@ def _discriminant(features: NDArray[np.float64], codes: NDArray[np.int64]) -> ND
     values, vectors = np.linalg.eigh(
         (1 - shrinkage) * scatter + shrinkage * level * np.eye(scatter.shape[0])
     )
-    # A feature constant over the seed has no spread to whiten by: it stays out.
+    # A direction with no spread at all (only when the shrinkage is 0) cannot be whitened.
     keep = values > 1e-12 * max(float(values.max()), 1e-300)
     whiten = vectors[:, keep] / np.sqrt(values[keep])
     centred = (means - means.mean(axis=0)) @ whiten

@@ -242,7 +242,7 @@ def test_bad_fits_are_refused_by_name() -> None:
         FeatureEncoder.fit(clips[0], labels[:1])
     with pytest.raises(ShapeError, match="windows of one length"):
         FeatureEncoder.fit([clips[0], clips[1][:10]], labels[:2])
-    with pytest.raises(ParameterError, match=r"hashable\); got \[1\]"):
+    with pytest.raises(ParameterError, match=r"hashable\); got \[1\] at index 0"):
         FeatureEncoder.fit(clips, [[1]] * len(labels))
     with pytest.raises(ParameterError, match=r"two activities; got \[\]"):
         FeatureEncoder.fit(np.empty((0, FRAMES, 19, 3)), [])
