@@ -15,9 +15,10 @@ of 11 ADLs (about 300 members each), performing the ADLs in turn. The
 history figures take one user with ~100, ~2,000 and ~20,000 members in each
 of 3 classes, measured in turn in each round against the same raw inserts,
 and the same ~20,000 with ``habit_window=200`` (classes of the latest 200).
-Every timed run starts with the machine's dirty pages written back
-(``settled``), and synchronous FULL, whose commits wait on the disk, is
-taken in 20 short alternating turns, as PostgreSQL is.
+Each series of timed runs starts with the set-up's dirty pages written
+back (``settled``), and synchronous FULL, whose commits wait on the disk,
+is taken in 40 short alternating turns on one raw connection, as
+PostgreSQL is.
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ from adlstate.store.schema import metadata, observations
 COLUMNS = [c.name for c in observations.columns if c.name != "id"]
 N_SINGLE = 3000
 N_BATCH = 100_000
-N_FULL = 1000
-FULL_TURNS = 20
+N_FULL = 2000
+FULL_TURNS = 40
 PAIRS = 3
 
 
@@ -131,16 +132,18 @@ CPU: list[float] = []
 
 
 def settled() -> None:
-    """Write back every dirty page before a timed run: otherwise the kernel's
-    writeback of what a set-up or the previous run wrote (ext4 orders data
-    before the journal commit) lands in whichever run's next fsync comes, and
-    under synchronous FULL it measured several times the commit itself."""
+    """Write back every dirty page before a series of timed runs: otherwise the
+    kernel's writeback of what a set-up wrote (ext4 orders data before the
+    journal commit) lands in whichever run's next fsync comes; under
+    synchronous FULL it measured several times the commit itself. Once per
+    series, not per run: on PostgreSQL a sync before each turn of 50 made
+    every commit's fsync 5-10 times slower (raw 250-600 commits/s against
+    1,500-3,000) and the ratio fsync-bound (0.96 against 0.51 without)."""
     os.sync()
 
 
-def raw_single(path: Path, rows, synchronous: str) -> float:
-    connection = raw_connection(path, synchronous)
-    settled()
+def raw_rate(connection: sqlite3.Connection, rows) -> float:
+    """One-row transactions per second on ``connection``, inserting ``rows``."""
     start, cpu = time.perf_counter(), time.process_time()
     for row in rows:
         connection.execute("BEGIN")
@@ -148,6 +151,12 @@ def raw_single(path: Path, rows, synchronous: str) -> float:
         connection.execute("COMMIT")
     rate = len(rows) / (time.perf_counter() - start)
     CPU.append((time.process_time() - cpu) / len(rows))
+    return rate
+
+
+def raw_single(path: Path, rows, synchronous: str) -> float:
+    connection = raw_connection(path, synchronous)
+    rate = raw_rate(connection, rows)
     connection.close()
     return rate
 
@@ -174,7 +183,6 @@ def raw_many(path: Path | None, rows) -> float:
 
 
 def ours_single(tracker: Tracker, embeddings, motions, start: float = 2e9) -> float:
-    settled()
     began, cpu = time.perf_counter(), time.process_time()
     for i in range(embeddings.shape[0]):
         tracker.observe("ann", embeddings[i], motions[i], timestamp=start + i)
@@ -201,6 +209,16 @@ def report(
         f"{' '.join(f'{r:7,.0f}' for _, r in pairs)} /s;  ratios "
         f"{' '.join(f'{x:.2f}' for x in ratios)}, median {median:.2f}  target >= {target}  "
         f"{'OK' if median >= target else 'MISSED'}"
+    )
+
+
+def regime(pairs: list[tuple[float, float]]) -> str:
+    """The raw transaction's median time and ours beyond it: where each commit waits
+    on an fsync, the ratio moves with the disk's latency more than with our code."""
+    raw = float(np.median([1 / r for _, r in pairs]))
+    extra = float(np.median([1 / o - 1 / r for o, r in pairs]))
+    return (
+        f"raw one-row transaction {raw * 1e3:.2f} ms (median), ours {extra * 1e3:+.2f} ms beyond it"
     )
 
 
@@ -246,6 +264,7 @@ def history(folder: Path) -> None:
     pairs: dict[tuple[int, int | None], list[tuple[float, float]]] = {c: [] for c in HISTORY_CASES}
     cpu: dict[tuple[int, int | None], list[float]] = {c: [] for c in HISTORY_CASES}
     members = {case: [case[0]] for case in HISTORY_CASES}
+    settled()
     for k in range(PAIRS):
         for case, (world, tracker) in trackers.items():
             embeddings, motions = streams[case]
@@ -307,7 +326,8 @@ def million(folder: Path) -> None:
 
 
 POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432"
-N_POSTGRES = 1000
+N_POSTGRES = 2000
+POSTGRES_TURNS = 40
 
 
 def postgres() -> None:
@@ -336,11 +356,11 @@ def postgres() -> None:
         # Short turns taken in alternation: the commit's fsync dominates both,
         # and its latency drifts with the machine's other disk traffic.
         pairs = []
-        turns = 20
+        turns = POSTGRES_TURNS
         turn = N_POSTGRES // turns
+        settled()
         for k in range(turns):
             chunk = slice(k * turn, (k + 1) * turn)
-            settled()  # as ours_single does before its turn
             start = time.perf_counter()
             for row in rows[chunk]:  # BEGIN, INSERT, COMMIT: psycopg's one-row transaction
                 cursor.execute(insert, row)
@@ -349,6 +369,7 @@ def postgres() -> None:
             ours = ours_single(tracker, embeddings[chunk], motions[chunk], start=2e9 + k * turn)
             pairs.append((ours, raw_rate))
         report("PostgreSQL durable observe", pairs, 0.7, "raw psycopg")
+        print(f"    {regime(pairs)}")
         tracker.close()
         raw.close()
     finally:
@@ -374,6 +395,7 @@ def main() -> None:
         embeddings, motions = stream(world, N_SINGLE)
         rows = raw_rows(embeddings, motions, world.labels)
         pairs = []
+        settled()
         for k in range(PAIRS):
             raw = raw_single(folder / f"raw_{k}.db", rows, "normal")
             pairs.append((ours_single(tracker, embeddings, motions, start=2e9 + k * N_SINGLE), raw))
@@ -399,14 +421,18 @@ def main() -> None:
         # an fsync whose latency drifts several-fold with the disk's other traffic.
         pairs = []
         turn = N_FULL // FULL_TURNS
+        raw_full = raw_connection(folder / "raw_full.db", "full")
+        settled()
         for k in range(FULL_TURNS):
             chunk = slice(k * turn, (k + 1) * turn)
-            raw = raw_single(folder / f"raw_full_{k}.db", rows[chunk], "full")
+            raw = raw_rate(raw_full, rows[chunk])
             ours = ours_single(
                 full_tracker, embeddings[chunk], motions[chunk], start=2e9 + k * turn
             )
             pairs.append((ours, raw))
+        raw_full.close()
         report("durable observe, synchronous FULL", pairs, 0.8)
+        print(f"    {regime(pairs)}")
         cpu_ours, cpu_raw = (
             np.median(CPU[-2 * FULL_TURNS + 1 :: 2]),
             np.median(CPU[-2 * FULL_TURNS :: 2]),
