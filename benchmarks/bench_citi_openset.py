@@ -67,7 +67,7 @@ import numpy as np
 import torch
 
 import adlstate_models as am
-from adlstate import Tracker, motion_embedding
+from adlstate import Tracker, motion_embedding, skeleton
 from adlstate.nonconformity import Mahalanobis, NearestMembers, Nonconformity, SubspaceResidual
 from adlstate.population import ledoit_wolf_shrinkage
 
@@ -80,34 +80,98 @@ PAPER = {"seen": 0.800, "unseen": 0.800, "atypical": 0.867}
 Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
-def clip_features(clips: am.SkeletonSet, trend: bool = True) -> np.ndarray:
+#: Where the limbs are held against the trunk and each other: the distances
+#: between these joints (every pair of them) are ``clip_features``' relations.
+LANDMARKS = ("head", "collar", "waist", "left_hand", "right_hand", "left_ankle", "right_ankle")
+#: The parts ``clip_features`` can add to ``bench_citi.features``.
+PARTS = ("trend", "bend", "velocity", "relations", "distances")
+
+
+def _in_time(frames: int, degree: int) -> np.ndarray:
+    """Weights (frames,) giving the least-squares coefficient of the Legendre
+    polynomial of ``degree`` (1 or 2) over the window, times the window's length:
+    the change over the window (1) and how much the middle departs from the
+    two ends (2)."""
+    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
+    unit = time / ((frames - 1) / 2 or 1.0)
+    basis = time if degree == 1 else (3 * unit * unit - 1) / 2
+    return basis / (float(basis @ basis) or 1.0) * (frames - 1)
+
+
+def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> np.ndarray:
     """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
-    the window) and, with ``trend``, each joint coordinate's change over the window
-    (its least-squares slope in time times the window's length).
+    the window) and the ``parts`` asked for (any of ``PARTS``):
+
+    * ``trend``: each joint coordinate's change over the window (its
+      least-squares slope in time times the window's length);
+    * ``bend``: each joint coordinate's departure, in the middle of the
+      window, from its straight path between the ends (the coefficient of
+      the second Legendre polynomial): a reach and a return;
+    * ``velocity``: the spread over the window of each joint coordinate's
+      change from frame to frame (the path length is its mean size);
+    * ``relations``: the distances between every two ``LANDMARKS`` (hands,
+      head, trunk, feet): their mean, spread, least and greatest value over
+      the window, and their change over it.
 
     The path, mean and spread are the same for a clip played backwards, so
     without the trend an activity and its reverse embed alike: sit down was
     taken for stand up in 56 of the users' 76 known sit-down clips, and a
     held-out activity whose reverse is known came out seen as it.
     """
-    static = bench_citi.features(clips)
-    if not trend:
-        return static
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        raise ValueError(f"unknown feature parts {unknown}; the parts are {PARTS}")
+    blocks = [bench_citi.features(clips)]
     joints = bench_citi.prepared(clips)  # (N, T, 19, 3), body frame
-    frames = joints.shape[1]
-    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
-    weights = time / (float(time @ time) or 1.0) * (frames - 1)
-    change = np.einsum("t,ntjc->njc", weights, joints).reshape(len(clips), -1)
-    return np.concatenate([static, change], axis=1)
+    count, frames = joints.shape[:2]
+    if "trend" in parts:
+        blocks.append(np.einsum("t,ntjc->njc", _in_time(frames, 1), joints).reshape(count, -1))
+    if "bend" in parts:
+        blocks.append(np.einsum("t,ntjc->njc", _in_time(frames, 2), joints).reshape(count, -1))
+    if "velocity" in parts:
+        blocks.append(np.diff(joints, axis=1).std(axis=1).reshape(count, -1))
+    for part, names in (("relations", LANDMARKS), ("distances", skeleton.JOINT_NAMES)):
+        if part not in parts:
+            continue
+        where = [skeleton.JOINT_NAMES.index(name) for name in names]
+        pairs = np.array(list(itertools.combinations(where, 2)))
+        gaps = np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
+        blocks += [
+            gaps.mean(axis=1),
+            gaps.std(axis=1),
+            gaps.min(axis=1),
+            gaps.max(axis=1),
+            np.einsum("t,ntp->np", _in_time(frames, 1), gaps),
+        ]
+    return np.concatenate(blocks, axis=1)
 
 
-def raw_features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
-    reference = clip_features(seed, trend)
+def broken_stick(values: np.ndarray) -> int:
+    """How many of the leading eigenvalues each hold a larger share of the total
+    than the broken-stick model's expectation for that rank (a stick of unit
+    length broken at random into ``len(values)`` pieces: the k-th largest piece's
+    expected length is ``sum_{i>=k} 1/i / len(values)``).
+
+    A parameter-free count of the directions with more variance than chance
+    would give them; the Marchenko-Pastur edge (``population.noise_edge``)
+    needs noise of one level, and the features' spectrum decays smoothly.
+    """
+    ordered = np.sort(np.clip(values, 0.0, None))[::-1]
+    dim = ordered.shape[0]
+    expected = np.cumsum(1.0 / np.arange(dim, 0, -1))[::-1] / dim
+    above = ordered / (ordered.sum() or 1.0) > expected
+    return dim if above.all() else int(np.argmin(above))
+
+
+def raw_features_encoder(seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> Embedder:
+    reference = clip_features(seed, parts)
     mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (clip_features(clips, trend) - mean) / std
+    return lambda clips: (clip_features(clips, parts) - mean) / std
 
 
-def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
+def features_encoder(
+    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), residual: bool = False
+) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
 
     Standardised as ``raw_features_encoder``, then whitened by the seed's
@@ -116,8 +180,16 @@ def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
     whitened activity means (Fisher's LDA, K - 1 of them): directions in
     which the known activities differ, in units of how much one activity
     varies. Fitted on the seed's clips and labels alone.
+
+    With ``residual``, also on the leading whitened directions of the
+    within-activity variation outside the discriminant span, as many as the
+    pooled within-activity covariance of the standardised features has
+    directions that pass the broken-stick rule (``broken_stick``): the
+    discriminant span holds only what
+    tells the known activities apart, and a new activity may differ from
+    all of them where they vary among themselves but not from each other.
     """
-    standardise = raw_features_encoder(seed, trend)
+    standardise = raw_features_encoder(seed, parts)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
@@ -131,6 +203,12 @@ def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
     whiten = vectors / np.sqrt(values)
     centred = (means - means.mean(axis=0)) @ whiten
     discriminant = np.linalg.svd(centred, full_matrices=False)[2][: labels.shape[0] - 1]
+    if residual:
+        kept = broken_stick(np.linalg.eigvalsh(scatter))
+        outside = within @ whiten
+        outside -= outside @ discriminant.T @ discriminant
+        extra = np.linalg.svd(outside, full_matrices=False)[2][:kept]
+        discriminant = np.vstack([discriminant, extra])
     projection = whiten @ discriminant.T
     return lambda clips: standardise(clips) @ projection
 
@@ -154,7 +232,14 @@ RULES: dict[str, Nonconformity | None] = {
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features": features_encoder,
     "features-raw": raw_features_encoder,
-    "features-no-trend": lambda seed: features_encoder(seed, trend=False),
+    "features-no-trend": lambda seed: features_encoder(seed, parts=()),
+    "features-residual": lambda seed: features_encoder(seed, residual=True),
+    "features-bend": lambda seed: features_encoder(seed, parts=("trend", "bend")),
+    "features-velocity": lambda seed: features_encoder(seed, parts=("trend", "velocity")),
+    "features-relations": lambda seed: features_encoder(seed, parts=("trend", "relations")),
+    "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
+    "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
+    "features-distances": lambda seed: features_encoder(seed, parts=("trend", "distances")),
     "povnet": povnet_encoder,
 }
 
@@ -258,6 +343,12 @@ def main() -> None:
     parser.add_argument("--encoder", choices=sorted(ENCODERS), default="features")
     parser.add_argument("--alpha", type=float, default=0.05)
     parser.add_argument(
+        "--pair-seed",
+        type=int,
+        default=13,
+        help="the seed of the draw of held-out pairs (13: the draw first measured)",
+    )
+    parser.add_argument(
         "--ungrouped",
         action="store_true",
         help="calibrate few-shot centres on pairs of different seed subjects",
@@ -289,12 +380,14 @@ def main() -> None:
     )
     moving = [i for i in range(15) if i not in still]
     all_pairs = list(itertools.combinations(moving, 2))
-    chosen = np.random.default_rng(13).choice(len(all_pairs), options.pairs, replace=False)
+    chosen = np.random.default_rng(options.pair_seed).choice(
+        len(all_pairs), options.pairs, replace=False
+    )
     pairs = [all_pairs[i] for i in sorted(chosen)]
     print(
         f"CITI open set, encoder {options.encoder!r}, rule {options.rule!r}: seed subjects "
         f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
-        f"pairs of {len(moving)} activities, alpha {options.alpha}"
+        f"pairs of {len(moving)} activities (pair seed {options.pair_seed}), alpha {options.alpha}"
         + ("" if still else "; sit still and stand still count as ADLs")
     )
     results = []
