@@ -1,7 +1,7 @@
 """Open-set decisions on the real CITI skeletons, cross-subject (issue 13).
 
-Run: python benchmarks/bench_citi_openset.py [--pairs 21]
-     [--encoder features|features-raw|features-no-trend|povnet]
+Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--pair-seed 13]
+     [--encoder features|features-no-relations|features-no-trend|features-raw|povnet|...]
      [--rule r|nearest|mahalanobis|subspace]
      [--in-sample] [--ungrouped] [--still-as-adl]   (about 1 minute on 2 cores for the features)
 
@@ -10,8 +10,9 @@ and "stand still" are the non-ADL motion, as in the paper (eq. 3: too
 little motion to be an ADL) and in ``tests/test_citi.py``: they are not
 seeded, and every user's still clips should come out non-ADL (printed).
 For each of ``--pairs`` pairs of the 13 moving activities (drawn once,
-fixed by a seed, out of the 78), both activities are held out of the seed
-(and, for a trained encoder, of its training). Each user enrols one trial
+fixed by ``--pair-seed``, out of the 78; ``--pairs 78`` takes them all),
+both activities are held out of the seed (and, for a trained encoder, of
+its training). Each user enrols one trial
 per known activity (labelled), then performs their other trial of each
 known activity (it should come out seen, with the right ADL) and both
 trials of the two held-out activities (they should come out unseen).
@@ -42,11 +43,20 @@ protocol), and the share of clips the gate calls non-ADL.
 
 The encoder is pluggable (``ENCODERS``): ``features`` is the hand-made
 baseline (per-joint path length, the mean and spread of the normalised
-pose and each joint coordinate's change over the clip, standardised on
-the seed clips) projected on the seed's discriminant directions;
-``features-raw`` without the projection; ``features-no-trend`` without
-the change over the clip (the earlier baseline, blind to the direction
-of time);
+pose, each joint coordinate's change over the clip, and the distances
+between the hands, head, trunk and feet: their mean, spread, least and
+greatest value and change over the clip; standardised on the seed clips)
+projected on the seed's discriminant directions. On all 78 pairs the
+distances raised the mean AUROC from 0.846 to 0.885, held-out clips
+unseen from 48.7% to 53.0% and known clips seen with the right ADL from
+91.5% to 93.9% (docs/decisions.md gives the draws 13, 7 and 99).
+``features-no-relations`` is the earlier default, without the
+distances; ``features-no-trend`` also without the change over the clip
+(blind to the direction of time); ``features-raw`` the earlier default's
+features without the projection. The other ``features-*`` entries are
+the variants measured against it (``clip_features``' other parts, and
+the discriminant directions with the leading within-activity directions
+outside them), kept reproducible by name;
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -84,7 +94,18 @@ Embedder = Callable[[am.SkeletonSet], np.ndarray]
 #: between these joints (every pair of them) are ``clip_features``' relations.
 LANDMARKS = ("head", "collar", "waist", "left_hand", "right_hand", "left_ankle", "right_ankle")
 #: The parts ``clip_features`` can add to ``bench_citi.features``.
-PARTS = ("trend", "bend", "velocity", "relations", "distances")
+PARTS = ("trend", "bend", "velocity", "relations", "distances", "angles")
+#: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
+ANGLES = (
+    ("left_shoulder", "left_elbow", "left_wrist"),
+    ("right_shoulder", "right_elbow", "right_wrist"),
+    ("left_elbow", "left_shoulder", "left_hip"),
+    ("right_elbow", "right_shoulder", "right_hip"),
+    ("left_shoulder", "left_hip", "left_knee"),
+    ("right_shoulder", "right_hip", "right_knee"),
+    ("left_hip", "left_knee", "left_ankle"),
+    ("right_hip", "right_knee", "right_ankle"),
+)
 
 
 def _in_time(frames: int, degree: int) -> np.ndarray:
@@ -143,6 +164,26 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
             gaps.max(axis=1),
             np.einsum("t,ntp->np", _in_time(frames, 1), gaps),
         ]
+    if "angles" in parts:
+        ends = np.array([[skeleton.JOINT_NAMES.index(name) for name in a] for a in ANGLES])
+        first = joints[:, :, ends[:, 0]] - joints[:, :, ends[:, 1]]
+        second = joints[:, :, ends[:, 2]] - joints[:, :, ends[:, 1]]
+        cosine = (first * second).sum(axis=3) / (
+            np.linalg.norm(first, axis=3) * np.linalg.norm(second, axis=3) + 1e-9
+        )
+        trunk = (
+            joints[:, :, skeleton.JOINT_NAMES.index("collar")]
+            - joints[:, :, skeleton.JOINT_NAMES.index("waist")]
+        )
+        lean = trunk[..., 2] / (np.linalg.norm(trunk, axis=2) + 1e-9)
+        angles = np.arccos(np.clip(np.concatenate([cosine, lean[..., None]], axis=2), -1, 1))
+        blocks += [
+            angles.mean(axis=1),
+            angles.std(axis=1),
+            angles.min(axis=1),
+            angles.max(axis=1),
+            np.einsum("t,ntp->np", _in_time(frames, 1), angles),
+        ]
     return np.concatenate(blocks, axis=1)
 
 
@@ -175,19 +216,22 @@ def features_encoder(
     """The hand-made features projected on the seed's discriminant directions.
 
     Standardised as ``raw_features_encoder``, then whitened by the seed's
-    pooled within-activity covariance (Ledoit-Wolf shrunk: 190 features,
-    132 clips) and projected on the leading directions of the
-    whitened activity means (Fisher's LDA, K - 1 of them): directions in
-    which the known activities differ, in units of how much one activity
-    varies. Fitted on the seed's clips and labels alone.
+    pooled within-activity covariance (Ledoit-Wolf shrunk: 190 features
+    with the trend, 295 with the relations too, 132 clips) and projected on
+    the leading directions of the whitened activity means (Fisher's LDA,
+    K - 1 of them): directions in which the known activities differ, in
+    units of how much one activity varies. Fitted on the seed's clips and
+    labels alone.
 
     With ``residual``, also on the leading whitened directions of the
     within-activity variation outside the discriminant span, as many as the
     pooled within-activity covariance of the standardised features has
-    directions that pass the broken-stick rule (``broken_stick``): the
-    discriminant span holds only what
-    tells the known activities apart, and a new activity may differ from
-    all of them where they vary among themselves but not from each other.
+    directions that pass the broken-stick rule (``broken_stick``; 17-19 of
+    them): the discriminant span holds only what tells the known activities
+    apart, and a new activity may differ from all of them where their
+    performances vary but their means do not. Measured on CITI, it halves
+    the held-out clips that come out unseen (25.0% against 50.0% on the
+    pairs of draw 13): not the default.
     """
     standardise = raw_features_encoder(seed, parts)
     reference = standardise(seed)
@@ -230,16 +274,20 @@ RULES: dict[str, Nonconformity | None] = {
 }
 
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
-    "features": features_encoder,
-    "features-raw": raw_features_encoder,
+    "features": lambda seed: features_encoder(seed, parts=("trend", "relations")),
+    "features-no-relations": features_encoder,
     "features-no-trend": lambda seed: features_encoder(seed, parts=()),
+    "features-raw": raw_features_encoder,
     "features-residual": lambda seed: features_encoder(seed, residual=True),
     "features-bend": lambda seed: features_encoder(seed, parts=("trend", "bend")),
     "features-velocity": lambda seed: features_encoder(seed, parts=("trend", "velocity")),
-    "features-relations": lambda seed: features_encoder(seed, parts=("trend", "relations")),
+    "features-distances": lambda seed: features_encoder(seed, parts=("trend", "distances")),
+    "features-angles": lambda seed: features_encoder(seed, parts=("trend", "angles")),
+    "features-relations-angles": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "angles")
+    ),
     "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
     "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
-    "features-distances": lambda seed: features_encoder(seed, parts=("trend", "distances")),
     "povnet": povnet_encoder,
 }
 
