@@ -46,17 +46,20 @@ baseline (per-joint path length, the mean and spread of the normalised
 pose, each joint coordinate's change over the clip, and the distances
 between the hands, head, trunk and feet: their mean, spread, least and
 greatest value and change over the clip; standardised on the seed clips)
-projected on the seed's discriminant directions. On all 78 pairs the
+projected on the seed's discriminant directions, as the library's
+``adlstate.features.FeatureEncoder`` ships it. On all 78 pairs the
 distances raised the mean AUROC from 0.846 to 0.885, held-out clips
 unseen from 48.7% to 53.0% and known clips seen with the right ADL from
 91.5% to 93.9% (docs/decisions.md gives the draws 13, 7 and 99).
-``features-no-relations`` is the earlier default, without the
+``features-relations`` is the same encoder built here from
+``clip_features``' parts (the same figures on each of the 78 pairs),
+beside which the other ``features-*`` variants were measured
+(``clip_features``' other parts, and the discriminant directions with
+the leading within-activity directions outside them), kept reproducible
+by name. ``features-no-relations`` is the earlier default, without the
 distances; ``features-no-trend`` also without the change over the clip
-(blind to the direction of time); ``features-raw`` the earlier default's
-features without the projection. The other ``features-*`` entries are
-the variants measured against it (``clip_features``' other parts, and
-the discriminant directions with the leading within-activity directions
-outside them), kept reproducible by name;
+(blind to the direction of time); ``features-raw`` the earlier
+default's features without the projection.
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -78,6 +81,7 @@ import torch
 
 import adlstate_models as am
 from adlstate import Tracker, motion_embedding, skeleton
+from adlstate.features import FeatureEncoder
 from adlstate.nonconformity import Mahalanobis, NearestMembers, Nonconformity, SubspaceResidual
 from adlstate.population import ledoit_wolf_shrinkage
 
@@ -257,6 +261,13 @@ def features_encoder(
     return lambda clips: standardise(clips) @ projection
 
 
+def core_encoder(seed: am.SkeletonSet) -> Embedder:
+    """``adlstate.features.FeatureEncoder``: ``features_encoder`` with the trend and
+    the relations, as the library ships it (the same figures on each of the 78 pairs)."""
+    encoder = FeatureEncoder.fit(seed.joints, seed.labels)
+    return lambda clips: encoder.encode_many(clips.joints).astype(np.float64)
+
+
 def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
     # The library's small-data recipe on the seed's clips (its known activities only).
     torch.manual_seed(0)
@@ -274,7 +285,8 @@ RULES: dict[str, Nonconformity | None] = {
 }
 
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
-    "features": lambda seed: features_encoder(seed, parts=("trend", "relations")),
+    "features": core_encoder,
+    "features-relations": lambda seed: features_encoder(seed, parts=("trend", "relations")),
     "features-no-relations": features_encoder,
     "features-no-trend": lambda seed: features_encoder(seed, parts=()),
     "features-raw": raw_features_encoder,
