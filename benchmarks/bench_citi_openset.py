@@ -1,7 +1,7 @@
 """Open-set decisions on the real CITI skeletons, cross-subject (issue 13).
 
-Run: python benchmarks/bench_citi_openset.py [--pairs 21]
-     [--encoder features|features-raw|features-no-trend|povnet]
+Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--pair-seed 13]
+     [--encoder features|features-no-relations|features-no-trend|features-raw|povnet|...]
      [--rule r|nearest|mahalanobis|subspace]
      [--in-sample] [--ungrouped] [--still-as-adl]   (about 1 minute on 2 cores for the features)
 
@@ -10,8 +10,9 @@ and "stand still" are the non-ADL motion, as in the paper (eq. 3: too
 little motion to be an ADL) and in ``tests/test_citi.py``: they are not
 seeded, and every user's still clips should come out non-ADL (printed).
 For each of ``--pairs`` pairs of the 13 moving activities (drawn once,
-fixed by a seed, out of the 78), both activities are held out of the seed
-(and, for a trained encoder, of its training). Each user enrols one trial
+fixed by ``--pair-seed``, out of the 78; ``--pairs 78`` takes them all),
+both activities are held out of the seed (and, for a trained encoder, of
+its training). Each user enrols one trial
 per known activity (labelled), then performs their other trial of each
 known activity (it should come out seen, with the right ADL) and both
 trials of the two held-out activities (they should come out unseen).
@@ -42,11 +43,23 @@ protocol), and the share of clips the gate calls non-ADL.
 
 The encoder is pluggable (``ENCODERS``): ``features`` is the hand-made
 baseline (per-joint path length, the mean and spread of the normalised
-pose and each joint coordinate's change over the clip, standardised on
-the seed clips) projected on the seed's discriminant directions;
-``features-raw`` without the projection; ``features-no-trend`` without
-the change over the clip (the earlier baseline, blind to the direction
-of time);
+pose, each joint coordinate's change over the clip, and the distances
+between the hands, head, trunk and feet: their mean, spread, least and
+greatest value and change over the clip; standardised on the seed clips)
+projected on the seed's discriminant directions, as the library's
+``adlstate.features.FeatureEncoder`` ships it. On all 78 pairs the
+distances raised the mean AUROC from 0.846 to 0.885, held-out clips
+unseen from 48.7% to 53.0% and known clips seen with the right ADL from
+91.5% to 93.9% (docs/decisions.md gives the draws 13, 7 and 99).
+``features-relations`` is the same encoder built here from
+``clip_features``' parts (the same figures on each of the 78 pairs),
+beside which the other ``features-*`` variants were measured
+(``clip_features``' other parts, and the discriminant directions with
+the leading within-activity directions outside them), kept reproducible
+by name. ``features-no-relations`` is the earlier default, without the
+distances; ``features-no-trend`` also without the change over the clip
+(blind to the direction of time); ``features-raw`` the earlier
+default's features without the projection.
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -67,7 +80,8 @@ import numpy as np
 import torch
 
 import adlstate_models as am
-from adlstate import Tracker, motion_embedding
+from adlstate import Tracker, motion_embedding, skeleton
+from adlstate.features import FeatureEncoder
 from adlstate.nonconformity import Mahalanobis, NearestMembers, Nonconformity, SubspaceResidual
 from adlstate.population import ledoit_wolf_shrinkage
 
@@ -80,44 +94,150 @@ PAPER = {"seen": 0.800, "unseen": 0.800, "atypical": 0.867}
 Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
-def clip_features(clips: am.SkeletonSet, trend: bool = True) -> np.ndarray:
+#: Where the limbs are held against the trunk and each other: the distances
+#: between these joints (every pair of them) are ``clip_features``' relations.
+LANDMARKS = ("head", "collar", "waist", "left_hand", "right_hand", "left_ankle", "right_ankle")
+#: The parts ``clip_features`` can add to ``bench_citi.features``.
+PARTS = ("trend", "bend", "velocity", "relations", "distances", "angles")
+#: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
+ANGLES = (
+    ("left_shoulder", "left_elbow", "left_wrist"),
+    ("right_shoulder", "right_elbow", "right_wrist"),
+    ("left_elbow", "left_shoulder", "left_hip"),
+    ("right_elbow", "right_shoulder", "right_hip"),
+    ("left_shoulder", "left_hip", "left_knee"),
+    ("right_shoulder", "right_hip", "right_knee"),
+    ("left_hip", "left_knee", "left_ankle"),
+    ("right_hip", "right_knee", "right_ankle"),
+)
+
+
+def _in_time(frames: int, degree: int) -> np.ndarray:
+    """Weights (frames,) giving the least-squares coefficient of the Legendre
+    polynomial of ``degree`` (1 or 2) over the window, times the window's length:
+    the change over the window (1) and how much the middle departs from the
+    two ends (2)."""
+    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
+    unit = time / ((frames - 1) / 2 or 1.0)
+    basis = time if degree == 1 else (3 * unit * unit - 1) / 2
+    return basis / (float(basis @ basis) or 1.0) * (frames - 1)
+
+
+def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> np.ndarray:
     """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
-    the window) and, with ``trend``, each joint coordinate's change over the window
-    (its least-squares slope in time times the window's length).
+    the window) and the ``parts`` asked for (any of ``PARTS``):
+
+    * ``trend``: each joint coordinate's change over the window (its
+      least-squares slope in time times the window's length);
+    * ``bend``: each joint coordinate's departure, in the middle of the
+      window, from its straight path between the ends (the coefficient of
+      the second Legendre polynomial): a reach and a return;
+    * ``velocity``: the spread over the window of each joint coordinate's
+      change from frame to frame (the path length is its mean size);
+    * ``relations``: the distances between every two ``LANDMARKS`` (hands,
+      head, trunk, feet): their mean, spread, least and greatest value over
+      the window, and their change over it.
 
     The path, mean and spread are the same for a clip played backwards, so
     without the trend an activity and its reverse embed alike: sit down was
     taken for stand up in 56 of the users' 76 known sit-down clips, and a
     held-out activity whose reverse is known came out seen as it.
     """
-    static = bench_citi.features(clips)
-    if not trend:
-        return static
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        raise ValueError(f"unknown feature parts {unknown}; the parts are {PARTS}")
+    blocks = [bench_citi.features(clips)]
     joints = bench_citi.prepared(clips)  # (N, T, 19, 3), body frame
-    frames = joints.shape[1]
-    time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
-    weights = time / (float(time @ time) or 1.0) * (frames - 1)
-    change = np.einsum("t,ntjc->njc", weights, joints).reshape(len(clips), -1)
-    return np.concatenate([static, change], axis=1)
+    count, frames = joints.shape[:2]
+    if "trend" in parts:
+        blocks.append(np.einsum("t,ntjc->njc", _in_time(frames, 1), joints).reshape(count, -1))
+    if "bend" in parts:
+        blocks.append(np.einsum("t,ntjc->njc", _in_time(frames, 2), joints).reshape(count, -1))
+    if "velocity" in parts:
+        blocks.append(np.diff(joints, axis=1).std(axis=1).reshape(count, -1))
+    for part, names in (("relations", LANDMARKS), ("distances", skeleton.JOINT_NAMES)):
+        if part not in parts:
+            continue
+        where = [skeleton.JOINT_NAMES.index(name) for name in names]
+        pairs = np.array(list(itertools.combinations(where, 2)))
+        gaps = np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
+        blocks += [
+            gaps.mean(axis=1),
+            gaps.std(axis=1),
+            gaps.min(axis=1),
+            gaps.max(axis=1),
+            np.einsum("t,ntp->np", _in_time(frames, 1), gaps),
+        ]
+    if "angles" in parts:
+        ends = np.array([[skeleton.JOINT_NAMES.index(name) for name in a] for a in ANGLES])
+        first = joints[:, :, ends[:, 0]] - joints[:, :, ends[:, 1]]
+        second = joints[:, :, ends[:, 2]] - joints[:, :, ends[:, 1]]
+        cosine = (first * second).sum(axis=3) / (
+            np.linalg.norm(first, axis=3) * np.linalg.norm(second, axis=3) + 1e-9
+        )
+        trunk = (
+            joints[:, :, skeleton.JOINT_NAMES.index("collar")]
+            - joints[:, :, skeleton.JOINT_NAMES.index("waist")]
+        )
+        lean = trunk[..., 2] / (np.linalg.norm(trunk, axis=2) + 1e-9)
+        angles = np.arccos(np.clip(np.concatenate([cosine, lean[..., None]], axis=2), -1, 1))
+        blocks += [
+            angles.mean(axis=1),
+            angles.std(axis=1),
+            angles.min(axis=1),
+            angles.max(axis=1),
+            np.einsum("t,ntp->np", _in_time(frames, 1), angles),
+        ]
+    return np.concatenate(blocks, axis=1)
 
 
-def raw_features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
-    reference = clip_features(seed, trend)
+def broken_stick(values: np.ndarray) -> int:
+    """How many of the leading eigenvalues each hold a larger share of the total
+    than the broken-stick model's expectation for that rank (a stick of unit
+    length broken at random into ``len(values)`` pieces: the k-th largest piece's
+    expected length is ``sum_{i>=k} 1/i / len(values)``).
+
+    A parameter-free count of the directions with more variance than chance
+    would give them; the Marchenko-Pastur edge (``population.noise_edge``)
+    needs noise of one level, and the features' spectrum decays smoothly.
+    """
+    ordered = np.sort(np.clip(values, 0.0, None))[::-1]
+    dim = ordered.shape[0]
+    expected = np.cumsum(1.0 / np.arange(dim, 0, -1))[::-1] / dim
+    above = ordered / (ordered.sum() or 1.0) > expected
+    return dim if above.all() else int(np.argmin(above))
+
+
+def raw_features_encoder(seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> Embedder:
+    reference = clip_features(seed, parts)
     mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (clip_features(clips, trend) - mean) / std
+    return lambda clips: (clip_features(clips, parts) - mean) / std
 
 
-def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
+def features_encoder(
+    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), residual: bool = False
+) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
 
     Standardised as ``raw_features_encoder``, then whitened by the seed's
-    pooled within-activity covariance (Ledoit-Wolf shrunk: 190 features,
-    132 clips) and projected on the leading directions of the
-    whitened activity means (Fisher's LDA, K - 1 of them): directions in
-    which the known activities differ, in units of how much one activity
-    varies. Fitted on the seed's clips and labels alone.
+    pooled within-activity covariance (Ledoit-Wolf shrunk: 190 features
+    with the trend, 295 with the relations too, 132 clips) and projected on
+    the leading directions of the whitened activity means (Fisher's LDA,
+    K - 1 of them): directions in which the known activities differ, in
+    units of how much one activity varies. Fitted on the seed's clips and
+    labels alone.
+
+    With ``residual``, also on the leading whitened directions of the
+    within-activity variation outside the discriminant span, as many as the
+    pooled within-activity covariance of the standardised features has
+    directions that pass the broken-stick rule (``broken_stick``; 17-19 of
+    them): the discriminant span holds only what tells the known activities
+    apart, and a new activity may differ from all of them where their
+    performances vary but their means do not. Measured on CITI, it halves
+    the held-out clips that come out unseen (25.0% against 50.0% on the
+    pairs of draw 13): not the default.
     """
-    standardise = raw_features_encoder(seed, trend)
+    standardise = raw_features_encoder(seed, parts)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
@@ -131,8 +251,21 @@ def features_encoder(seed: am.SkeletonSet, trend: bool = True) -> Embedder:
     whiten = vectors / np.sqrt(values)
     centred = (means - means.mean(axis=0)) @ whiten
     discriminant = np.linalg.svd(centred, full_matrices=False)[2][: labels.shape[0] - 1]
+    if residual:
+        kept = broken_stick(np.linalg.eigvalsh(scatter))
+        outside = within @ whiten
+        outside -= outside @ discriminant.T @ discriminant
+        extra = np.linalg.svd(outside, full_matrices=False)[2][:kept]
+        discriminant = np.vstack([discriminant, extra])
     projection = whiten @ discriminant.T
     return lambda clips: standardise(clips) @ projection
+
+
+def core_encoder(seed: am.SkeletonSet) -> Embedder:
+    """``adlstate.features.FeatureEncoder``: ``features_encoder`` with the trend and
+    the relations, as the library ships it (the same figures on each of the 78 pairs)."""
+    encoder = FeatureEncoder.fit(seed.joints, seed.labels)
+    return lambda clips: encoder.encode_many(clips.joints).astype(np.float64)
 
 
 def povnet_encoder(seed: am.SkeletonSet) -> Embedder:
@@ -152,9 +285,21 @@ RULES: dict[str, Nonconformity | None] = {
 }
 
 ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
-    "features": features_encoder,
+    "features": core_encoder,
+    "features-relations": lambda seed: features_encoder(seed, parts=("trend", "relations")),
+    "features-no-relations": features_encoder,
+    "features-no-trend": lambda seed: features_encoder(seed, parts=()),
     "features-raw": raw_features_encoder,
-    "features-no-trend": lambda seed: features_encoder(seed, trend=False),
+    "features-residual": lambda seed: features_encoder(seed, residual=True),
+    "features-bend": lambda seed: features_encoder(seed, parts=("trend", "bend")),
+    "features-velocity": lambda seed: features_encoder(seed, parts=("trend", "velocity")),
+    "features-distances": lambda seed: features_encoder(seed, parts=("trend", "distances")),
+    "features-angles": lambda seed: features_encoder(seed, parts=("trend", "angles")),
+    "features-relations-angles": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "angles")
+    ),
+    "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
+    "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
     "povnet": povnet_encoder,
 }
 
@@ -258,6 +403,12 @@ def main() -> None:
     parser.add_argument("--encoder", choices=sorted(ENCODERS), default="features")
     parser.add_argument("--alpha", type=float, default=0.05)
     parser.add_argument(
+        "--pair-seed",
+        type=int,
+        default=13,
+        help="the seed of the draw of held-out pairs (13: the draw first measured)",
+    )
+    parser.add_argument(
         "--ungrouped",
         action="store_true",
         help="calibrate few-shot centres on pairs of different seed subjects",
@@ -289,12 +440,14 @@ def main() -> None:
     )
     moving = [i for i in range(15) if i not in still]
     all_pairs = list(itertools.combinations(moving, 2))
-    chosen = np.random.default_rng(13).choice(len(all_pairs), options.pairs, replace=False)
+    chosen = np.random.default_rng(options.pair_seed).choice(
+        len(all_pairs), options.pairs, replace=False
+    )
     pairs = [all_pairs[i] for i in sorted(chosen)]
     print(
         f"CITI open set, encoder {options.encoder!r}, rule {options.rule!r}: seed subjects "
         f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
-        f"pairs of {len(moving)} activities, alpha {options.alpha}"
+        f"pairs of {len(moving)} activities (pair seed {options.pair_seed}), alpha {options.alpha}"
         + ("" if still else "; sit still and stand still count as ADLs")
     )
     results = []
