@@ -81,7 +81,7 @@ import torch
 
 import adlstate_models as am
 from adlstate import Tracker, motion_embedding, skeleton
-from adlstate.features import FeatureEncoder
+from adlstate.features import LANDMARKS, FeatureEncoder
 from adlstate.nonconformity import Mahalanobis, NearestMembers, Nonconformity, SubspaceResidual
 from adlstate.population import ledoit_wolf_shrinkage
 
@@ -94,9 +94,6 @@ PAPER = {"seen": 0.800, "unseen": 0.800, "atypical": 0.867}
 Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
-#: Where the limbs are held against the trunk and each other: the distances
-#: between these joints (every pair of them) are ``clip_features``' relations.
-LANDMARKS = ("head", "collar", "waist", "left_hand", "right_hand", "left_ankle", "right_ankle")
 #: The parts ``clip_features`` can add to ``bench_citi.features``.
 PARTS = ("trend", "bend", "velocity", "relations", "distances", "angles")
 #: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
@@ -134,7 +131,8 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
       the second Legendre polynomial): a reach and a return;
     * ``velocity``: the spread over the window of each joint coordinate's
       change from frame to frame (the path length is its mean size);
-    * ``relations``: the distances between every two ``LANDMARKS`` (hands,
+    * ``relations``: the distances between every two of the library's
+      ``adlstate.features.LANDMARKS`` (hands,
       head, trunk, feet): their mean, spread, least and greatest value over
       the window, and their change over it.
 
