@@ -102,6 +102,12 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
         For NaN or infinite positions.
     """
     batch, one = _windows(clips)
+    features = _features(batch)
+    return features[0] if one else features
+
+
+def _features(batch: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`clip_features` of prepared windows (N, T, 19, 3)."""
     n, frames = batch.shape[:2]
     steps = np.diff(batch, axis=1)
     path = np.sqrt(np.einsum("ntjc,ntjc->ntj", steps, steps)).sum(axis=1)
@@ -121,7 +127,19 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
         ],
         axis=1,
     )
-    return features[0] if one else features
+    return features
+
+
+def _batch_features(clips: Any, where: str) -> NDArray[np.float64]:
+    """:func:`clip_features` of a batch (N, T, 19, 3); one window is refused, naming ``where``."""
+    batch, one = _windows(clips)
+    if one:
+        raise ShapeError(
+            f"The 'clips' parameter of {where} must be a batch (N, T, 19, 3); got one window "
+            f"{batch.shape[1:]}.",
+            batch.shape[1:],
+        )
+    return _features(batch)
 
 
 def _codes(labels: Any, n: int, name: str) -> tuple[NDArray[np.int64], list[Any]]:
@@ -202,13 +220,7 @@ class FeatureEncoder:
         ParameterError
             For fewer than two activities.
         """
-        features = clip_features(clips)
-        if features.ndim != 2:
-            raise ShapeError(
-                f"The 'clips' parameter of FeatureEncoder.fit must be a batch (N, T, 19, 3); "
-                f"got shape {np.asarray(clips).shape}.",
-                np.asarray(clips).shape,
-            )
+        features = _batch_features(clips, "FeatureEncoder.fit")
         return cls._fit_features(features, *_codes(labels, features.shape[0], "labels"))
 
     @classmethod
@@ -256,13 +268,7 @@ class FeatureEncoder:
             For fewer than two groups, or a group whose absence leaves fewer
             than two activities.
         """
-        features = clip_features(clips)
-        if features.ndim != 2:
-            raise ShapeError(
-                f"The 'clips' parameter of FeatureEncoder.fit_seed must be a batch "
-                f"(N, T, 19, 3); got shape {np.asarray(clips).shape}.",
-                np.asarray(clips).shape,
-            )
+        features = _batch_features(clips, "FeatureEncoder.fit_seed")
         n = features.shape[0]
         codes, activities = _codes(labels, n, "labels")
         group_codes, names = _codes(groups, n, "groups")
@@ -302,13 +308,7 @@ class FeatureEncoder:
 
     def encode_many(self, clips: Any) -> NDArray[np.float32]:
         """The (N, embedding_dim) float32 embeddings of clips (N, T, 19, 3)."""
-        features = clip_features(clips)
-        if features.ndim != 2:
-            raise ShapeError(
-                f"The 'clips' parameter of FeatureEncoder.encode_many must be a batch "
-                f"(N, T, 19, 3); got shape {np.asarray(clips).shape}.",
-                np.asarray(clips).shape,
-            )
+        features = _batch_features(clips, "FeatureEncoder.encode_many")
         return self._embed(features).astype(np.float32)
 
     def save(self, path: str | os.PathLike[str]) -> None:

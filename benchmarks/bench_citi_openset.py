@@ -120,6 +120,18 @@ def _in_time(frames: int, degree: int) -> np.ndarray:
     return basis / (float(basis @ basis) or 1.0) * (frames - 1)
 
 
+def _over_time(series: np.ndarray) -> list[np.ndarray]:
+    """Of series (N, T, P): their mean, spread, least and greatest value over the
+    window and their change over it, each (N, P)."""
+    return [
+        series.mean(axis=1),
+        series.std(axis=1),
+        series.min(axis=1),
+        series.max(axis=1),
+        np.einsum("t,ntp->np", _in_time(series.shape[1], 1), series),
+    ]
+
+
 def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> np.ndarray:
     """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
     the window) and the ``parts`` asked for (any of ``PARTS``):
@@ -159,13 +171,7 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
         where = [skeleton.JOINT_NAMES.index(name) for name in names]
         pairs = np.array(list(itertools.combinations(where, 2)))
         gaps = np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
-        blocks += [
-            gaps.mean(axis=1),
-            gaps.std(axis=1),
-            gaps.min(axis=1),
-            gaps.max(axis=1),
-            np.einsum("t,ntp->np", _in_time(frames, 1), gaps),
-        ]
+        blocks += _over_time(gaps)
     if "angles" in parts:
         ends = np.array([[skeleton.JOINT_NAMES.index(name) for name in a] for a in ANGLES])
         first = joints[:, :, ends[:, 0]] - joints[:, :, ends[:, 1]]
@@ -179,13 +185,7 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
         )
         lean = trunk[..., 2] / (np.linalg.norm(trunk, axis=2) + 1e-9)
         angles = np.arccos(np.clip(np.concatenate([cosine, lean[..., None]], axis=2), -1, 1))
-        blocks += [
-            angles.mean(axis=1),
-            angles.std(axis=1),
-            angles.min(axis=1),
-            angles.max(axis=1),
-            np.einsum("t,ntp->np", _in_time(frames, 1), angles),
-        ]
+        blocks += _over_time(angles)
     return np.concatenate(blocks, axis=1)
 
 

@@ -11,16 +11,25 @@ from adlstate import Encoder, ParameterError, ShapeError, Tracker, motion_embedd
 from adlstate.features import LANDMARKS, N_FEATURES, FeatureEncoder, clip_features
 
 J = skeleton.joint_index
-# A standing body, right-handed, z up, facing +y, in metres.
-_BODY = {
-    "head": (0, 0, 0.75), "left_shoulder": (-0.2, 0, 0.5), "right_shoulder": (0.2, 0, 0.5),
-    "left_elbow": (-0.25, 0, 0.22), "right_elbow": (0.25, 0, 0.22),
-    "left_wrist": (-0.27, 0.05, -0.02), "right_wrist": (0.27, 0.05, -0.02),
-    "left_hand": (-0.28, 0.07, -0.1), "right_hand": (0.28, 0.07, -0.1),
-    "left_hip": (-0.12, 0, 0), "right_hip": (0.12, 0, 0),
-    "left_knee": (-0.12, 0.03, -0.45), "right_knee": (0.12, 0.03, -0.45),
-    "left_ankle": (-0.12, 0, -0.88), "right_ankle": (0.12, 0, -0.88),
+#: Where each side's joints stand (x for the right side; the left mirrors it), metres.
+_SIDE = {
+    "shoulder": (0.2, 0, 0.5), "elbow": (0.25, 0, 0.22), "wrist": (0.27, 0.05, -0.02),
+    "hand": (0.28, 0.07, -0.1), "hip": (0.12, 0, 0), "knee": (0.12, 0.03, -0.45),
+    "ankle": (0.12, 0, -0.88),
 }  # fmt: skip
+
+
+def standing() -> np.ndarray:
+    """A standing body (19, 3), right-handed, z up, facing +y, in metres; the joints a
+    Nuitrack skeleton does not measure (the trunk's) at 0, for skeleton.convert."""
+    body = np.zeros((19, 3))
+    body[J("head")] = (0, 0, 0.75)
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        for joint, (x, y, z) in _SIDE.items():
+            body[J(f"{side}_{joint}")] = (sign * x, y, z)
+    return body
+
+
 #: Activities: which joints move, and where to, over the clip (metres).
 _ACTIVITIES = {
     "raise right hand": {"right_hand": (0, 0.2, 0.9), "right_wrist": (0, 0.15, 0.8)},
@@ -35,9 +44,7 @@ FRAMES = 24
 def clip(activity: str, person: np.random.Generator, trial: np.random.Generator) -> np.ndarray:
     """One performance: the body of ``person`` (its size and habits), moving as
     ``activity`` does, with the trial's own speed and noise; converted joints."""
-    base = np.zeros((19, 3))
-    for name, position in _BODY.items():
-        base[J(name)] = position
+    base = standing()
     habit = person.normal(scale=0.04, size=(19, 3))
     size = person.uniform(0.8, 1.2)
     t = np.linspace(0, 1, FRAMES) ** trial.uniform(0.7, 1.4)
