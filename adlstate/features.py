@@ -326,7 +326,19 @@ class FeatureEncoder:
             For a file that is not such an encoder (named, with what is wrong).
         """
         try:
-            with np.load(path, allow_pickle=False) as arrays:
+            loaded = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+            raise ParameterError(
+                f"{os.fspath(path)!r} is not a saved FeatureEncoder: {error}", os.fspath(path)
+            ) from error
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy array
+            raise ParameterError(
+                f"{os.fspath(path)!r} is not a saved FeatureEncoder: one array, not an .npz "
+                "archive of mean, scale and projection.",
+                os.fspath(path),
+            )
+        try:
+            with loaded as arrays:
                 state = {key: arrays[key] for key in arrays.files}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
             raise ParameterError(

@@ -231,6 +231,10 @@ def test_a_foreign_or_hostile_file_is_refused_by_name(tmp_path) -> None:
     )
     with pytest.raises(ParameterError, match="'mean' holds NaN"):
         FeatureEncoder.load(nan)
+    bare = tmp_path / "bare.npy"
+    np.save(bare, np.ones(3))
+    with pytest.raises(ParameterError, match=r"bare\.npy.*one array"):
+        FeatureEncoder.load(bare)
     other = tmp_path / "other.npz"
     np.savez(other, weights=np.ones(3))
     with pytest.raises(ParameterError, match="exactly the arrays"):
