@@ -100,6 +100,12 @@ def normalised_ratio(distance: Any, mean_distance: Any, n: Any) -> Any:
         )
 
 
+def _centre_and_spread(members: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """The centroid (eq. 5) of members (n, dim) and their mean distance to it (D_k, eq. 8)."""
+    centroid = members.mean(axis=0)
+    return centroid, float(np.linalg.norm(members - centroid, axis=1).mean())
+
+
 def few_shot_ratio(distance: Any, population_mean_distance: Any, n: Any) -> Any:
     """r of an embedding at ``distance`` from the mean of a user's n own performances.
 
@@ -142,8 +148,7 @@ def few_shot_draws(
     member (its row of ``members``)."""
     total = members.shape[0]
     n = min(n, total - 1)
-    centroid = members.mean(axis=0)
-    mean_distance = float(np.linalg.norm(members - centroid, axis=1).mean())
+    _, mean_distance = _centre_and_spread(members)
     picks = _draw(rng, draws, total, n + 1)
     drawn = _span_coordinates(members)[picks]
     offset = drawn[:, n] - drawn[:, :n].mean(axis=1)
@@ -187,8 +192,7 @@ def grouped_few_shot_draws(
 ) -> tuple[NDArray[np.float64], NDArray[np.intp]] | None:
     """The draws of :func:`grouped_few_shot_scores`, unsorted, with each draw's
     held-out member (its row of ``members``); None where no group has n + 1."""
-    centroid = members.mean(axis=0)
-    mean_distance = float(np.linalg.norm(members - centroid, axis=1).mean())
+    _, mean_distance = _centre_and_spread(members)
     pools = [np.flatnonzero(groups == g) for g in np.unique(groups)]
     pools = [rows for rows in pools if rows.shape[0] > n]
     if not pools:
@@ -236,8 +240,7 @@ def held_out_range_ratios(
         rest = members[~mine]
         if rest.shape[0] < 2:
             return leave_one_out_scores(members)
-        centroid = rest.mean(axis=0)
-        mean_distance = float(np.linalg.norm(rest - centroid, axis=1).mean())
+        centroid, mean_distance = _centre_and_spread(rest)
         distance = np.linalg.norm(members[mine] - centroid, axis=1)
         ratios[mine] = normalised_ratio(distance, mean_distance, rest.shape[0])
     return ratios
