@@ -84,9 +84,7 @@ def joint_scale(
     P(r > lambda t_unseen and p > lambda t_population) <= alpha for a typical
     performance exchangeable with the draws. 1 where a threshold is infinite.
     """
-    if not (math.isfinite(t_unseen) and math.isfinite(t_population)) or t_population <= 0.0:
-        return 1.0
-    if t_unseen <= 0.0:
+    if not (0.0 < t_unseen < math.inf and 0.0 < t_population < math.inf):
         return 1.0
     joint = np.sort(np.minimum(ratios / t_unseen, reaches / t_population))
     found = calibration.conformal_thresholds(joint, alpha, alpha)[0]
