@@ -45,6 +45,7 @@ from adlstate.population import (
     random_offset_scores,
 )
 from adlstate.profile import UserProfile
+from adlstate.space import Scores
 
 __all__ = ["Decider"]
 
@@ -54,6 +55,18 @@ Thresholds = tuple[float, float, int, bool, NDArray[np.float64]]
 _GROUP_COLUMNS = tuple(
     key for key in DECISION_COLUMNS if key not in ("label", "s", "d_min", "d_k", "var_k", "n_k")
 )
+
+
+def _take_scores(scores: Scores, rows: NDArray[np.intp]) -> Scores:
+    """The scores of ``rows`` of a batch."""
+    return Scores(
+        scores.labels[rows],
+        scores.d_min[rows],
+        scores.d_k[rows],
+        scores.var_k[rows],
+        scores.n_k[rows],
+        scores.s[rows],
+    )
 
 
 def _first(values: NDArray[Any]) -> Any:
@@ -238,9 +251,11 @@ class Decider:
             return {key: [0] * n if key == "state" else [None] * n for key in DECISION_COLUMNS}
         everyone = m == n
         rows = None if everyone else np.flatnonzero(passed)
-        kept = vectors if rows is None else vectors[rows]
+        # Every row is scored and the gated ones' scores dropped: gathering the
+        # passed rows would copy the batch (N, dim) for a few rows saved.
+        every = profile.space.score_many(vectors)
+        scores = every if rows is None else _take_scores(every, rows)
         high = (means if rows is None else means[rows]) >= gate.m_max
-        scores = profile.space.score_many(kept)
         label_list: list[str] = scores.labels.tolist()
         values: dict[str, list[Any]] = {
             "state": [],
@@ -257,26 +272,34 @@ class Decider:
         if len(groups) == 1:  # a batch of one, a run of one ADL: no gathering
             values.update(
                 self._decide_class(
-                    profile, label_list[0], kept, scores.d_min, scores.d_k, scores.n_k, high
+                    profile,
+                    label_list[0],
+                    vectors,
+                    rows,
+                    scores.d_min,
+                    scores.d_k,
+                    scores.n_k,
+                    high,
                 )
             )
         else:
-            for key in _GROUP_COLUMNS:
-                values[key] = [None] * m
+            # object arrays: each group's values scattered in C, kept as they are
+            gathered = {key: np.empty(m, dtype=object) for key in _GROUP_COLUMNS}
             for label, group in groups.items():
+                positions = np.array(group, dtype=np.intp)
                 decided = self._decide_class(
                     profile,
                     label,
-                    kept[group],
-                    scores.d_min[group],
-                    scores.d_k[group],
-                    scores.n_k[group],
-                    high[group],
+                    vectors,
+                    positions if rows is None else rows[positions],
+                    scores.d_min[positions],
+                    scores.d_k[positions],
+                    scores.n_k[positions],
+                    high[positions],
                 )
                 for key, column in decided.items():
-                    target = values[key]
-                    for row, value in zip(group, column, strict=True):
-                        target[row] = value
+                    gathered[key][positions] = column
+            values.update({key: column.tolist() for key, column in gathered.items()})
         # the nearest ADL is no label of a performance unlike any ADL (code 0)
         values["label"] = [
             None if c == 0 else x for c, x in zip(values["state"], label_list, strict=True)
@@ -296,14 +319,17 @@ class Decider:
         profile: UserProfile,
         label: str,
         vectors: NDArray[np.float64],
+        rows: NDArray[np.intp] | None,
         distances: NDArray[np.float64],
         spreads: NDArray[np.float64],
         counts: NDArray[np.int64],
         high: NDArray[np.bool_],
     ) -> dict[str, list[Any]]:
-        """Steps 2-4 for g rows ``vectors`` (g, dim) whose nearest class is ``label``,
-        at ``distances`` (D_min) from it, of D_k ``spreads`` and ``counts`` members,
-        ``high`` where M >= M_max; the columns of :data:`_GROUP_COLUMNS`.
+        """Steps 2-4 for the g rows ``rows`` of ``vectors`` (N, dim; None: all of
+        them) whose nearest class is ``label``, at ``distances`` (D_min) from it,
+        of D_k ``spreads`` and ``counts`` members, ``high`` where M >= M_max; the
+        columns of :data:`_GROUP_COLUMNS`. The rows are gathered only where a
+        step reads them (beyond t_unseen, or a rule's score).
 
         One row goes through the functions' scalar paths (Python floats: the
         same arithmetic as their array paths, at a tenth of the cost of numpy's
@@ -315,7 +341,8 @@ class Decider:
         d_min = take(distances)
         rule = self.policy.rule
         if rule is not None:  # the rule's nonconformity, on the rule's calibration
-            ratio = take(class_scores(rule, vectors, self._rule_members(profile, label), label))
+            group = vectors if rows is None else vectors[rows]
+            ratio = take(class_scores(rule, group, self._rule_members(profile, label), label))
             # a class of the user's alone takes the pool
             found = self._rule_thresholds.get(label, self._rule_thresholds[None])
             joint_key: tuple[str, int] | None = None
@@ -339,8 +366,9 @@ class Decider:
         off_span: list[Any] = [None] * g
         t_shape: list[Any] = [None] * g
         if far_rows:  # the second number is only read beyond t_unseen
+            far_vectors = vectors[far_rows if rows is None else rows[far_rows]]
             found_unlike, found_off_span, shape_threshold = self._unlike(
-                profile, label, vectors[far_rows], distances[far_rows], scale
+                profile, label, far_vectors, distances[far_rows], scale
             )
             unlike[far_rows] = found_unlike
             for row, value in zip(far_rows, found_off_span.tolist(), strict=True):
