@@ -9,7 +9,9 @@ time times the window's length), and how the hands, head, trunk and feet
 are held against each other (the distance between every two of
 :data:`LANDMARKS`: its mean, spread, least and greatest value and change
 over the window). Path, mean and spread are the same for a clip played
-backwards; the change is what tells sitting down from standing up.
+backwards; the change is what tells sitting down from standing up. A
+batch is an array (N, T, 19, 3) or a sequence of windows of different
+lengths (real recordings: one performance each, at one frame rate).
 
 :class:`FeatureEncoder` standardises them on seed clips and projects them
 on the seed's discriminant directions (Fisher's LDA with a Ledoit-Wolf
@@ -32,12 +34,13 @@ from __future__ import annotations
 import itertools
 import os
 import zipfile
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from adlstate.errors import ParameterError, ShapeError
+from adlstate.errors import AdlStateError, ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
 from adlstate.skeleton import JOINT_NAMES, N_JOINTS, prepare
 from adlstate.validation import check_sequence
@@ -58,13 +61,7 @@ _SPREAD_FLOOR = 1e-9
 def _windows(clips: Any) -> tuple[NDArray[np.float64], bool]:
     """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3);
     and whether it was one window."""
-    try:
-        array = np.asarray(clips)
-    except ValueError as error:  # windows of different lengths
-        raise ShapeError(
-            f"The 'clips' parameter must be (N, T, 19, 3): windows of one length; got {error}",
-            None,
-        ) from error
+    array = np.asarray(clips)
     prepared = prepare(array)
     batch = prepared if array.ndim == 4 else prepared[None]
     if batch.shape[1] < 2:
@@ -75,6 +72,56 @@ def _windows(clips: Any) -> tuple[NDArray[np.float64], bool]:
     return batch, array.ndim != 4
 
 
+def _as_windows(clips: Any) -> NDArray[Any] | list[NDArray[Any]]:
+    """``clips`` as one array, or as its windows (each (T_i, 19, 3)) when it is a
+    sequence of windows of different lengths, which numpy cannot stack."""
+    try:
+        return np.asarray(clips)
+    except ValueError:  # ragged: taken window by window
+        pass
+    if isinstance(clips, (str, bytes)) or not isinstance(clips, Sequence):
+        raise ShapeError(
+            f"The 'clips' parameter must be (N, T, 19, 3) or a sequence of windows "
+            f"(T, 19, 3); got {type(clips).__name__}.",
+            None,
+        )
+    windows = []
+    for index, window in enumerate(clips):
+        try:
+            array = np.asarray(window)
+        except ValueError as error:
+            raise ShapeError(
+                f"Window {index} of the 'clips' parameter is not an array: {error}", index
+            ) from None
+        if array.ndim != 3:
+            raise ShapeError(
+                f"Window {index} of the 'clips' parameter must be (T, 19, 3); got shape "
+                f"{array.shape}.",
+                array.shape,
+            )
+        windows.append(array)
+    return windows
+
+
+def _ragged_features(windows: list[NDArray[Any]]) -> NDArray[np.float64]:
+    """:func:`clip_features` (N, 295) of windows of different lengths, in their
+    order: the windows of each length as one batch. An error names its window."""
+    features = np.empty((len(windows), N_FEATURES))
+    lengths = np.array([window.shape[0] for window in windows])
+    for length in np.unique(lengths):
+        rows = np.flatnonzero(lengths == length)
+        try:
+            features[rows] = _features(_windows(np.stack([windows[i] for i in rows]))[0])
+        except AdlStateError:
+            for i in rows:  # the batch's error locates a row of it: name the window
+                try:
+                    _windows(windows[i])
+                except AdlStateError as error:
+                    raise type(error)(f"Window {i} of 'clips': {error}", error.value) from None
+            raise
+    return features
+
+
 def _change(frames: int) -> NDArray[np.float64]:
     """Weights (frames,): a series' least-squares slope in time times the window's length."""
     time = np.arange(frames, dtype=np.float64) - (frames - 1) / 2
@@ -83,7 +130,8 @@ def _change(frames: int) -> NDArray[np.float64]:
 
 
 def clip_features(clips: Any) -> NDArray[np.float64]:
-    """The hand-made features of clips: (N, 295) for (N, T, 19, 3), (295,) for one window.
+    """The hand-made features of clips: (N, 295) for (N, T, 19, 3) or a sequence of
+    N windows (T_i, 19, 3) of different lengths, (295,) for one window.
 
     Columns, in body units of the prepared clip (a joint's three coordinates
     x y z together, joints in :data:`adlstate.skeleton.JOINT_NAMES` order):
@@ -91,8 +139,11 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     the window, 57), change over the window (57); then, for each of the 21
     pairs of :data:`LANDMARKS` (in ``itertools.combinations`` order), their
     distance's mean (21), spread (21), least (21) and greatest (21) value
-    and change over the window (21). Windows of one set should share their
-    length and frame rate: the path length grows with both.
+    and change over the window (21). Each window's features are its own:
+    the path length and the change are totals over the window, so windows
+    of other lengths (a slower performance, another frame rate) give other
+    values; compare windows that cover one performance each, at one frame
+    rate.
 
     Raises
     ------
@@ -101,7 +152,10 @@ def clip_features(clips: Any) -> NDArray[np.float64]:
     NonFiniteError
         For NaN or infinite positions.
     """
-    batch, one = _windows(clips)
+    windows = _as_windows(clips)
+    if isinstance(windows, list):
+        return _ragged_features(windows)
+    batch, one = _windows(windows)
     features = _features(batch)
     return features[0] if one else features
 
@@ -131,8 +185,12 @@ def _features(batch: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _batch_features(clips: Any, where: str) -> NDArray[np.float64]:
-    """:func:`clip_features` of a batch (N, T, 19, 3); one window is refused, naming ``where``."""
-    batch, one = _windows(clips)
+    """:func:`clip_features` of a batch (N, T, 19, 3) or a sequence of windows of
+    different lengths; one window is refused, naming ``where``."""
+    windows = _as_windows(clips)
+    if isinstance(windows, list):
+        return _ragged_features(windows)
+    batch, one = _windows(windows)
     if one:
         raise ShapeError(
             f"The 'clips' parameter of {where} must be a batch (N, T, 19, 3); got one window "

@@ -121,6 +121,35 @@ def test_bad_clips_are_refused_by_name() -> None:
         clip_features(broken)
 
 
+def test_windows_of_different_lengths_are_each_taken_as_they_are() -> None:
+    # a slower performance, another frame rate: each window's features are its own
+    clips, labels, _ = clips_of(range(3), trials=2)
+    windows = [c if i % 3 else skeleton.resample(c, 15 + i) for i, c in enumerate(clips)]
+    features = clip_features(windows)
+    assert features.shape == (len(windows), N_FEATURES)
+    for i, window in enumerate(windows):
+        np.testing.assert_allclose(features[i], clip_features(window), rtol=1e-12, atol=1e-12)
+    encoder = FeatureEncoder.fit(windows, labels)
+    embedded = encoder.encode_many(windows)
+    for i, window in enumerate(windows):
+        np.testing.assert_allclose(embedded[i], encoder.encode(window), rtol=1e-6, atol=1e-6)
+    assert FeatureEncoder.fit_seed(windows, labels, [i % 2 for i in range(len(labels))])[
+        1
+    ].shape == (
+        len(windows),
+        4,
+    )
+    # an error in a ragged batch names its window, not its place among the same length
+    broken = [w.copy() for w in windows]
+    broken[4][2, 3, 0] = np.nan
+    with pytest.raises(ValueError, match="Window 4 of 'clips'"):
+        encoder.encode_many(broken)
+    with pytest.raises(ShapeError, match=r"Window 3 of 'clips'.*2 frames"):
+        clip_features([windows[0], windows[1], windows[2], windows[3][:1]])
+    with pytest.raises(ShapeError, match="Window 1 of the 'clips' parameter is not an array"):
+        clip_features([windows[0], [[1.0], [1.0, 2.0]]])
+
+
 def test_the_encoder_separates_the_activities_of_people_it_never_saw() -> None:
     clips, labels, _ = clips_of(range(6), trials=3)
     encoder = FeatureEncoder.fit(clips, labels)
@@ -251,8 +280,8 @@ def test_bad_fits_are_refused_by_name() -> None:
         FeatureEncoder.fit_seed(clips, labels, [0] * len(labels))
     with pytest.raises(ShapeError, match="batch"):
         FeatureEncoder.fit(clips[0], labels[:1])
-    with pytest.raises(ShapeError, match="windows of one length"):
-        FeatureEncoder.fit([clips[0], clips[1][:10]], labels[:2])
+    with pytest.raises(ShapeError, match=r"Window 1 .* must be \(T, 19, 3\); got shape \(10, 19\)"):
+        FeatureEncoder.fit([clips[0], clips[1][:10, :, 0]], labels[:2])
     with pytest.raises(ParameterError, match=r"hashable\); got \[1\] at index 0"):
         FeatureEncoder.fit(clips, [[1]] * len(labels))
     with pytest.raises(ParameterError, match=r"two activities; got \[\]"):
