@@ -15,6 +15,7 @@ from adlstate.errors import ParameterError
 from adlstate.nonconformity import Nonconformity
 from adlstate.state import State
 from adlstate.validation import (
+    check_bool,
     check_choice,
     check_positive_int,
     check_probability,
@@ -108,7 +109,7 @@ class Policy:
             own_calibration_min=check_positive_int(own_calibration_min, "own_calibration_min"),
             calibration_window=check_positive_int(calibration_window, "calibration_window"),
             update_on=frozenset(State(value) for value in update_on),
-            adapt=bool(adapt),
+            adapt=check_bool(adapt, "adapt"),
             calibration=choice,
             rule=rule,
             habit_window=habit_window,

@@ -51,6 +51,7 @@ from adlstate.store.codec import encode
 from adlstate.validation import (
     as_float_array,
     as_stored,
+    check_bool,
     check_name,
     check_positive_int,
     check_sequence,
@@ -205,7 +206,7 @@ class Tracker:
             rule=rule,
             habit_window=habit_window,
         )
-        self.register_users = bool(register_users)
+        self.register_users = check_bool(register_users, "register_users")
         self.max_resident_users = (
             None
             if max_resident_users is None
@@ -333,6 +334,7 @@ class Tracker:
         with self._lock:
             label_list = [check_name(label, "labels") for label in check_sequence(labels, "labels")]
             check_text(note, "note")
+            reseed = check_bool(reseed, "reseed")
             if gate is not None and not isinstance(gate, MotionGate):
                 raise ParameterError(
                     f"The 'gate' parameter must be a MotionGate or None; got {gate!r} instead.",
@@ -478,7 +480,7 @@ class Tracker:
     ) -> None:
         """Refuse a label neither the population nor its user knows, unless
         ``new_activity``: a typo must not become an activity."""
-        if new_activity:
+        if check_bool(new_activity, "new_activity"):
             return
         population = self._require_population().classes
         for name, label in zip(names, given, strict=True):
@@ -817,8 +819,14 @@ class Tracker:
         also joins the population seed, as a new seed version.
         """
         with self._lock:
-            name = self._check_label(label)
-            assert name is not None
+            name = check_name(label, "label")
+            population = check_bool(population, "population")
+            if not isinstance(candidate, Candidate):
+                raise ParameterError(
+                    f"The 'candidate' parameter must be a Candidate of discover(); got "
+                    f"{type(candidate).__name__} {candidate!r}.",
+                    candidate,
+                )
             state = self._user(user, create=False)
             population_state = self._require_population()
             if population and name in population_state.classes:

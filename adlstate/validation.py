@@ -156,6 +156,18 @@ def check_positive_int(value: Any, name: str, *, minimum: int = 1, maximum: int 
     return int(value)
 
 
+def check_bool(value: Any, name: str) -> bool:
+    """Return ``value`` as a bool (a bool or numpy bool) or raise :class:`ParameterError`:
+    a flag given as 0, "no" or an array is refused rather than read by its truth."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterError(
+            f"The {name!r} parameter must be True or False; got {type(value).__name__} "
+            f"{value!r} instead.",
+            value,
+        )
+    return bool(value)
+
+
 def check_probability(value: Any, name: str, *, open_low: bool = True) -> float:
     """Return ``value`` as a float in (0, 1) or raise :class:`ParameterError`."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):

@@ -340,6 +340,22 @@ def test_discovery_and_naming_a_new_activity(tracker, world) -> None:
     del more_e, more_m
 
 
+def test_naming_refuses_a_missing_label_or_a_foreign_candidate_by_name(tracker, world) -> None:
+    novel_e, novel_m = world.novel(6)
+    tracker.observe_many("ann", novel_e, novel_m)
+    best = tracker.discover("ann")[0]
+    before = len(tracker.history("ann"))
+    with pytest.raises(ParameterError, match="'label' parameter must be a str; got NoneType"):
+        tracker.name_activity("ann", best, None)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="must be a Candidate of discover\\(\\); got str"):
+        tracker.name_activity("ann", "arm exercises", "stretching")  # type: ignore[arg-type]
+    forged = dataclasses.replace(best, observation_ids=[*best.observation_ids[:-1], 10**9])
+    with pytest.raises(ParameterError, match="no longer matches"):
+        tracker.name_activity("ann", forged, "stretching")
+    assert len(tracker.history("ann")) == before
+    assert "stretching" not in tracker.activities("ann")
+
+
 def test_naming_for_the_population_adds_a_seed_version(tracker, world) -> None:
     novel_e, novel_m = world.novel(10)
     for i in range(10):

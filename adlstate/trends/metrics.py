@@ -31,6 +31,7 @@ from adlstate.trends.windows import (
     window_starts,
     windows_of,
 )
+from adlstate.validation import check_bool
 
 __all__ = ["METRICS", "Trend", "trend", "trend_per_user", "window_percentiles"]
 
@@ -300,6 +301,11 @@ def trend(
         or baseline.
     """
     _check_metrics(detect)
+    per_joint, drift, percentiles = (
+        check_bool(per_joint, "per_joint"),
+        check_bool(drift, "drift"),
+        check_bool(percentiles, "percentiles"),
+    )
     names = _names(users)
     # one connection and one read transaction (one snapshot) for every query
     with store.trend_reads() as reads:
