@@ -383,6 +383,11 @@ class FeatureEncoder:
         ParameterError
             For a file that is not such an encoder (named, with what is wrong).
         """
+        if not isinstance(path, (str, os.PathLike)):
+            raise ParameterError(
+                f"The 'path' parameter must be a file path; got {type(path).__name__} {path!r}.",
+                path,
+            )
         try:
             loaded = np.load(path, allow_pickle=False)
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:

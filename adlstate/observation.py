@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adlstate.errors import ParameterError
 from adlstate.state import STATES, State
 
 __all__ = ["DECISION_COLUMNS", "Observation", "Observations"]
@@ -35,6 +36,25 @@ DECISION_COLUMNS = (
     "t_atypical",
     "n_calibration",
     "personal",
+    "off_span",
+    "t_shape",
+)
+
+
+#: The attributes :meth:`Observations.column` gives as numbers.
+NUMERIC_COLUMNS = (
+    "timestamp",
+    "s",
+    "d_min",
+    "d_k",
+    "var_k",
+    "n_k",
+    "score",
+    "p_value",
+    "t_unseen",
+    "t_atypical",
+    "n_calibration",
+    "mean_motion",
     "off_span",
     "t_shape",
 )
@@ -170,11 +190,15 @@ class Observations(Sequence[Observation]):
     def __getitem__(self, index: Any) -> Any:
         if isinstance(index, slice):
             return [self._make(i) for i in range(*index.indices(len(self)))]
-        if index < 0:
-            index += len(self)
-        if not 0 <= index < len(self):
-            raise IndexError(index)
-        return self._make(index)
+        # a list's rules: an int (numpy's too, not a bool), negative from the end
+        if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+            raise TypeError(
+                f"Observations indices must be int or slice; got {type(index).__name__} {index!r}."
+            )
+        position = int(index) + len(self) if index < 0 else int(index)
+        if not 0 <= position < len(self):
+            raise IndexError(f"Observation index {index} is out of range for {len(self)}.")
+        return self._make(position)
 
     def __iter__(self) -> Iterator[Observation]:
         return (self._make(i) for i in range(len(self)))
@@ -195,7 +219,13 @@ class Observations(Sequence[Observation]):
         return list(self._columns["label"])
 
     def column(self, name: str) -> NDArray[np.float64]:
-        """One numeric attribute as a float64 array, NaN where None."""
+        """One numeric attribute (one of :data:`NUMERIC_COLUMNS`) as a float64 array,
+        NaN where None."""
+        if not isinstance(name, str) or name not in NUMERIC_COLUMNS:
+            raise ParameterError(
+                f"Unknown numeric column {name!r}; the columns: {', '.join(NUMERIC_COLUMNS)}.",
+                name,
+            )
         key = "ts" if name == "timestamp" else name
         return np.array(
             [np.nan if value is None else value for value in self._columns[key]], dtype=np.float64

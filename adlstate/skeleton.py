@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError, ShapeError, UnknownLabelError
-from adlstate.validation import as_float_array
+from adlstate.validation import as_float_array, check_bool, check_positive_int
 
 __all__ = [
     "BONES",
@@ -309,6 +309,8 @@ def convert(joints: Any, *, layout: str, mirrored: bool | None = None) -> NDArra
     array([0., 0., 0.])
     """
     spec = _layout_named(layout)
+    if mirrored is not None:
+        mirrored = check_bool(mirrored, "mirrored")
     array = np.asarray(joints)
     ndim = array.ndim if array.ndim in (2, 3) else 3
     array = as_float_array(joints, "joints", ndim=ndim)
@@ -350,12 +352,21 @@ def from_mediapipe(joints: Any) -> NDArray[np.float64]:
     return convert(joints, layout="mediapipe")
 
 
-def resample(joints: NDArray[np.float64], frames: int) -> NDArray[np.float64]:
+def resample(joints: Any, frames: int) -> NDArray[np.float64]:
     """(T, J, 3) -> (frames, J, 3) by linear interpolation in time, T >= 2.
 
     The first and last frames are kept; the others are evenly spaced
-    between them.
+    between them (one frame: the first). Raises :class:`ShapeError` for
+    another shape or fewer than 2 frames, :class:`ParameterError` for a
+    ``frames`` that is not a positive int. A missing (NaN) position stays
+    missing in the frames it touches, for :func:`prepare` to name.
     """
+    frames = check_positive_int(frames, "frames")
+    joints = as_float_array(joints, "joints", ndim=3, finite=False)
+    if joints.shape[-1] != 3:
+        raise ShapeError(
+            f"The 'joints' parameter must be (T, J, 3); got shape {joints.shape}.", joints.shape
+        )
     if joints.shape[0] < 2:
         raise ShapeError(f"Cannot resample a clip of {joints.shape[0]} frame(s).", joints.shape)
     times = np.linspace(0, joints.shape[0] - 1, frames)
@@ -487,7 +498,7 @@ def prepare(joints: Any, *, centring: str = "frame") -> NDArray[np.float64]:
     >>> np.allclose(prepare(window), prepare(3.0 * turned + 5.0))
     True
     """
-    if centring not in CENTRINGS:
+    if not isinstance(centring, str) or centring not in CENTRINGS:
         raise ParameterError(
             f"The 'centring' parameter of prepare must be one of {', '.join(CENTRINGS)}; got "
             f"{centring!r} instead.",
@@ -525,6 +536,8 @@ def adjacency(*, self_loops: bool = True, normalized: bool = True) -> NDArray[np
     ``D^-1/2 (A + I) D^-1/2`` of Kipf and Welling (with ``I`` only when
     ``self_loops``).
     """
+    self_loops = check_bool(self_loops, "self_loops")
+    normalized = check_bool(normalized, "normalized")
     matrix = np.zeros((N_JOINTS, N_JOINTS))
     for a, b in BONES:
         matrix[a, b] = matrix[b, a] = 1.0

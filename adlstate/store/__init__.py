@@ -71,6 +71,7 @@ from adlstate.validation import (
     check_name,
     check_path,
     check_positive_int,
+    check_sequence,
     check_text,
 )
 
@@ -516,6 +517,7 @@ class Store:
 
     def seed_data(self, seed_id: int) -> tuple[list[str], NDArray[np.float32], NDArray[np.float32]]:
         """``(labels, embeddings (N, dim), motions (N, J))`` of one seed version."""
+        seed_id = check_positive_int(seed_id, "seed_id")
         with self._reading() as connection:
             record = connection.execute(sa.select(seeds).where(seeds.c.id == seed_id)).first()
             rows = connection.execute(
@@ -608,6 +610,7 @@ class Store:
 
     def class_stats(self, user_id: int) -> dict[str, ClassSnapshot]:
         """A user's class statistics snapshots, by label."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._user_reads() as rows:
             return _snapshots(rows("class_stats", user_id=user_id))
 
@@ -616,6 +619,9 @@ class Store:
     ) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings (n, dim) of the observations that joined class ``label``,
         oldest first; with ``newest`` (an int >= 1), only the latest ``newest`` of them."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
+        label = check_name(label, "label")
+        dim = check_positive_int(dim, "dim")
         if newest is not None:
             newest = check_positive_int(newest, "newest")
         with self._user_reads() as rows:
@@ -629,16 +635,19 @@ class Store:
 
     def class_counts(self, user_id: int) -> list[tuple[str, int, int]]:
         """``(label, members, newest id)`` of each class a user's observations joined."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._user_reads() as rows:
             return _class_counts(rows("class_counts", user_id=user_id))
 
     def labelled_scores(self, user_id: int) -> list[tuple[str, float]]:
         """``(label, score)`` of a user's labelled performances scored against their own class."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._user_reads() as rows:
             return _labelled(rows("labelled_scores", user_id=user_id))
 
     def last_id(self, user_id: int) -> int:
         """The newest observation id of a user (0 when none)."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._user_reads() as rows:
             return _newest(rows("last_id", user_id=user_id))
 
@@ -651,6 +660,7 @@ class Store:
         :attr:`UserLog.last_id` is then behind the log, which the writer's
         check under the user's lock sees (the profile is reloaded).
         """
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._user_reads() as rows:
             return UserLog(
                 last_id=_newest(rows("last_id", user_id=user_id)),
@@ -661,6 +671,10 @@ class Store:
 
     def unseen_pool(self, user_id: int, dim: int) -> tuple[NDArray[np.intp], NDArray[np.float32]]:
         """Ids and embeddings of a user's unseen observations that joined no class."""
+        user_id, dim = (
+            check_positive_int(user_id, "user_id", minimum=0),
+            check_positive_int(dim, "dim"),
+        )
         with self._reading() as connection:
             rows = connection.execute(
                 sa.select(observations.c.id, observations.c.embedding)
@@ -676,11 +690,12 @@ class Store:
 
     def rows(self, ids: Sequence[int]) -> LogColumns:
         """Observations by id, in id order, as :data:`LogColumns`."""
+        wanted = [check_positive_int(i, "ids") for i in check_sequence(ids, "ids")]
         with self._reading() as connection:
             return _log_columns(
                 connection.execute(
                     sa.select(observations)
-                    .where(observations.c.id.in_([int(i) for i in ids]))
+                    .where(observations.c.id.in_(wanted))
                     .order_by(observations.c.id)
                 )
             )
@@ -688,6 +703,8 @@ class Store:
     def log(self, user_id: int, *, after: int = 0) -> LogColumns:
         """A user's observations with id > ``after``, in the order they were made,
         as :data:`LogColumns`."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
+        after = check_positive_int(after, "after", minimum=0)
         with self._reading() as connection:
             return _log_columns(
                 connection.execute(
@@ -700,6 +717,7 @@ class Store:
     def history(self, user_id: int) -> LogColumns:
         """A user's observations, oldest first (by timestamp, then id), as
         :data:`LogColumns`."""
+        user_id = check_positive_int(user_id, "user_id", minimum=0)
         with self._reading() as connection:
             return _log_columns(connection.execute(_history(user_id)))
 

@@ -31,7 +31,7 @@ from adlstate.trends.windows import (
     window_starts,
     windows_of,
 )
-from adlstate.validation import check_bool
+from adlstate.validation import check_bool, check_name, check_sequence
 
 __all__ = ["METRICS", "Trend", "trend", "trend_per_user", "window_percentiles"]
 
@@ -300,7 +300,12 @@ def trend(
         No observations to take the period from, or a bad period, window
         or baseline.
     """
+    detect = check_sequence(detect, "detect")
     _check_metrics(detect)
+    if adl is not None:
+        adl = check_name(adl, "adl")
+    if baseline is not None:
+        baseline = _check_baseline(baseline)
     per_joint, drift, percentiles = (
         check_bool(per_joint, "per_joint"),
         check_bool(drift, "drift"),
@@ -343,9 +348,19 @@ _OPTIONS = {
 }
 
 
+def _check_baseline(baseline: Any) -> tuple[Any, Any]:
+    """``baseline`` as its (start, end) pair; its moments are read with the period's."""
+    pair = check_sequence(baseline, "baseline")
+    if len(pair) != 2:
+        raise ParameterError(
+            f"The 'baseline' parameter must be a (start, end) pair; got {baseline!r}.", baseline
+        )
+    return pair[0], pair[1]
+
+
 def _check_metrics(detect: Sequence[str]) -> None:
     for metric in detect:
-        if metric not in METRICS:
+        if not isinstance(metric, str) or metric not in METRICS:
             raise _unknown_metric(metric)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -11,6 +10,7 @@ from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError
 from adlstate.store.trend_reads import Windows
+from adlstate.validation import check_timestamp
 
 __all__ = ["as_datetime", "default_baseline", "in_period", "window_starts", "windows_of"]
 
@@ -18,18 +18,25 @@ _FIXED = {"day": timedelta(days=1), "week": timedelta(days=7)}
 
 
 def as_datetime(value: Any, name: str) -> datetime:
-    """``value`` (a datetime, naive meaning UTC, or epoch seconds) as an aware datetime."""
+    """``value`` (a datetime, naive meaning UTC, or epoch seconds) as an aware datetime.
+
+    Either must be a time a store can hold (:func:`check_timestamp`: 1970 to
+    9999 UTC); a datetime keeps its time zone, in which its windows start.
+    """
+    seconds = check_timestamp(value, name)
     if isinstance(value, datetime):
         return value if value.tzinfo else value.replace(tzinfo=UTC)
-    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
-        return datetime.fromtimestamp(float(value), tz=UTC)
-    raise ParameterError(
-        f"The {name!r} parameter must be a datetime or epoch seconds; got {value!r}.", value
-    )
+    return datetime.fromtimestamp(seconds, tz=UTC)
 
 
 def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[datetime]:
     """The starts of the windows ``by`` that cover ``[start, end)``."""
+    if not isinstance(by, (str, timedelta)):
+        raise ParameterError(
+            f"The 'by' parameter must be 'day', 'week', 'month' or a timedelta; got "
+            f"{type(by).__name__} {by!r}.",
+            by,
+        )
     if isinstance(by, timedelta):
         if by <= timedelta(0):
             raise ParameterError(f"The 'by' window must be positive; got {by!r}.", by)
