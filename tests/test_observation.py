@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
-from adlstate import Observation, State
+from adlstate import Observation, ParameterError, State
 from adlstate.observation import DECISION_COLUMNS
 from adlstate.simulate import World
 from adlstate.store.schema import observations
@@ -43,7 +44,15 @@ def test_a_batch_indexes_like_a_sequence(tracker) -> None:
     e, m = WORLD.performances("adl_01", 4)
     batch = tracker.observe_many("bob", e, m)
     assert batch[-1] == batch[3] and batch[1:3] == [batch[1], batch[2]]
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match="index 4 is out of range for 4"):
         batch[4]
+    with pytest.raises(IndexError, match="index -5 is out of range for 4"):
+        batch[-5]
+    assert batch[np.int64(2)] == batch[2]
+    for index in (None, 1.0, True, np.nan, "0"):  # a list's rules: not a bool, not a float
+        with pytest.raises(TypeError, match="indices must be int or slice"):
+            batch[index]
     assert batch.ids.tolist() == [o.id for o in batch]
     assert batch.column("score").tolist() == [o.score for o in batch]
+    with pytest.raises(ParameterError, match="Unknown numeric column 'label'"):
+        batch.column("label")
