@@ -27,6 +27,8 @@ import math
 import os
 import re
 import sys
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -44,7 +46,7 @@ from adlstate.errors import (
     UnknownUserError,
 )
 from adlstate.state import State
-from adlstate.store import Store
+from adlstate.store import Store, _normalise_url
 from adlstate.store.integrity import rebuild, verify
 from adlstate.tracker import Observation, Tracker
 
@@ -115,10 +117,7 @@ def _sqlite_path(url: str) -> Path | None:
 def _require_store(url: str) -> None:
     """Fail unless an adlstate store exists at ``url``; creates nothing."""
     if _is_server(url):
-        engine_url = url
-        for prefix in ("postgresql://", "postgres://"):
-            if url.startswith(prefix):
-                engine_url = "postgresql+psycopg://" + url[len(prefix) :]
+        engine_url, _ = _normalise_url(url)  # the schemes Store takes, named otherwise
         try:
             engine = sa.create_engine(engine_url)
             try:
@@ -305,7 +304,7 @@ def demo(folder: str, days: int, as_json: bool) -> None:
 def _load_seed_file(data: str) -> tuple[list[str], Any, Any]:
     try:
         arrays = np.load(data, allow_pickle=False)
-    except ValueError as exc:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         _fail(f"{data} is not a NumPy .npz file ({exc}); write one with numpy.savez")
     if not hasattr(arrays, "files"):
         _fail(f"{data} holds one array, not an .npz file with labels, embeddings and motions")
@@ -320,6 +319,8 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any]:
         for name in ("labels", "embeddings", "motions"):
             try:
                 loaded[name] = arrays[name]
+            except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # a damaged member
+                _fail(f"the array {name!r} of {data} cannot be read ({exc}): the file is damaged")
             except ValueError:  # numpy refuses object arrays without pickle
                 _fail(
                     f"the array {name!r} of {data} holds Python objects; save it as "

@@ -34,6 +34,7 @@ from __future__ import annotations
 import itertools
 import os
 import zipfile
+import zlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -390,7 +391,7 @@ class FeatureEncoder:
             )
         try:
             loaded = np.load(path, allow_pickle=False)
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+        except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as error:
             raise ParameterError(
                 f"{os.fspath(path)!r} is not a saved FeatureEncoder: {error}", os.fspath(path)
             ) from error
@@ -403,7 +404,7 @@ class FeatureEncoder:
         try:
             with loaded as arrays:
                 state = {key: arrays[key] for key in arrays.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+        except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as error:
             raise ParameterError(
                 f"{os.fspath(path)!r} is not a saved FeatureEncoder: {error}", os.fspath(path)
             ) from error

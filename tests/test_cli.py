@@ -133,6 +133,12 @@ def test_errors_speak_the_command_line(seeded_db, tmp_path) -> None:
     np.savez(pickled, labels=np.array(["a", 1], dtype=object), embeddings=e, motions=m)
     (tmp_path / "foreign.txt").write_text("hello")
     seed_file = tmp_path / "seed.npz"
+    (tmp_path / "not_a_zip.npz").write_bytes(b"PK\x03\x04 and then nothing of a zip")
+    damaged = bytearray(seed_file.read_bytes())
+    damaged[len(damaged) // 2 : len(damaged) // 2 + 40] = bytes(
+        40
+    )  # a member's data, not its header
+    (tmp_path / "damaged.npz").write_bytes(bytes(damaged))
     cases = [
         (
             ["observe"],
@@ -159,6 +165,9 @@ def test_errors_speak_the_command_line(seeded_db, tmp_path) -> None:
         (["verify", "--db", str(tmp_path / "foreign.txt")], None, "not a SQLite database"),
         (["delete-user", "nobody", "--yes"], None, "unknown user 'nobody'"),
         (["seed", str(pickled)], None, "the array 'labels' of"),
+        (["seed", str(tmp_path / "not_a_zip.npz"), "--reseed"], None, "is not a NumPy .npz file"),
+        (["seed", str(tmp_path / "damaged.npz"), "--reseed"], None, "the file is damaged"),
+        (["users", "--db", "mysql://somebody@somewhere/adl"], None, "got scheme 'mysql'"),
         (["seed", str(seed_file)], None, "the store already has seed version 1; use --reseed"),
         (["discover", "ann", "--name", "0=new"], None, "--name '0=new': there is no candidate"),
         (["trend", "ann", "--adl", "wash hnds"], None, "unknown ADL 'wash hnds'; the ADLs of ann:"),
