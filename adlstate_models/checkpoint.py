@@ -75,6 +75,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     Raises :class:`CheckpointError` for a file that is not one (including a
     pickle that would run code, which ``weights_only`` refuses).
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise CheckpointError(
+            f"The 'path' parameter must be a file path; got {type(path).__name__} {path!r}.",
+            path,
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds for foreign or unsafe files

@@ -48,6 +48,12 @@ class POVNetEncoder:
         channels_last: bool = True,
         labels: Sequence[str] | None = None,
     ) -> None:
+        if not isinstance(model, (POVNet, Ensemble)):
+            raise ParameterError(
+                f"The 'model' parameter must be a POVNet or an Ensemble; got "
+                f"{type(model).__name__}.",
+                model,
+            )
         self.model = model.eval()
         self.config: POVNetConfig = model.config
         self.detector = detector
@@ -63,7 +69,7 @@ class POVNetEncoder:
 
     def prepare(self, joints: NDArray[np.float64]) -> NDArray[np.float64]:
         """One window (frames, 19, 3) of converted joints, prepared for this model."""
-        points = np.asarray(joints, dtype=np.float64)
+        points = as_float_array(joints, "joints", ndim=3, finite=False)  # prepare names NaN
         if points.shape != (self.config.frames, self.config.joints, 3):
             raise ShapeError(
                 f"The 'joints' must be ({self.config.frames}, {self.config.joints}, 3); got "

@@ -125,7 +125,7 @@ def load_pretrained(name: str, *, path: str | os.PathLike[str] | None = None) ->
     >>> am.list_pretrained()
     ['citi_pose', 'citi_pose_1']
     """
-    if name not in _PRETRAINED:
+    if not isinstance(name, str) or name not in _PRETRAINED:
         raise UnknownLabelError(
             f"Unknown pretrained model {name!r}; available: {', '.join(list_pretrained())}.",
             name,

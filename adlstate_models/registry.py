@@ -32,7 +32,7 @@ def create_model(name: str, **config: Any) -> Any:
 
     Raises :class:`~adlstate.UnknownLabelError` naming the valid choices.
     """
-    if name not in _REGISTRY:
+    if not isinstance(name, str) or name not in _REGISTRY:
         raise UnknownLabelError(
             f"Unknown model {name!r}; choose one of {', '.join(list_models())}.", name
         )

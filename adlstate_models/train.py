@@ -186,6 +186,10 @@ SCHEDULES: dict[str, dict[str, Any]] = {
 
 def skeleton_inputs(data: SkeletonSet, *, centring: str = "frame") -> Inputs:
     """Model inputs of a pose-only data set: its joints, prepared (``skeleton.prepare``)."""
+    if not isinstance(data, SkeletonSet):
+        raise ParameterError(
+            f"The 'data' parameter must be a SkeletonSet; got {type(data).__name__}.", data
+        )
     prepared = skeleton.prepare(data.joints, centring=centring)
     return {"joints": torch.tensor(prepared, dtype=torch.float32)}
 
@@ -248,6 +252,16 @@ def _take(inputs: Inputs, index: NDArray[np.intp] | torch.Tensor) -> Inputs:
 
 
 def _size(inputs: Inputs) -> int:
+    if (
+        not isinstance(inputs, dict)
+        or not inputs
+        or not all(isinstance(value, torch.Tensor) for value in inputs.values())
+    ):
+        raise ParameterError(
+            "The 'inputs' must be a dict of the model's input tensors (skeleton_inputs makes "
+            f"one); got {type(inputs).__name__}.",
+            None,
+        )
     sizes = {value.shape[0] for value in inputs.values()}
     if len(sizes) != 1:
         raise ShapeError(
@@ -265,6 +279,22 @@ def predict(model: nn.Module, inputs: Inputs, *, batch_size: int = 256) -> NDArr
             batch = _take(inputs, torch.arange(start, min(start + batch_size, _size(inputs))))
             out.append(model(batch).argmax(dim=1).numpy())
     return np.concatenate(out).astype(np.int64)
+
+
+def _class_indices(labels: Any) -> NDArray[np.int64]:
+    """``labels`` (N,) as class indices >= 0, or a named error."""
+    values = np.asarray(labels) if not isinstance(labels, (str, bytes)) else np.asarray(None)
+    if values.ndim != 1 or values.dtype.kind not in "iu":
+        raise ShapeError(
+            f"The 'labels' must be class indices (N,) of ints; got {type(labels).__name__} of "
+            f"shape {values.shape} and dtype {values.dtype}.",
+            values.shape,
+        )
+    if values.size and values.min() < 0:
+        raise ParameterError(
+            f"The 'labels' must be class indices >= 0; got {values.min()}.", int(values.min())
+        )
+    return values.astype(np.int64)
 
 
 def _split(
@@ -358,7 +388,14 @@ def train(
         raise ParameterError(
             f"The 'label_smoothing' must be in [0, 1); got {label_smoothing!r}.", label_smoothing
         )
-    targets = torch.as_tensor(np.asarray(labels, dtype=np.int64))
+    targets = torch.as_tensor(_class_indices(labels))
+    classes = getattr(getattr(model, "config", None), "classes", None)
+    if classes is not None and targets.numel() and int(targets.max()) >= classes:
+        raise ParameterError(
+            f"Label {int(targets.max())} is beyond the model's {classes} classes (0 to "
+            f"{classes - 1}).",
+            int(targets.max()),
+        )
     if targets.shape[0] != _size(inputs):
         raise ShapeError(
             f"{targets.shape[0]} labels for {_size(inputs)} samples.", targets.shape[0]

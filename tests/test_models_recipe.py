@@ -8,7 +8,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import ParameterError, UnknownLabelError, skeleton  # noqa: E402
+from adlstate import ParameterError, ShapeError, UnknownLabelError, skeleton  # noqa: E402
 from adlstate_models.train import SCHEDULES, augment  # noqa: E402
 
 from .test_models_training import generated, generated_windows, tiny_pose  # noqa: E402
@@ -56,6 +56,60 @@ def test_schedules_are_named_and_overridable() -> None:
     assert len(result.history) == 2 and result.restored_epoch is None
     assert "f1" not in result.history[-1] and np.isnan(result.best_f1)
     assert SCHEDULES["small_data"]["weight_decay"] > 0
+
+
+def test_bad_values_are_refused_by_name_before_any_training(tmp_path) -> None:
+    inputs, labels = generated(12)
+    model = tiny_pose()
+    before = [parameter.detach().clone() for parameter in model.parameters()]
+    cases = [
+        (
+            ShapeError,
+            "class indices \\(N,\\) of ints",
+            lambda: am.train(model, inputs, labels * 0.5),
+        ),
+        (ShapeError, "class indices", lambda: am.train(model, inputs, None)),
+        (ParameterError, "indices >= 0; got -1", lambda: am.train(model, inputs, labels - 1)),
+        (
+            ParameterError,
+            "Label 3 is beyond the model's 3 classes",
+            lambda: am.train(model, inputs, labels + 1),
+        ),
+        (
+            ParameterError,
+            "dict of the model's input tensors",
+            lambda: am.train(model, None, labels),
+        ),
+        (
+            ParameterError,
+            "dict of the model's input tensors",
+            lambda: am.predict(model, {"joints": [1]}),
+        ),
+        (
+            ParameterError,
+            "must be a SkeletonSet; got ndarray",
+            lambda: am.skeleton_inputs(np.zeros(3)),
+        ),
+        (
+            ParameterError,
+            "must be a POVNet or an Ensemble; got NoneType",
+            lambda: am.POVNetEncoder(None),
+        ),
+        (UnknownLabelError, "Unknown model \\[\\]", lambda: am.create_model([])),
+        (UnknownLabelError, "Unknown pretrained model \\[\\]", lambda: am.load_pretrained([])),
+        (am.CheckpointError, "must be a file path; got NoneType", lambda: am.load_checkpoint(None)),
+    ]
+    for error, message, call in cases:
+        with pytest.raises(error, match=message):
+            call()
+    encoder = am.POVNetEncoder(model)
+    with pytest.raises(ShapeError, match="real numeric array"):
+        encoder.encode("x" * 16)
+    with pytest.raises(ShapeError, match="real numeric array; got dict"):
+        encoder.encode({})
+    with pytest.raises(ShapeError, match="3-d array"):
+        encoder.encode(np.zeros(16))
+    assert all(torch.equal(a, b) for a, b in zip(before, model.parameters(), strict=True))
 
 
 def test_augmentation_turns_about_the_vertical_rescales_and_mirrors() -> None:
