@@ -37,6 +37,7 @@ except ImportError as error:
 
 from adlstate.errors import ParameterError
 from adlstate.space import EmbeddingSpace
+from adlstate.validation import check_finite_number, check_positive_int
 
 __all__ = [
     "dyadic_values",
@@ -59,19 +60,45 @@ def _strategy(value: Any, name: str, kind: type) -> st.SearchStrategy[Any]:
     return st.just(value)
 
 
+#: The largest size given as an int: beyond it the arrays would not fit a test.
+_MAX_SIZE = 10_000
+
+
 def _size(value: Any, name: str, minimum: int) -> st.SearchStrategy[int]:
-    if not isinstance(value, st.SearchStrategy) and isinstance(value, int) and value < minimum:
-        raise ParameterError(
-            f"The {name!r} parameter must be >= {minimum}; got {value!r} instead.", value
-        )
+    if not isinstance(value, st.SearchStrategy):
+        check_positive_int(value, name, minimum=minimum, maximum=_MAX_SIZE)
     return _strategy(value, name, int).filter(lambda n: n >= minimum)
+
+
+def _values(
+    elements: Any, default: st.SearchStrategy[float], name: str = "elements"
+) -> st.SearchStrategy[float]:
+    """``elements`` (a strategy of floats), or ``default`` when None."""
+    if elements is None:
+        return default
+    if not isinstance(elements, st.SearchStrategy):
+        raise ParameterError(
+            f"The {name!r} parameter must be a strategy of floats or None; got "
+            f"{type(elements).__name__} {elements!r}.",
+            elements,
+        )
+    return elements
+
+
+def _positive(value: Any, name: str) -> float:
+    number = check_finite_number(value, name)
+    if not number > 0:
+        raise ParameterError(f"The {name!r} parameter must be > 0; got {value!r}.", value)
+    return number
 
 
 def dyadic_values(*, bound: float = 64.0, step: float = 1 / 16) -> st.SearchStrategy[float]:
     """Floats ``i * step`` in [-bound, bound]; exact under ``+``, ``-`` and ``* 2``."""
-    if not (bound > 0 and step > 0 and step <= bound):
+    bound, step = _positive(bound, "bound"), _positive(step, "step")
+    if not (step <= bound and bound / step <= 2.0**52):
         raise ParameterError(
-            f"dyadic_values needs 0 < step <= bound; got bound={bound!r}, step={step!r}.",
+            f"dyadic_values needs 0 < step <= bound <= 2**52 step; got bound={bound!r}, "
+            f"step={step!r}.",
             (bound, step),
         )
     limit = int(bound / step)
@@ -87,7 +114,7 @@ def embeddings(
     """Embeddings: shape (dim,) when ``count`` is None, else (count, dim)."""
     dims = _size(dim, "dim", 1)
     counts = None if count is None else _size(count, "count", 0)
-    values = dyadic_values() if elements is None else elements
+    values = _values(elements, dyadic_values())
 
     @st.composite
     def draw(data: st.DrawFn) -> NDArray[np.float64]:
@@ -105,10 +132,7 @@ def motion_vectors(
     max_value: float = 5.0,
 ) -> st.SearchStrategy[NDArray[np.float64]]:
     """Motion vectors (per-joint path lengths >= 0): (joints,) or (batch, joints)."""
-    if not max_value > 0:
-        raise ParameterError(
-            f"The 'max_value' parameter must be > 0; got {max_value!r}.", max_value
-        )
+    max_value = _positive(max_value, "max_value")
     joint_counts = _size(joints, "joints", 1)
     batches = None if batch is None else _size(batch, "batch", 0)
     values = st.floats(0.0, max_value, allow_nan=False, allow_subnormal=False)
@@ -131,7 +155,7 @@ def skeleton_windows(
     """Windows of joint positions, shape (frames, joints, 3), frames >= 2."""
     frame_counts = _size(frames, "frames", 2)
     joint_counts = _size(joints, "joints", 1)
-    values = dyadic_values(bound=4.0) if elements is None else elements
+    values = _values(elements, dyadic_values(bound=4.0))
 
     @st.composite
     def draw(data: st.DrawFn) -> NDArray[np.float64]:
@@ -157,7 +181,7 @@ def labelled_embeddings(
     dims = _size(dim, "dim", 1)
     class_counts = _size(classes, "classes", 1)
     member_counts = _size(members, "members", 1)
-    values = dyadic_values() if elements is None else elements
+    values = _values(elements, dyadic_values())
 
     @st.composite
     def draw(data: st.DrawFn) -> tuple[list[str], NDArray[np.float64]]:

@@ -21,7 +21,14 @@ from adlstate import testing as adl_st
         (adl_st.labelled_embeddings, {"classes": 0}, "'classes'"),
         (adl_st.labelled_embeddings, {"members": True}, "'members'"),
         (adl_st.embedding_spaces, {"dim": 1.5}, "'dim'"),
-        (adl_st.dyadic_values, {"bound": -1.0}, "step <= bound"),
+        (adl_st.dyadic_values, {"bound": -1.0}, "'bound' parameter must be > 0"),
+        (adl_st.dyadic_values, {"bound": 1.0, "step": 2.0}, "step <= bound"),
+        (adl_st.dyadic_values, {"bound": 1e300, "step": 1e-300}, "bound <= 2**52 step"),
+        (adl_st.dyadic_values, {"step": None}, "'step'"),
+        (adl_st.motion_vectors, {"max_value": "5"}, "'max_value'"),
+        (adl_st.embeddings, {"dim": 10**30}, "'dim'"),
+        (adl_st.embeddings, {"elements": 1}, "'elements' parameter must be a strategy"),
+        (adl_st.skeleton_windows, {"elements": [0.5]}, "'elements'"),
     ],
 )
 def test_bad_arguments_are_refused_at_once(factory, kwargs, fragment) -> None:
