@@ -142,7 +142,7 @@ class EmbeddingSpace:
 
     def __init__(self, dim: int, *, rule: ScoringRule | None = None, search: str = "auto") -> None:
         self.dim = check_positive_int(dim, "dim")
-        if search not in ("auto", "numpy", "faiss"):
+        if not isinstance(search, str) or search not in ("auto", "numpy", "faiss"):
             raise ParameterError(
                 f"The 'search' parameter of EmbeddingSpace must be 'auto', 'numpy' or "
                 f"'faiss'; got {search!r} instead.",

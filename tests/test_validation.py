@@ -74,6 +74,7 @@ from adlstate import (  # noqa: E402
     mean_motion,
     motion_embedding,
     skeleton,
+    trends,
 )
 from adlstate.simulate import World  # noqa: E402
 
@@ -198,6 +199,23 @@ CALLS = [
     ("trend(baseline)", {"None"}, lambda t, bad: t.trend("ann", baseline=bad)),
     ("trend(detect)", {"empty-list"}, lambda t, bad: t.trend("ann", detect=bad)),
     ("history().column(name)", set(), lambda t, bad: t.history("ann").column(bad)),
+    (
+        "similar_episodes(embedding)",
+        set(),
+        lambda t, bad: trends.similar_episodes(t.store, bad, users="ann"),
+    ),
+    ("trend_per_user(users)", {"None"}, lambda t, bad: trends.trend_per_user(t.store, bad)),
+    (
+        "trend_per_user(users[i])",
+        NAME,
+        lambda t, bad: trends.trend_per_user(t.store, ["ann", bad]),
+    ),
+    (
+        "trend_per_user(percentiles)",
+        {"bool"},
+        lambda t, bad: trends.trend_per_user(t.store, ["ann"], percentiles=bad),
+    ),
+    ("trend_per_user(adl)", {"None"}, lambda t, bad: trends.trend_per_user(t.store, adl=bad)),
     ("store.export_user(name)", NAME, lambda t, bad: t.store.export_user(bad, _EXPORT)),
     ("store.export_user(path)", {"str"}, lambda t, bad: t.store.export_user("ann", bad)),
     ("store.import_user(path)", set(), lambda t, bad: t.store.import_user(bad)),
@@ -211,6 +229,7 @@ CALLS = [
     ("store.members(label)", NAME, lambda t, bad: t.store.members(1, bad, DIM)),
     ("store.seed_data(seed_id)", set(), lambda t, bad: t.store.seed_data(bad)),
     ("EmbeddingSpace(dim)", set(), lambda t, bad: EmbeddingSpace(bad)),
+    ("EmbeddingSpace(search)", set(), lambda t, bad: EmbeddingSpace(DIM, search=bad)),
     ("space.add(embedding)", set(), lambda t, bad: _space().add("adl_00", bad)),
     ("space.score(embedding)", set(), lambda t, bad: _space().score(bad)),
     ("space.score_many(embeddings)", set(), lambda t, bad: _space().score_many(bad)),

@@ -14,6 +14,7 @@ from adlstate._index import nearest_points
 from adlstate.errors import ParameterError
 from adlstate.store import Store
 from adlstate.store.trend_reads import Scope
+from adlstate.validation import as_float_array, as_stored
 
 __all__ = ["Episode", "similar_episodes"]
 
@@ -44,9 +45,8 @@ def similar_episodes(
     storage precision (:func:`adlstate._index.nearest_points`); ties go to
     the older observation.
     """
-    query = np.ascontiguousarray(np.asarray(embedding, dtype=np.float32).reshape(1, -1))
-    if not np.isfinite(query).all():
-        raise ParameterError("The 'embedding' parameter must be finite.", "embedding")
+    vector = as_float_array(embedding, "embedding", ndim=1)
+    query = np.ascontiguousarray(as_stored(vector, "embedding").astype(np.float32)[None, :])
     if isinstance(k, bool) or not isinstance(k, int) or k < 1:
         raise ParameterError(f"The 'k' parameter must be an int >= 1; got {k!r}.", k)
     names = [users] if isinstance(users, str) else (None if users is None else list(users))

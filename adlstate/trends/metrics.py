@@ -300,17 +300,18 @@ def trend(
         No observations to take the period from, or a bad period, window
         or baseline.
     """
-    detect = check_sequence(detect, "detect")
-    _check_metrics(detect)
-    if adl is not None:
-        adl = check_name(adl, "adl")
-    if baseline is not None:
-        baseline = _check_baseline(baseline)
-    per_joint, drift, percentiles = (
-        check_bool(per_joint, "per_joint"),
-        check_bool(drift, "drift"),
-        check_bool(percentiles, "percentiles"),
+    adl, checked = _checked_options(
+        adl,
+        {
+            "baseline": baseline,
+            "detect": detect,
+            "per_joint": per_joint,
+            "drift": drift,
+            "percentiles": percentiles,
+        },
     )
+    baseline, detect = checked["baseline"], checked["detect"]
+    per_joint, drift, percentiles = checked["per_joint"], checked["drift"], checked["percentiles"]
     names = _names(users)
     # one connection and one read transaction (one snapshot) for every query
     with store.trend_reads() as reads:
@@ -346,6 +347,19 @@ _OPTIONS = {
     for name, parameter in inspect.signature(trend).parameters.items()
     if parameter.kind is inspect.Parameter.KEYWORD_ONLY and name != "adl"
 }
+
+
+def _checked_options(adl: Any, options: dict[str, Any]) -> tuple[str | None, dict[str, Any]]:
+    """``adl`` and ``options`` (of :func:`trend`) with the ADL's name, the flags,
+    the metrics to detect and the baseline's pair checked; the rest as given."""
+    checked = dict(options)
+    for flag in ("per_joint", "drift", "percentiles"):
+        checked[flag] = check_bool(checked[flag], flag)
+    checked["detect"] = check_sequence(checked["detect"], "detect")
+    _check_metrics(checked["detect"])
+    if checked["baseline"] is not None:
+        checked["baseline"] = _check_baseline(checked["baseline"])
+    return (None if adl is None else check_name(adl, "adl")), checked
 
 
 def _check_baseline(baseline: Any) -> tuple[Any, Any]:
@@ -494,8 +508,9 @@ def trend_per_user(
     unknown = sorted(set(options) - set(_OPTIONS))
     if unknown:
         raise TypeError(f"trend_per_user() got an unexpected keyword argument {unknown[0]!r}")
-    settings = {**_OPTIONS, **options}
-    _check_metrics(settings["detect"])
+    adl, settings = _checked_options(adl, {**_OPTIONS, **options})
+    if users is not None:
+        users = [check_name(name, "users") for name in check_sequence(users, "users")]
     start, end = settings.pop("start"), settings.pop("end")
     # one read transaction: every user's windows from one snapshot of the log
     with store.trend_reads() as reads:
