@@ -24,6 +24,12 @@ Two steps take a sensor's joints to what the encoder and the motion gate see:
    size, so motion (eq. 1), the gate's thresholds and embeddings transfer
    across sensors.
 
+Before step 2, :func:`repair` may replace a real recording's corrupted
+frames (tracking glitches: spikes, swapped or collapsed limbs, a trunk
+twisted beyond what a spine allows), which :func:`outlier_frames` finds
+from the window's own robust statistics, by interpolating between the
+nearest good frames.
+
 Example
 -------
 >>> import numpy as np
@@ -43,12 +49,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import median_filter
 
 from adlstate.errors import ParameterError, ShapeError, UnknownLabelError
-from adlstate.validation import as_float_array
+from adlstate.validation import as_float_array, check_finite_number, check_positive_int
 
 __all__ = [
     "BONES",
+    "BONE_FLOOR",
     "CENTRINGS",
     "CITI_JOINTS",
     "COCO17_JOINTS",
@@ -59,6 +67,8 @@ __all__ = [
     "LAYOUTS",
     "MEDIAPIPE_JOINTS",
     "N_JOINTS",
+    "SPIKE_FLOOR",
+    "TWIST_FLOOR",
     "Layout",
     "adjacency",
     "body_unit",
@@ -68,7 +78,9 @@ __all__ = [
     "from_kinect_v2",
     "from_mediapipe",
     "joint_index",
+    "outlier_frames",
     "prepare",
+    "repair",
     "resample",
 ]
 
@@ -506,6 +518,242 @@ def prepare(joints: Any, *, centring: str = "frame") -> NDArray[np.float64]:
             return array.copy()
         return np.stack([_prepare_window(window, centring) for window in array])
     return _prepare_window(array, centring)
+
+
+# --- corrupted frames (outlier_frames, repair) ---------------------------------------
+
+#: 1.4826 x the median absolute deviation is the standard deviation of normal data.
+_MAD_TO_SD = 1.4826
+#: The least change of a bone's length (body units) :func:`outlier_frames` flags.
+BONE_FLOOR = 0.25
+#: The least turn of the shoulders against the hips (degrees) it flags, beyond the usual.
+TWIST_FLOOR = 45.0
+#: The least distance (body units) of a joint from its running median it flags.
+SPIKE_FLOOR = 1.0
+
+
+def _robust_spread(deviations: NDArray[np.float64], axis: int = 0) -> NDArray[np.float64]:
+    """1.4826 x the median of absolute deviations from a reference, along ``axis``."""
+    spread: NDArray[np.float64] = _MAD_TO_SD * np.median(np.abs(deviations), axis=axis)
+    return spread
+
+
+def _twist(joints: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(T,) degrees: the shoulder line's heading against the hip line's, about each
+    frame's trunk axis (mid-hips to mid-shoulders); NaN where either line or the
+    trunk has no length."""
+    hips = joints[:, _RIGHT_HIP] - joints[:, _LEFT_HIP]
+    shoulders = joints[:, _RIGHT_SHOULDER] - joints[:, _LEFT_SHOULDER]
+    up = _unit(
+        (joints[:, _LEFT_SHOULDER] + joints[:, _RIGHT_SHOULDER])
+        - (joints[:, _LEFT_HIP] + joints[:, _RIGHT_HIP])
+    )
+    hips = hips - np.sum(hips * up, axis=1, keepdims=True) * up
+    shoulders = shoulders - np.sum(shoulders * up, axis=1, keepdims=True) * up
+    sine = np.sum(np.cross(hips, shoulders) * up, axis=1)
+    cosine = np.sum(hips * shoulders, axis=1)
+    with np.errstate(invalid="ignore"):
+        twist: NDArray[np.float64] = np.degrees(np.arctan2(sine, cosine))
+    return twist
+
+
+def _outliers(joints: NDArray[np.float64], spread: float, span: int) -> NDArray[np.bool_]:
+    """:func:`outlier_frames` of one checked window (T, 19, 3), T >= 3."""
+    unit = body_unit(joints)
+    if not unit > 0:  # no limb length: nothing to measure against
+        return np.zeros(joints.shape[0], dtype=bool)
+    bones = np.array(BONES)
+    lengths = np.linalg.norm(joints[:, bones[:, 0]] - joints[:, bones[:, 1]], axis=2) / unit
+    stretch = np.abs(lengths - np.median(lengths, axis=0))
+    bad: NDArray[np.bool_] = (
+        stretch > np.maximum(spread * _robust_spread(stretch), BONE_FLOOR)
+    ).any(axis=1)
+    twist = _twist(joints)
+    known = np.isfinite(twist)
+    if known.sum() >= 3:
+        # circular difference from the window's median twist, in [0, 180]
+        turned = np.abs((twist - np.median(twist[known]) + 180.0) % 360.0 - 180.0)
+        limit = max(spread * float(_robust_spread(turned[known])), TWIST_FLOOR)
+        bad |= known & (turned > limit)
+    trend = median_filter(joints, size=(span, 1, 1), mode="nearest")
+    off = np.linalg.norm(joints - trend, axis=2) / unit  # (T, 19)
+    bad |= (off > np.maximum(spread * _robust_spread(off), SPIKE_FLOOR)).any(axis=1)
+    return bad
+
+
+def _interpolated(joints: NDArray[np.float64], bad: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """``joints`` (T, 19, 3) with its ``bad`` frames linearly interpolated between
+    the nearest good frames in time, held at the nearest good frame at the ends."""
+    good = np.flatnonzero(~bad)
+    if not bad.any() or good.size == 0:
+        return joints.copy()
+    frames = np.arange(joints.shape[0])
+    # the first good frame at or after each frame, and the last good one before it
+    # (the same frame past either end of the good frames)
+    following = np.searchsorted(good, frames)
+    high = good[np.minimum(following, good.size - 1)]
+    low = good[np.maximum(following - 1, 0)]
+    weight = np.clip((frames - low) / np.maximum(high - low, 1), 0.0, 1.0)[:, None, None]
+    repaired: NDArray[np.float64] = joints[low] * (1.0 - weight) + joints[high] * weight
+    repaired[~bad] = joints[~bad]
+    return repaired
+
+
+def _checked_window(
+    joints: Any, spread: Any, span: Any, where: str
+) -> tuple[NDArray[np.float64], float, int]:
+    array = np.asarray(joints)
+    array = as_float_array(joints, "joints", ndim=4 if array.ndim == 4 else 3)
+    if array.shape[-2:] != (N_JOINTS, 3):
+        raise ShapeError(
+            f"The 'joints' parameter of {where} must be (T, 19, 3) or (N, T, 19, 3); got "
+            f"{array.shape}.",
+            array.shape,
+        )
+    threshold = check_finite_number(spread, "spread")
+    if not threshold > 0:
+        raise ParameterError(
+            f"The 'spread' parameter of {where} must be positive; got {spread!r} instead.", spread
+        )
+    frames = check_positive_int(span, "span", minimum=3)
+    if frames % 2 == 0:
+        raise ParameterError(
+            f"The 'span' parameter of {where} must be odd (a window centred on its frame); got "
+            f"{span!r} instead.",
+            span,
+        )
+    return array, threshold, frames
+
+
+def outlier_frames(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArray[np.bool_]:
+    """Which frames of a window are implausible: tracking glitches, judged from the
+    window's own robust statistics.
+
+    A frame is an outlier when any of three tests fails. Each compares the
+    frame with a robust reference of the same window, and its threshold is
+    ``spread`` robust spreads (1.4826 x the median absolute deviation from
+    the reference over the window: one standard deviation for normal data),
+    but never less than a floor, so that a window with almost no variation
+    (a still person, or a source that fixes the limbs' lengths, as CITI's
+    does) does not have its ordinary noise flagged:
+
+    * **bone length**: a bone of :data:`BONES` longer or shorter than its
+      median length over the window by more than the threshold, at least
+      :data:`BONE_FLOOR` (0.25) body units (a quarter of a mean limb
+      segment, about 9 cm on an adult: bones are rigid; a collapsed or
+      misplaced joint stretches its bones);
+    * **twist**: the shoulder line turned against the hip line, about the
+      trunk, by more than the threshold away from the window's median
+      turn, at least :data:`TWIST_FLOOR` (45) degrees (about the axial
+      rotation a trunk allows; swapped left and right shoulders turn it by
+      180 degrees);
+    * **spike**: a joint farther from its running median over ``span``
+      frames than the threshold (each joint against its own spread), at
+      least :data:`SPIKE_FLOOR` (1.0) body units: a whole segment away
+      from where the frames around it put the joint. A running median
+      follows any motion that is monotone over the span, and removes
+      bursts of up to ``span // 2`` frames; longer runs of bad frames are
+      found only by the two tests above. Most spikes stretch a bone and
+      fail the first test already; this one adds a leaf joint (head, hand,
+      ankle) thrown round its bone. Its floor is high because a fast real
+      motion that turns back within the span (a wave, a clap) is off its
+      running median too: at 0.5 body units it cost 3 of 120 clean CITI
+      clips their activity (``benchmarks/bench_citi_outliers.py``).
+
+    The tests hold when fewer than half of the window's frames are bad
+    (the medians are then those of good frames); a window mostly made of
+    glitches cannot be told from its own statistics.
+
+    Parameters
+    ----------
+    joints:
+        (T, 19, 3) converted joints (:func:`convert`), any axes and unit (the
+        tests are in body units, :func:`body_unit`), or a batch (N, T, 19, 3).
+    spread:
+        The threshold in robust spreads, > 0 (5: beyond what normal noise
+        gives once in a million).
+    span:
+        The running median's length in frames, odd, >= 3 (5 at 30 Hz is a
+        sixth of a second).
+
+    Returns
+    -------
+    numpy.ndarray
+        Booleans (T,), or (N, T) for a batch: True for an outlier frame.
+        Windows of fewer than 3 frames have no statistics to judge by: all
+        False.
+
+    Raises
+    ------
+    ShapeError
+        For another shape.
+    NonFiniteError
+        For NaN or infinite positions (a missing joint must be filled, or its
+        frame dropped, by the caller).
+    ParameterError
+        For a ``spread`` that is not positive, or a ``span`` that is not an
+        odd int >= 3.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> window = np.broadcast_to(rng.normal(size=(19, 3)), (20, 19, 3)).copy()
+    >>> window += rng.normal(scale=0.01, size=window.shape)
+    >>> window[7, joint_index("left_hand")] += 10.0  # a spike
+    >>> np.flatnonzero(outlier_frames(window))
+    array([7])
+    """
+    array, threshold, frames = _checked_window(joints, spread, span, "outlier_frames")
+    windows = array if array.ndim == 4 else array[None]
+    flags = np.zeros(windows.shape[:2], dtype=bool)
+    if windows.shape[1] >= 3:
+        for i, window in enumerate(windows):
+            flags[i] = _outliers(window, threshold, frames)
+    return flags if array.ndim == 4 else flags[0]
+
+
+def repair(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArray[np.float64]:
+    """A window with its :func:`outlier_frames` replaced from the nearest good frames.
+
+    Each outlier frame becomes the linear interpolation in time, joint by
+    joint, between the nearest good frames before and after it; before the
+    first good frame and after the last, the nearest good frame is held.
+    Good frames are left exactly as they were. A window with no good frame
+    (nothing to interpolate from) or fewer than 3 frames is returned as it
+    is; ``outlier_frames(joints).all()`` tells the first case.
+
+    Parameters
+    ----------
+    joints, spread, span:
+        As :func:`outlier_frames`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Same shape as ``joints``, float64, in its axes and unit.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, ParameterError
+        As :func:`outlier_frames`.
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 1.0, 9)[:, None, None]
+    >>> window = np.broadcast_to(np.random.default_rng(1).normal(size=(19, 3)), (9, 19, 3)) + t
+    >>> broken = window.copy(); broken[4, joint_index("head")] += 5.0  # a spike
+    >>> np.allclose(repair(broken), window)
+    True
+    """
+    array, threshold, frames = _checked_window(joints, spread, span, "repair")
+    windows = array if array.ndim == 4 else array[None]
+    repaired = windows.copy()
+    if windows.shape[1] >= 3:
+        for i, window in enumerate(windows):
+            repaired[i] = _interpolated(window, _outliers(window, threshold, frames))
+    return repaired if array.ndim == 4 else repaired[0]
 
 
 def joint_index(name: str) -> int:
