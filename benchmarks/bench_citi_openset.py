@@ -3,7 +3,8 @@
 Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--pair-seed 13]
      [--encoder features|features-no-relations|features-no-trend|features-raw|povnet|...]
      [--rule r|nearest|mahalanobis|subspace]
-     [--in-sample] [--ungrouped] [--still-as-adl]   (about 1 minute on 2 cores for the features)
+     [--in-sample] [--ungrouped] [--still-as-adl] [--repair]
+     (about 1 minute on 2 cores for the features)
 
 Subjects 1-6 seed the tracker, subjects 7-10 are its users. "Sit still"
 and "stand still" are the non-ADL motion, as in the paper (eq. 3: too
@@ -65,6 +66,16 @@ POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
 on 2 cores) and embeds with its o_ADL. The pretrained encoder of issue 14
 plugs in the same way: a function (seed clips) -> (clips -> embeddings).
+
+``--repair`` passes every clip, at the source's 100 frames and before it
+is resampled to the 16 frames the encoders take, through
+``adlstate.skeleton.repair`` (corrupted frames replaced from their good
+neighbours; ``benchmarks/bench_citi_outliers.py`` measures it on CITI's
+outlier set). On these clean clips it costs a little (1.1% of their frames
+are flagged): pair seed 13, median AUROC 0.920 -> 0.911, known clips seen
+with the right ADL 93.2% -> 90.9%, held-out unseen 56.2% both; pair seed 7,
+AUROC 0.797 -> 0.781, seen 93.2% and unseen 43.8% both (quartiles in
+``/work/notes/13e.md``). Not applied by default.
 """
 
 from __future__ import annotations
@@ -302,6 +313,14 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
 }
 
 
+def repaired_citi(root: Path, frames: int = 16) -> am.SkeletonSet:
+    """``am.load_citi(root)`` with each clip through ``skeleton.repair`` at its 100
+    frames, then resampled to ``frames`` as ``load_citi`` resamples."""
+    full = am.load_citi(root, frames=100)
+    windows = np.stack([skeleton.resample(w, frames) for w in skeleton.repair(full.joints)])
+    return am.SkeletonSet(windows, full.labels, full.label_names, full.subjects)
+
+
 def auroc(negatives: np.ndarray, positives: np.ndarray) -> float:
     both = np.concatenate([negatives, positives])
     ranks = both.argsort(kind="stable").argsort() + 1.0
@@ -427,10 +446,15 @@ def main() -> None:
         action="store_true",
         help="the earlier protocol: sit still and stand still are ADLs like the others",
     )
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="pass every clip through adlstate.skeleton.repair before it is encoded",
+    )
     options = parser.parse_args()
     if not CITI.is_dir():
         sys.exit(f"no CITI data at {CITI}")
-    data = am.load_citi(CITI)
+    data = repaired_citi(CITI) if options.repair else am.load_citi(CITI)
     still = (
         ()
         if options.still_as_adl
@@ -447,6 +471,7 @@ def main() -> None:
         f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
         f"pairs of {len(moving)} activities (pair seed {options.pair_seed}), alpha {options.alpha}"
         + ("" if still else "; sit still and stand still count as ADLs")
+        + ("; every clip repaired (skeleton.repair)" if options.repair else "")
     )
     results = []
     start = time.perf_counter()
