@@ -74,8 +74,9 @@ neighbours; ``benchmarks/bench_citi_outliers.py`` measures it on CITI's
 outlier set). On these clean clips it costs a little (1.1% of their frames
 are flagged): pair seed 13, median AUROC 0.920 -> 0.911, known clips seen
 with the right ADL 93.2% -> 90.9%, held-out unseen 56.2% both; pair seed 7,
-AUROC 0.797 -> 0.781, seen 93.2% and unseen 43.8% both (quartiles in
-``/work/notes/13e.md``). Not applied by default.
+AUROC 0.797 -> 0.781, seen 93.2% and unseen 43.8% both (over the pairs'
+means, seen -2.9 and -1.9 points, unseen +1.8 and +6.9). Not applied by
+default.
 """
 
 from __future__ import annotations
