@@ -62,6 +62,7 @@ def test_as_stored_names_the_kind_of_value(value, says):
 
 import math  # noqa: E402
 import tempfile  # noqa: E402
+from datetime import UTC, datetime  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from adlstate import (  # noqa: E402
@@ -126,6 +127,8 @@ def _space() -> EmbeddingSpace:
 
 _E, _M = _WORLD.performances("adl_00", 2)
 _EXPORT = Path(tempfile.gettempdir()) / "adlstate-test-validation-export.jsonl"
+_PLOT = Path(tempfile.gettempdir()) / "adlstate-test-validation-plot.png"
+_TIMES = [datetime(2026, 1, day, tzinfo=UTC) for day in (1, 2, 3)]
 
 #: "x" is a valid user name (and label, note, path) where these are asked for.
 NAME = {"str"}
@@ -216,6 +219,32 @@ CALLS = [
         lambda t, bad: trends.trend_per_user(t.store, ["ann"], percentiles=bad),
     ),
     ("trend_per_user(adl)", {"None"}, lambda t, bad: trends.trend_per_user(t.store, adl=bad)),
+    ("trend().values(metric)", set(), lambda t, bad: t.trend("ann").values(bad)),
+    ("axis_label(metric)", set(), lambda t, bad: trends.axis_label(bad)),
+    ("plot(trends)", set(), lambda t, bad: trends.plot(bad, "count", _PLOT)),
+    ("plot(path)", {"str"}, lambda t, bad: trends.plot(t.trend("ann"), "count", bad)),
+    (
+        "plot(title)",
+        {"None", "str", "empty-str"},
+        lambda t, bad: trends.plot(t.trend("ann"), "count", _PLOT, title=bad),
+    ),
+    ("detect_changes(values)", set(), lambda t, bad: trends.detect_changes(bad, _TIMES[:1])),
+    ("detect_changes(times)", set(), lambda t, bad: trends.detect_changes(np.ones(3), bad)),
+    (
+        "detect_changes(k)",
+        {"0-d", "huge", "huge-int"},
+        lambda t, bad: trends.detect_changes(np.ones(3), _TIMES, k=bad),
+    ),
+    (
+        "detect_changes(h)",
+        {"0-d", "huge", "huge-int"},
+        lambda t, bad: trends.detect_changes(np.ones(3), _TIMES, h=bad),
+    ),
+    (
+        "detect_changes(baseline)",
+        {"None"},
+        lambda t, bad: trends.detect_changes(np.ones(3), _TIMES, baseline=bad),
+    ),
     ("store.export_user(name)", NAME, lambda t, bad: t.store.export_user(bad, _EXPORT)),
     ("store.export_user(path)", {"str"}, lambda t, bad: t.store.export_user("ann", bad)),
     ("store.import_user(path)", set(), lambda t, bad: t.store.import_user(bad)),

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from adlstate.errors import ParameterError
+from adlstate.validation import as_float_array, check_finite_number, check_sequence
 
 __all__ = ["Change", "detect_changes"]
 
@@ -59,20 +60,27 @@ def detect_changes(
 
     Returns the alarms, each with its window start and direction.
     """
-    series = np.asarray(values, dtype=np.float64)
-    if series.shape[0] != len(times):
+    series = as_float_array(values, "values", ndim=1, finite=False)  # NaN: no data
+    moments = check_sequence(times, "times")
+    if series.shape[0] != len(moments):
         raise ParameterError(
-            f"The 'values' ({series.shape[0]}) and 'times' ({len(times)}) must have the same "
+            f"The 'values' ({series.shape[0]}) and 'times' ({len(moments)}) must have the same "
             "length.",
-            (series.shape[0], len(times)),
+            (series.shape[0], len(moments)),
         )
+    k, h = check_finite_number(k, "k"), check_finite_number(h, "h")
     if not (k >= 0 and h > 0):
         raise ParameterError(f"CUSUM needs k >= 0 and h > 0; got k={k!r}, h={h!r}.", (k, h))
-    mask = (
-        np.arange(series.shape[0]) < max(2, series.shape[0] // 4)
-        if baseline is None
-        else np.asarray(baseline, dtype=bool)
-    )
+    if baseline is None:
+        mask = np.arange(series.shape[0]) < max(2, series.shape[0] // 4)
+    else:
+        mask = np.asarray(baseline)
+        if mask.dtype != np.bool_ or mask.shape != series.shape:
+            raise ParameterError(
+                f"The 'baseline' must be a boolean mask of the {series.shape[0]} windows; got "
+                f"{type(baseline).__name__} of shape {mask.shape} and dtype {mask.dtype}.",
+                mask.shape,
+            )
     reference = series[mask & ~np.isnan(series)]
     if reference.shape[0] < 2:
         return []
@@ -98,7 +106,7 @@ def detect_changes(
         if upper > h or lower > h:
             direction = "up" if upper > h else "down"
             statistic = upper if direction == "up" else lower
-            alarms.append(Change(times[i], i, metric, direction, float(statistic)))
+            alarms.append(Change(moments[i], i, metric, direction, float(statistic)))
             centre = float(np.mean(run))
             upper = lower = 0.0
             run = []

@@ -81,7 +81,7 @@ class Trend:
 
     def values(self, metric: str) -> NDArray[np.float64]:
         """The (W,) series of ``metric``."""
-        if metric not in self.series:
+        if not isinstance(metric, str) or metric not in self.series:
             raise _unknown_metric(metric)
         return self.series[metric]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import textwrap
 from collections.abc import Sequence
 from typing import Any
@@ -10,6 +11,7 @@ import numpy as np
 
 from adlstate.errors import ParameterError, UnknownLabelError
 from adlstate.trends.metrics import METRICS, Trend
+from adlstate.validation import check_path, check_sequence, check_text
 
 __all__ = ["axis_label", "plot"]
 
@@ -38,6 +40,10 @@ def axis_label(metric: str) -> str:
     >>> axis_label("drift")
     'drift (typical spreads: baseline D_k)'
     """
+    if not isinstance(metric, str):
+        raise UnknownLabelError(
+            f"Unknown metric {metric!r}; choose one of {', '.join(METRICS)}.", metric
+        )
     if _is_rate(metric):
         return f"{metric.removesuffix('_rate').replace('_', '-')} rate (% of performances)"
     if metric not in _AXIS_LABELS:
@@ -75,9 +81,25 @@ def plot(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [trends] if isinstance(trends, Trend) else list(trends)
+    panels = [trends] if isinstance(trends, Trend) else check_sequence(trends, "trends")
     if not panels:
         raise ParameterError("plot needs at least one trend.", trends)
+    if not all(isinstance(item, Trend) for item in panels):
+        raise ParameterError(
+            "The 'trends' parameter must be a Trend or a sequence of them; got "
+            f"{', '.join(sorted({type(item).__name__ for item in panels}))}.",
+            trends,
+        )
+    if isinstance(path, (str, os.PathLike)):
+        path = check_path(path, "path")
+    elif not hasattr(path, "write"):
+        raise ParameterError(
+            f"The 'path' parameter must be a file path or a binary file; got "
+            f"{type(path).__name__} {path!r}.",
+            path,
+        )
+    if title is not None:
+        title = check_text(title, "title")
     ylabel = axis_label(metric)
     rate = _is_rate(metric)
     figure, axes = plt.subplots(
