@@ -36,6 +36,7 @@ from adlstate.errors import (
     NotSeededError,
     ParameterError,
     ShapeError,
+    StoreError,
     UnknownLabelError,
     UnknownUserError,
 )
@@ -212,6 +213,8 @@ class Tracker:
             if max_resident_users is None
             else check_positive_int(max_resident_users, "max_resident_users")
         )
+        if isinstance(url, Store) and url.closed:
+            raise StoreError(f"The store {url!r} is closed; open a new one.", url.url)
         self.store = url if isinstance(url, Store) else Store(url, synchronous=synchronous)
         self._lock = threading.RLock()
         # Least recently used first; beyond max_resident_users the first are

@@ -13,6 +13,7 @@ from adlstate import (
     NotSeededError,
     ParameterError,
     ShapeError,
+    StoreError,
     UnknownUserError,
 )
 from adlstate.calibration import calibration_size
@@ -62,6 +63,29 @@ def test_observation_fields_and_history(tracker, world) -> None:
     assert [o.id for o in history] == [made[2].id, made[1].id, made[0].id]  # oldest first
     assert history[2] == first
     assert len({o.id for o in made}) == 3
+
+
+def test_a_closed_store_refuses_every_read_and_write_and_a_new_tracker(tmp_path, world) -> None:
+    # its engine, disposed, would open new connections: closed stays closed
+    path = tmp_path / "closed.db"
+    tracker = Tracker(path)
+    tracker.seed(*world.seed_set(per_class=20))
+    e, m = world.performances(world.labels[0], 2)
+    tracker.observe("ann", e[0], m[0])
+    tracker.close()
+    assert tracker.store.closed
+    for call in (
+        lambda: tracker.observe("ann", e[1], m[1]),
+        lambda: tracker.history("ann"),
+        lambda: tracker.trend("ann"),
+        lambda: tracker.store.count(),
+        lambda: tracker.store.users(),
+        lambda: Tracker(tracker.store),
+    ):
+        with pytest.raises(StoreError, match="closed"):
+            call()
+    with Tracker(path) as reopened:  # the file is intact
+        assert len(reopened.history("ann")) == 1
 
 
 def test_observe_before_seed_and_bad_input_store_nothing(make_tracker, store_url, world) -> None:

@@ -228,6 +228,7 @@ class Store:
             self.url, in_memory=in_memory, synchronous=synchronous, busy_timeout=self._busy_timeout
         )
         self.dialect.check_before_connect(self.url)
+        self._closed = False
         self.engine = self.dialect.create_engine(self.url)
         try:
             with self.engine.connect() as connection:
@@ -308,6 +309,7 @@ class Store:
         on error, a driver error becomes :class:`~adlstate.StoreError`); on
         SQLite it takes the write lock up front too (``BEGIN IMMEDIATE``).
         """
+        self._check_open()
         opened: list[sa.Connection] = []
 
         def begin() -> sa.Connection:
@@ -343,6 +345,7 @@ class Store:
     @contextmanager
     def trend_reads(self) -> Iterator[TrendReads]:
         """The trend queries (:mod:`adlstate.store.trend_reads`) in one read transaction."""
+        self._check_open()
         try:
             with open_trend_reads(self.engine, self.dialect, self._trend_statements) as reads:
                 yield reads
@@ -354,6 +357,7 @@ class Store:
     @contextmanager
     def _reading(self) -> Iterator[sa.Connection]:
         """A connection for reads; a driver error becomes :class:`~adlstate.StoreError`."""
+        self._check_open()
         try:
             with self.engine.connect() as connection:
                 yield connection
@@ -444,8 +448,19 @@ class Store:
             self._writer_state = Writer(self, self._writer)
         return self._writer_state
 
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called: every read and write then refuses."""
+        return self._closed
+
+    def _check_open(self) -> None:
+        # a disposed engine would open new connections: a closed store stays closed
+        if self._closed:
+            raise StoreError("The store is closed.", self.url)
+
     def close(self) -> None:
         """Release every connection."""
+        self._closed = True
         if self._writer is not None:
             if not self._writer_lost:
                 self._writer.close()
