@@ -59,7 +59,11 @@ the leading within-activity directions outside them), kept reproducible
 by name. ``features-no-relations`` is the earlier default, without the
 distances; ``features-no-trend`` also without the change over the clip
 (blind to the direction of time); ``features-raw`` the earlier
-default's features without the projection.
+default's features without the projection. ``features-halves``,
+``features-thirds`` and ``features-thirds-spread`` are ``features-relations``
+with a temporal pyramid (``clip_features``' halves, thirds, thirds-spread:
+the pose's and the distances' mean, and spread, over each half or third
+of the clip; docs/decisions.md).
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -95,7 +99,17 @@ Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
 #: The parts ``clip_features`` can add to ``bench_citi.features``.
-PARTS = ("trend", "bend", "velocity", "relations", "distances", "angles")
+PARTS = (
+    "trend",
+    "bend",
+    "velocity",
+    "relations",
+    "distances",
+    "angles",
+    "halves",
+    "thirds",
+    "thirds-spread",
+)
 #: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
 ANGLES = (
     ("left_shoulder", "left_elbow", "left_wrist"),
@@ -132,6 +146,24 @@ def _over_time(series: np.ndarray) -> list[np.ndarray]:
     ]
 
 
+def _gaps(joints: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """The distances (N, T, P) between every two of the joints ``names`` (in
+    ``itertools.combinations`` order) of joints (N, T, 19, 3), in body units."""
+    where = [skeleton.JOINT_NAMES.index(name) for name in names]
+    pairs = np.array(list(itertools.combinations(where, 2)))
+    return np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
+
+
+def _by_segment(series: np.ndarray, count: int, spread: bool = False) -> list[np.ndarray]:
+    """Of series (N, T, P): their mean over each of ``count`` consecutive, nearly
+    equal segments of the window, first segment first, each (N, P); with
+    ``spread``, then their spread (standard deviation) over each segment."""
+    pieces = np.array_split(series, count, axis=1)
+    return [piece.mean(axis=1) for piece in pieces] + (
+        [piece.std(axis=1) for piece in pieces] if spread else []
+    )
+
+
 def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> np.ndarray:
     """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
     the window) and the ``parts`` asked for (any of ``PARTS``):
@@ -146,7 +178,14 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
     * ``relations``: the distances between every two of the library's
       ``adlstate.features.LANDMARKS`` (hands,
       head, trunk, feet): their mean, spread, least and greatest value over
-      the window, and their change over it.
+      the window, and their change over it;
+    * ``halves``, ``thirds``: a temporal pyramid, each joint coordinate's
+      and each ``relations`` distance's mean over each half (each third) of
+      the window: where the body is early, midway and late in the clip, so
+      that two activities made of the same sub-movements in another order
+      differ (the trend sees only a straight change, the bend one bow);
+    * ``thirds-spread``: the thirds' means and each coordinate's and
+      distance's spread within each third (how much moves in each phase).
 
     The path, mean and spread are the same for a clip played backwards, so
     without the trend an activity and its reverse embed alike: sit down was
@@ -168,10 +207,14 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
     for part, names in (("relations", LANDMARKS), ("distances", skeleton.JOINT_NAMES)):
         if part not in parts:
             continue
-        where = [skeleton.JOINT_NAMES.index(name) for name in names]
-        pairs = np.array(list(itertools.combinations(where, 2)))
-        gaps = np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
-        blocks += _over_time(gaps)
+        blocks += _over_time(_gaps(joints, names))
+    segments = {"halves": (2, False), "thirds": (3, False), "thirds-spread": (3, True)}
+    for part, (pieces, spread) in segments.items():
+        if part in parts:
+            series = np.concatenate(
+                [joints.reshape(count, frames, -1), _gaps(joints, LANDMARKS)], axis=2
+            )
+            blocks += _by_segment(series, pieces, spread)
     if "angles" in parts:
         ends = np.array([[skeleton.JOINT_NAMES.index(name) for name in a] for a in ANGLES])
         first = joints[:, :, ends[:, 0]] - joints[:, :, ends[:, 1]]
@@ -295,6 +338,11 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features-angles": lambda seed: features_encoder(seed, parts=("trend", "angles")),
     "features-relations-angles": lambda seed: features_encoder(
         seed, parts=("trend", "relations", "angles")
+    ),
+    "features-halves": lambda seed: features_encoder(seed, parts=("trend", "relations", "halves")),
+    "features-thirds": lambda seed: features_encoder(seed, parts=("trend", "relations", "thirds")),
+    "features-thirds-spread": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "thirds-spread")
     ),
     "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
     "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
