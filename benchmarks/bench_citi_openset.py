@@ -249,14 +249,29 @@ def broken_stick(values: np.ndarray) -> int:
     return dim if above.all() else int(np.argmin(above))
 
 
-def raw_features_encoder(seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> Embedder:
+def raw_features_encoder(
+    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), robust: bool = False
+) -> Embedder:
+    """``clip_features`` standardised on the seed's clips: less their mean, over their
+    standard deviation; with ``robust``, less their median, over their
+    interquartile range / 1.349 (the standard deviation of a normal law), so
+    that a few clips far out on a feature (a subject who sways, a glitch of
+    the tracking) do not set its scale."""
     reference = clip_features(seed, parts)
-    mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (clip_features(clips, parts) - mean) / std
+    if robust:
+        low, centre, high = np.quantile(reference, [0.25, 0.5, 0.75], axis=0)
+        centre, scale = centre, (high - low) / 1.349 + 1e-9
+    else:
+        centre, scale = reference.mean(axis=0), reference.std(axis=0) + 1e-9
+    return lambda clips: (clip_features(clips, parts) - centre) / scale
 
 
 def features_encoder(
-    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), residual: bool = False
+    seed: am.SkeletonSet,
+    parts: tuple[str, ...] = ("trend",),
+    residual: bool = False,
+    robust: bool = False,
+    shrinkage: float | None = None,
 ) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
 
@@ -277,13 +292,21 @@ def features_encoder(
     performances vary but their means do not. Measured on CITI, it halves
     the held-out clips that come out unseen (25.0% against 50.0% on the
     pairs of draw 13): not the default.
+
+    ``robust`` standardises as ``raw_features_encoder(robust=True)``;
+    ``shrinkage`` fixes the within-activity covariance's shrinkage towards
+    its mean variance (0 to 1) in place of the Ledoit-Wolf estimate (0.25-0.27
+    on CITI's seeds): less of it whitens the directions in which one activity
+    barely varies more strongly, so an activity new in such a direction lands
+    farther out, and so does a new subject's own way of moving.
     """
-    standardise = raw_features_encoder(seed, parts)
+    standardise = raw_features_encoder(seed, parts, robust)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
     within = np.concatenate([reference[seed.labels == c] - means[i] for i, c in enumerate(labels)])
-    shrinkage = ledoit_wolf_shrinkage(within)
+    if shrinkage is None:
+        shrinkage = ledoit_wolf_shrinkage(within)
     scatter = within.T @ within / within.shape[0]
     level = float(np.trace(scatter)) / scatter.shape[0]
     values, vectors = np.linalg.eigh(
@@ -343,6 +366,18 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features-thirds": lambda seed: features_encoder(seed, parts=("trend", "relations", "thirds")),
     "features-thirds-spread": lambda seed: features_encoder(
         seed, parts=("trend", "relations", "thirds-spread")
+    ),
+    "features-robust": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), robust=True
+    ),
+    "features-robust-halves": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "halves"), robust=True
+    ),
+    "features-shrink-0.1": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), shrinkage=0.1
+    ),
+    "features-shrink-0.5": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), shrinkage=0.5
     ),
     "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
     "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
