@@ -249,28 +249,45 @@ def broken_stick(values: np.ndarray) -> int:
     return dim if above.all() else int(np.argmin(above))
 
 
+#: How ``raw_features_encoder`` scales each feature.
+SCALES = ("std", "robust", "within")
+
+
 def raw_features_encoder(
-    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), robust: bool = False
+    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), scale: str = "std"
 ) -> Embedder:
-    """``clip_features`` standardised on the seed's clips: less their mean, over their
-    standard deviation; with ``robust``, less their median, over their
-    interquartile range / 1.349 (the standard deviation of a normal law), so
-    that a few clips far out on a feature (a subject who sways, a glitch of
-    the tracking) do not set its scale."""
+    """``clip_features`` standardised on the seed's clips: less their mean, over a
+    spread of each feature (one of ``SCALES``, in body units): ``std`` their
+    standard deviation; ``robust`` their interquartile range / 1.349 (the
+    standard deviation of a normal law), less their median; ``within`` the
+    pooled standard deviation of each activity's clips about its own mean.
+
+    A change over the clip is near 0 for most activities and large for a
+    few (sit down, stand up, pick up): its standard deviation is set by those
+    few (1.5 times the interquartile scale for the median trend, up to 7.6),
+    so a small change that other activities make alike counts for little.
+    The interquartile range and the within-activity spread measure a feature
+    by how much it varies where it barely moves.
+    """
     reference = clip_features(seed, parts)
-    if robust:
+    if scale == "robust":
         low, centre, high = np.quantile(reference, [0.25, 0.5, 0.75], axis=0)
-        centre, scale = centre, (high - low) / 1.349 + 1e-9
+        spread = (high - low) / 1.349
+    elif scale == "within":
+        centre = reference.mean(axis=0)
+        labels, codes = np.unique(seed.labels, return_inverse=True)
+        means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
+        spread = np.sqrt(((reference - means[codes]) ** 2).mean(axis=0))
     else:
-        centre, scale = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (clip_features(clips, parts) - centre) / scale
+        centre, spread = reference.mean(axis=0), reference.std(axis=0)
+    return lambda clips: (clip_features(clips, parts) - centre) / (spread + 1e-9)
 
 
 def features_encoder(
     seed: am.SkeletonSet,
     parts: tuple[str, ...] = ("trend",),
     residual: bool = False,
-    robust: bool = False,
+    scale: str = "std",
     shrinkage: float | None = None,
 ) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
@@ -293,14 +310,14 @@ def features_encoder(
     the held-out clips that come out unseen (25.0% against 50.0% on the
     pairs of draw 13): not the default.
 
-    ``robust`` standardises as ``raw_features_encoder(robust=True)``;
+    ``scale`` is ``raw_features_encoder``'s (one of ``SCALES``);
     ``shrinkage`` fixes the within-activity covariance's shrinkage towards
     its mean variance (0 to 1) in place of the Ledoit-Wolf estimate (0.25-0.27
     on CITI's seeds): less of it whitens the directions in which one activity
     barely varies more strongly, so an activity new in such a direction lands
     farther out, and so does a new subject's own way of moving.
     """
-    standardise = raw_features_encoder(seed, parts, robust)
+    standardise = raw_features_encoder(seed, parts, scale)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
@@ -368,10 +385,13 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
         seed, parts=("trend", "relations", "thirds-spread")
     ),
     "features-robust": lambda seed: features_encoder(
-        seed, parts=("trend", "relations"), robust=True
+        seed, parts=("trend", "relations"), scale="robust"
     ),
     "features-robust-halves": lambda seed: features_encoder(
-        seed, parts=("trend", "relations", "halves"), robust=True
+        seed, parts=("trend", "relations", "halves"), scale="robust"
+    ),
+    "features-within-scaled": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), scale="within"
     ),
     "features-shrink-0.1": lambda seed: features_encoder(
         seed, parts=("trend", "relations"), shrinkage=0.1
