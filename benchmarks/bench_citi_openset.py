@@ -63,7 +63,12 @@ default's features without the projection. ``features-halves``,
 ``features-thirds`` and ``features-thirds-spread`` are ``features-relations``
 with a temporal pyramid (``clip_features``' halves, thirds, thirds-spread:
 the pose's and the distances' mean, and spread, over each half or third
-of the clip; docs/decisions.md).
+of the clip; docs/decisions.md). ``features-robust`` scales each feature
+by its interquartile range / 1.349 instead of its standard deviation
+(``features-robust-halves`` with the halves too), ``features-within-scaled``
+by its pooled within-activity standard deviation; ``features-shrink-0.1``
+and ``features-shrink-0.5`` fix the within-activity covariance's
+shrinkage in place of the Ledoit-Wolf estimate.
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
