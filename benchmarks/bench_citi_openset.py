@@ -272,7 +272,8 @@ def raw_features_encoder(
     few (1.5 times the interquartile scale for the median trend, up to 7.6),
     so a small change that other activities make alike counts for little.
     The interquartile range and the within-activity spread measure a feature
-    by how much it varies where it barely moves.
+    by how much it varies where it barely moves. Neither won on every draw
+    and protocol measured (docs/decisions.md): ``std`` is the library's.
     """
     reference = clip_features(seed, parts)
     if scale == "robust":
