@@ -60,7 +60,16 @@ the leading within-activity directions outside them), kept reproducible
 by name. ``features-no-relations`` is the earlier default, without the
 distances; ``features-no-trend`` also without the change over the clip
 (blind to the direction of time); ``features-raw`` the earlier
-default's features without the projection.
+default's features without the projection. ``features-halves``,
+``features-thirds`` and ``features-thirds-spread`` are ``features-relations``
+with a temporal pyramid (``clip_features``' halves, thirds, thirds-spread:
+the pose's and the distances' mean, and spread, over each half or third
+of the clip; docs/decisions.md). ``features-robust`` scales each feature
+by its interquartile range / 1.349 instead of its standard deviation
+(``features-robust-halves`` with the halves too), ``features-within-scaled``
+by its pooled within-activity standard deviation; ``features-shrink-0.1``
+and ``features-shrink-0.5`` fix the within-activity covariance's
+shrinkage in place of the Ledoit-Wolf estimate.
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -107,7 +116,17 @@ Embedder = Callable[[am.SkeletonSet], np.ndarray]
 
 
 #: The parts ``clip_features`` can add to ``bench_citi.features``.
-PARTS = ("trend", "bend", "velocity", "relations", "distances", "angles")
+PARTS = (
+    "trend",
+    "bend",
+    "velocity",
+    "relations",
+    "distances",
+    "angles",
+    "halves",
+    "thirds",
+    "thirds-spread",
+)
 #: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
 ANGLES = (
     ("left_shoulder", "left_elbow", "left_wrist"),
@@ -144,6 +163,24 @@ def _over_time(series: np.ndarray) -> list[np.ndarray]:
     ]
 
 
+def _gaps(joints: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """The distances (N, T, P) between every two of the joints ``names`` (in
+    ``itertools.combinations`` order) of joints (N, T, 19, 3), in body units."""
+    where = [skeleton.JOINT_NAMES.index(name) for name in names]
+    pairs = np.array(list(itertools.combinations(where, 2)))
+    return np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
+
+
+def _by_segment(series: np.ndarray, count: int, spread: bool = False) -> list[np.ndarray]:
+    """Of series (N, T, P): their mean over each of ``count`` consecutive, nearly
+    equal segments of the window, first segment first, each (N, P); with
+    ``spread``, then their spread (standard deviation) over each segment."""
+    pieces = np.array_split(series, count, axis=1)
+    return [piece.mean(axis=1) for piece in pieces] + (
+        [piece.std(axis=1) for piece in pieces] if spread else []
+    )
+
+
 def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> np.ndarray:
     """``bench_citi.features`` (per-joint path length, the pose's mean and spread over
     the window) and the ``parts`` asked for (any of ``PARTS``):
@@ -158,7 +195,14 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
     * ``relations``: the distances between every two of the library's
       ``adlstate.features.LANDMARKS`` (hands,
       head, trunk, feet): their mean, spread, least and greatest value over
-      the window, and their change over it.
+      the window, and their change over it;
+    * ``halves``, ``thirds``: a temporal pyramid, each joint coordinate's
+      and each ``relations`` distance's mean over each half (each third) of
+      the window: where the body is early, midway and late in the clip, so
+      that two activities made of the same sub-movements in another order
+      differ (the trend sees only a straight change, the bend one bow);
+    * ``thirds-spread``: the thirds' means and each coordinate's and
+      distance's spread within each third (how much moves in each phase).
 
     The path, mean and spread are the same for a clip played backwards, so
     without the trend an activity and its reverse embed alike: sit down was
@@ -180,10 +224,14 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
     for part, names in (("relations", LANDMARKS), ("distances", skeleton.JOINT_NAMES)):
         if part not in parts:
             continue
-        where = [skeleton.JOINT_NAMES.index(name) for name in names]
-        pairs = np.array(list(itertools.combinations(where, 2)))
-        gaps = np.linalg.norm(joints[:, :, pairs[:, 0]] - joints[:, :, pairs[:, 1]], axis=3)
-        blocks += _over_time(gaps)
+        blocks += _over_time(_gaps(joints, names))
+    segments = {"halves": (2, False), "thirds": (3, False), "thirds-spread": (3, True)}
+    for part, (pieces, spread) in segments.items():
+        if part in parts:
+            series = np.concatenate(
+                [joints.reshape(count, frames, -1), _gaps(joints, LANDMARKS)], axis=2
+            )
+            blocks += _by_segment(series, pieces, spread)
     if "angles" in parts:
         ends = np.array([[skeleton.JOINT_NAMES.index(name) for name in a] for a in ANGLES])
         first = joints[:, :, ends[:, 0]] - joints[:, :, ends[:, 1]]
@@ -218,14 +266,47 @@ def broken_stick(values: np.ndarray) -> int:
     return dim if above.all() else int(np.argmin(above))
 
 
-def raw_features_encoder(seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) -> Embedder:
+#: How ``raw_features_encoder`` scales each feature.
+SCALES = ("std", "robust", "within")
+
+
+def raw_features_encoder(
+    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), scale: str = "std"
+) -> Embedder:
+    """``clip_features`` standardised on the seed's clips: less their mean, over a
+    spread of each feature (one of ``SCALES``, in body units): ``std`` their
+    standard deviation; ``robust`` their interquartile range / 1.349 (the
+    standard deviation of a normal law), less their median; ``within`` the
+    pooled standard deviation of each activity's clips about its own mean.
+
+    A change over the clip is near 0 for most activities and large for a
+    few (sit down, stand up, pick up): its standard deviation is set by those
+    few (1.5 times the interquartile scale for the median trend, up to 7.6),
+    so a small change that other activities make alike counts for little.
+    The interquartile range and the within-activity spread measure a feature
+    by how much it varies where it barely moves. Neither won on every draw
+    and protocol measured (docs/decisions.md): ``std`` is the library's.
+    """
     reference = clip_features(seed, parts)
-    mean, std = reference.mean(axis=0), reference.std(axis=0) + 1e-9
-    return lambda clips: (clip_features(clips, parts) - mean) / std
+    if scale == "robust":
+        low, centre, high = np.quantile(reference, [0.25, 0.5, 0.75], axis=0)
+        spread = (high - low) / 1.349
+    elif scale == "within":
+        centre = reference.mean(axis=0)
+        labels, codes = np.unique(seed.labels, return_inverse=True)
+        means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
+        spread = np.sqrt(((reference - means[codes]) ** 2).mean(axis=0))
+    else:
+        centre, spread = reference.mean(axis=0), reference.std(axis=0)
+    return lambda clips: (clip_features(clips, parts) - centre) / (spread + 1e-9)
 
 
 def features_encoder(
-    seed: am.SkeletonSet, parts: tuple[str, ...] = ("trend",), residual: bool = False
+    seed: am.SkeletonSet,
+    parts: tuple[str, ...] = ("trend",),
+    residual: bool = False,
+    scale: str = "std",
+    shrinkage: float | None = None,
 ) -> Embedder:
     """The hand-made features projected on the seed's discriminant directions.
 
@@ -246,13 +327,21 @@ def features_encoder(
     performances vary but their means do not. Measured on CITI, it halves
     the held-out clips that come out unseen (25.0% against 50.0% on the
     pairs of draw 13): not the default.
+
+    ``scale`` is ``raw_features_encoder``'s (one of ``SCALES``);
+    ``shrinkage`` fixes the within-activity covariance's shrinkage towards
+    its mean variance (0 to 1) in place of the Ledoit-Wolf estimate (0.25-0.27
+    on CITI's seeds): less of it whitens the directions in which one activity
+    barely varies more strongly, so an activity new in such a direction lands
+    farther out, and so does a new subject's own way of moving.
     """
-    standardise = raw_features_encoder(seed, parts)
+    standardise = raw_features_encoder(seed, parts, scale)
     reference = standardise(seed)
     labels = np.unique(seed.labels)
     means = np.stack([reference[seed.labels == c].mean(axis=0) for c in labels])
     within = np.concatenate([reference[seed.labels == c] - means[i] for i, c in enumerate(labels)])
-    shrinkage = ledoit_wolf_shrinkage(within)
+    if shrinkage is None:
+        shrinkage = ledoit_wolf_shrinkage(within)
     scatter = within.T @ within / within.shape[0]
     level = float(np.trace(scatter)) / scatter.shape[0]
     values, vectors = np.linalg.eigh(
@@ -307,6 +396,26 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features-angles": lambda seed: features_encoder(seed, parts=("trend", "angles")),
     "features-relations-angles": lambda seed: features_encoder(
         seed, parts=("trend", "relations", "angles")
+    ),
+    "features-halves": lambda seed: features_encoder(seed, parts=("trend", "relations", "halves")),
+    "features-thirds": lambda seed: features_encoder(seed, parts=("trend", "relations", "thirds")),
+    "features-thirds-spread": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "thirds-spread")
+    ),
+    "features-robust": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), scale="robust"
+    ),
+    "features-robust-halves": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "halves"), scale="robust"
+    ),
+    "features-within-scaled": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), scale="within"
+    ),
+    "features-shrink-0.1": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), shrinkage=0.1
+    ),
+    "features-shrink-0.5": lambda seed: features_encoder(
+        seed, parts=("trend", "relations"), shrinkage=0.5
     ),
     "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
     "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
