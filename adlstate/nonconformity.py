@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from adlstate.calibration import cross_fit
 from adlstate.errors import ParameterError
 from adlstate.population import ledoit_wolf_shrinkage
+from adlstate.validation import as_float_array, check_positive_int, check_sequence
 
 __all__ = [
     "ClassifierHead",
@@ -73,16 +74,23 @@ class Nonconformity(Protocol):
         ...
 
 
-def _check(queries: NDArray[np.float64], members: Members, least: int) -> None:
-    if queries.ndim != 2:
-        raise ParameterError(f"queries must be (N, dim); got shape {queries.shape}.", queries.shape)
-    for index, block in enumerate(members):
-        if block.ndim != 2 or block.shape[1] != queries.shape[1] or block.shape[0] < least:
+def _check(
+    queries: Any, members: Any, least: int
+) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+    """``queries`` (N, dim) and ``members`` (K arrays (n_k >= least, dim)) as float64
+    arrays, finite, or a named error."""
+    queries = as_float_array(queries, "queries", ndim=2)
+    blocks = []
+    for index, block in enumerate(check_sequence(members, "members")):
+        array = as_float_array(block, f"members[{index}]", ndim=2)
+        if array.shape[1] != queries.shape[1] or array.shape[0] < least:
             raise ParameterError(
                 f"class {index} must have at least {least} members of dimension "
-                f"{queries.shape[1]}; got shape {block.shape}.",
-                block.shape,
+                f"{queries.shape[1]}; got shape {array.shape}.",
+                array.shape,
             )
+        blocks.append(array)
+    return queries, blocks
 
 
 def _mean_distance(block: NDArray[np.float64]) -> float:
@@ -99,7 +107,7 @@ def mahalanobis(queries: NDArray[np.float64], members: Members) -> NDArray[np.fl
     Computed in the members' span plus its complement (O(n^2 dim) per
     class). Classes need 2 members; +inf against a class with no spread.
     """
-    _check(queries, members, 2)
+    queries, members = _check(queries, members, 2)
     out = np.empty((queries.shape[0], len(members)))
     for k, block in enumerate(members):
         centre = block.mean(axis=0)
@@ -135,9 +143,8 @@ def nearest_members(
     the centre, it follows a class that is not one blob (two styles of one
     ADL). Classes need ``max(k, 2)`` members; +inf against one with no spread.
     """
-    if k < 1:
-        raise ParameterError(f"k must be >= 1; got {k!r}.", k)
-    _check(queries, members, max(k, 2))
+    k = check_positive_int(k, "k")
+    queries, members = _check(queries, members, max(k, 2))
     out = np.empty((queries.shape[0], len(members)))
     for index, block in enumerate(members):
         spread = _mean_distance(block)
@@ -165,9 +172,8 @@ def subspace_residual(
     this one). Divided by the members' own RMS
     residual; +inf off a class with no residual at all (a line of 2 members).
     """
-    if rank < 1:
-        raise ParameterError(f"rank must be >= 1; got {rank!r}.", rank)
-    _check(queries, members, 2)
+    rank = check_positive_int(rank, "rank")
+    queries, members = _check(queries, members, 2)
     out = np.empty((queries.shape[0], len(members)))
     for index, block in enumerate(members):
         centre = block.mean(axis=0)

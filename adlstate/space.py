@@ -36,7 +36,7 @@ from adlstate.errors import (
     UnknownLabelError,
 )
 from adlstate.scoring import ClassStatistics, ClassTable, PaperScore, ScoringRule
-from adlstate.validation import as_float_array, check_finite, check_positive_int
+from adlstate.validation import as_float_array, check_finite, check_positive_int, check_sequence
 
 __all__ = ["FAISS_MIN_BATCH", "FAISS_MIN_CLASSES", "EmbeddingSpace", "Score", "Scores"]
 
@@ -285,6 +285,13 @@ class EmbeddingSpace:
         population class among every user's space (frozen) and hands a
         user's own class over as it grows.
         """
+        _check_label(label)
+        if not isinstance(members, ClassMembers) or members.dim != self.dim:
+            raise ParameterError(
+                f"The 'members' parameter of put_class must be ClassMembers of dimension "
+                f"{self.dim}; got {type(members).__name__}.",
+                members,
+            )
         if self._anchor is None:
             self._anchor = members.centroid().copy()
         index = self._class_index(label)
@@ -344,7 +351,7 @@ class EmbeddingSpace:
 
     def add_many(self, labels: Sequence[str] | Iterable[str], embeddings: Any) -> None:
         """Add embeddings (N, dim) with their N labels; all or nothing."""
-        label_list = [_check_label(label) for label in labels]
+        label_list = [_check_label(label) for label in check_sequence(labels, "labels")]
         array = self._check_embeddings(embeddings, "embeddings", 2)
         if len(label_list) != array.shape[0]:
             raise ShapeError(

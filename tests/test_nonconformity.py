@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from adlstate import nonconformity as nc
-from adlstate.errors import ParameterError
+from adlstate.errors import NonFiniteError, ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
 
 GEOMETRIC = [nc.Mahalanobis(), nc.NearestMembers(1), nc.NearestMembers(3), nc.SubspaceResidual(2)]
@@ -158,18 +158,38 @@ def test_energy_tends_to_minus_max_logit_as_temperature_falls() -> None:
 
 
 @pytest.mark.parametrize(
-    "call, message",
+    "call, error, message",
     [
-        (lambda: nc.nearest_members(np.zeros((2, 3)), [np.zeros((4, 3))], 0), "k must be"),
-        (lambda: nc.subspace_residual(np.zeros((2, 3)), [np.zeros((4, 3))], 0), "rank must"),
-        (lambda: nc.mahalanobis(np.zeros((2, 3)), [np.zeros((4, 2))]), "class 0"),
-        (lambda: nc.mahalanobis(np.zeros(3), [np.zeros((4, 3))]), "queries must"),
-        (lambda: nc.energy(np.zeros((2, 3)), 0.0), "temperature"),
-        (lambda: nc.max_logit(np.zeros(3)), "logits must"),
+        (
+            lambda: nc.nearest_members(np.zeros((2, 3)), [np.zeros((4, 3))], 0),
+            ParameterError,
+            "'k' parameter must be an int >= 1",
+        ),
+        (
+            lambda: nc.subspace_residual(np.zeros((2, 3)), [np.zeros((4, 3))], 0),
+            ParameterError,
+            "'rank' parameter must",
+        ),
+        (lambda: nc.mahalanobis(np.zeros((2, 3)), [np.zeros((4, 2))]), ParameterError, "class 0"),
+        (lambda: nc.mahalanobis(np.zeros(3), [np.zeros((4, 3))]), ShapeError, "'queries'"),
+        (lambda: nc.mahalanobis(None, [np.zeros((4, 3))]), ShapeError, "'queries'"),
+        (lambda: nc.mahalanobis(np.zeros((2, 3)), None), ParameterError, "'members'"),
+        (
+            lambda: nc.nearest_members(np.zeros((2, 3)), [np.full((4, 3), np.nan)]),
+            NonFiniteError,
+            "'members\\[0\\]' parameter must be finite",
+        ),
+        (
+            lambda: nc.subspace_residual(np.full((2, 3), np.inf), [np.zeros((4, 3))]),
+            NonFiniteError,
+            "'queries'",
+        ),
+        (lambda: nc.energy(np.zeros((2, 3)), 0.0), ParameterError, "temperature"),
+        (lambda: nc.max_logit(np.zeros(3)), ParameterError, "logits must"),
     ],
 )
-def test_bad_input_is_a_parameter_error(call, message: str) -> None:
-    with pytest.raises(ParameterError, match=message):
+def test_bad_input_is_refused_by_name(call, error, message: str) -> None:
+    with pytest.raises(error, match=message):
         call()
 
 

@@ -271,3 +271,14 @@ def test_a_copy_scores_as_the_space_and_changes_apart_from_it(drawn, data) -> No
     assert space.labels == tuple(dict.fromkeys(labels))
     assert space.count(space.labels[0]) == labels.count(space.labels[0])
     _same_scores(space.score_many(queries), before)
+
+
+def test_put_class_refuses_what_is_not_a_class_of_its_dimension() -> None:
+    space = EmbeddingSpace(3)
+    space.add_many(["a", "a"], np.eye(3)[:2])
+    for members in ([], np.zeros((2, 3)), ClassMembers(4)):
+        with pytest.raises(ParameterError, match="ClassMembers of dimension 3"):
+            space.put_class("a", members)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="'labels' parameter must be a sequence"):
+        space.add_many(None, np.eye(3))  # type: ignore[arg-type]
+    assert space.size == 2 and space.score(np.eye(3)[0]).label == "a"
