@@ -41,22 +41,12 @@ DECISION_COLUMNS = (
 )
 
 
-#: The attributes :meth:`Observations.column` gives as numbers.
+#: The attributes :meth:`Observations.column` gives as numbers: the decision's
+#: numbers, the time (epoch seconds) and eq. 2's mean motion.
 NUMERIC_COLUMNS = (
     "timestamp",
-    "s",
-    "d_min",
-    "d_k",
-    "var_k",
-    "n_k",
-    "score",
-    "p_value",
-    "t_unseen",
-    "t_atypical",
-    "n_calibration",
+    *(key for key in DECISION_COLUMNS if key not in ("state", "label", "personal")),
     "mean_motion",
-    "off_span",
-    "t_shape",
 )
 
 
