@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import itertools
 from datetime import UTC, datetime, timedelta
 from types import SimpleNamespace
 
@@ -188,6 +189,12 @@ def test_records_numpy_and_bad_arguments(populated) -> None:
     with pytest.raises(UnknownLabelError, match="atypical_rate") as caught:
         trends.trend(tracker.store, "stable", detect=["happiness"])
     assert caught.value.value == "happiness"
+    # a window of a second over the data's months: counted before any is made
+    with pytest.raises(ParameterError, match=r"windows of 0:00:01 .* at most 100,000"):
+        trends.trend(tracker.store, "stable", by=timedelta(seconds=1))
+    hourly = trends.trend(tracker.store, "stable", by=timedelta(hours=7), percentiles=False)
+    steps = {b - a for a, b in itertools.pairwise(hourly.starts)}
+    assert steps == {timedelta(hours=7)}
 
 
 def test_an_unknown_user_or_adl_is_refused_naming_what_is_known(populated) -> None:

@@ -15,6 +15,9 @@ from adlstate.validation import check_timestamp
 __all__ = ["as_datetime", "default_baseline", "in_period", "window_starts", "windows_of"]
 
 _FIXED = {"day": timedelta(days=1), "week": timedelta(days=7)}
+#: The most windows one trend computes: every day of 250 years (a month window
+#: cannot exceed it over the years a store holds).
+MAX_WINDOWS = 100_000
 
 
 def as_datetime(value: Any, name: str) -> datetime:
@@ -59,12 +62,14 @@ def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[d
         raise ParameterError(
             f"The 'by' parameter must be 'day', 'week', 'month' or a timedelta; got {by!r}.", by
         )
-    starts = []
-    current = first
-    while current < end:
-        starts.append(current)
-        current += step
-    return starts
+    count = max(0, -((first - end) // step))  # ceil, in whole microseconds
+    if count > MAX_WINDOWS:
+        raise ParameterError(
+            f"{count:,} windows of {step} from {start} to {end}; at most {MAX_WINDOWS:,} "
+            "(choose a longer window or a shorter period).",
+            count,
+        )
+    return [first + i * step for i in range(count)]
 
 
 def windows_of(
