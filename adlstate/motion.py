@@ -249,7 +249,7 @@ class MotionGate:
             index = int(np.argmax(means <= 0))
             raise ParameterError(
                 f"ADL training instances must move; instance {index} has mean motion "
-                f"{means[index]!r}.",
+                f"{float(means[index])!r}.",
                 index,
             )
         logs = np.log(means)
