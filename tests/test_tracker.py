@@ -5,6 +5,8 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from adlstate import (
     AlreadySeededError,
@@ -421,3 +423,41 @@ def test_closing_twice_does_nothing_the_second_time(make_tracker, world) -> None
     tracker.store.delete_user("ann")  # behind the tracker's back: its snapshot is left stale
     tracker.close()
     tracker.close()  # was: a flush against the closed in-memory store, StoreError
+
+
+def _decisions(transform, seed: int) -> list[tuple[str, float | None]]:
+    """The states and r of one user's mixed performances (known, new) after an
+    enrolment, in world ``seed`` (drawn afresh), every embedding through ``transform``."""
+    world = World(dim=12, n_adls=4, seed=seed)
+    rng = np.random.default_rng(seed)
+    labels, embeddings, motions = world.seed_set(per_class=40)
+    tracker = Tracker(":memory:")
+    try:
+        tracker.seed(labels, transform(embeddings), motions)
+        for label in world.labels:
+            e, m = world.performances(label, 3)
+            tracker.observe_many("ann", transform(e), m, labels=[label] * 3)
+        parts = [world.performances(label, 8) for label in world.labels] + [world.novel(12)]
+        e = np.concatenate([p[0] for p in parts])
+        m = np.concatenate([p[1] for p in parts])
+        order = rng.permutation(len(e))
+        made = [tracker.observe("ann", transform(e[i]), m[i]) for i in order]
+        return [(o.state.value, o.score) for o in made]
+    finally:
+        tracker.close()
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10**6), power=st.integers(-40, 40))
+def test_decisions_do_not_depend_on_the_embeddings_unit_origin_or_orientation(seed, power):
+    # r is scale-free and every distance is measured from the class's own members:
+    # a power of two scales every stored value exactly, so every r is the same bits;
+    # an origin or a rotation moves the float32 rounding, and with it an r by an ulp
+    base = _decisions(lambda x: x, seed)
+    assert _decisions(lambda x: x * 2.0**power, seed) == base
+    turn = np.linalg.qr(np.random.default_rng(seed).normal(size=(12, 12)))[0]
+    for transform in (lambda x: x + 300.0, lambda x: x @ turn):
+        moved = _decisions(transform, seed)
+        assert sum(a[0] != b[0] for a, b in zip(moved, base, strict=True)) <= 1
+        scores = [(a[1], b[1]) for a, b in zip(moved, base, strict=True) if a[1] is not None]
+        assert all(abs(a - b) <= 1e-4 * abs(b) for a, b in scores)
