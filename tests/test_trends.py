@@ -189,9 +189,9 @@ def test_records_numpy_and_bad_arguments(populated) -> None:
     with pytest.raises(UnknownLabelError, match="atypical_rate") as caught:
         trends.trend(tracker.store, "stable", detect=["happiness"])
     assert caught.value.value == "happiness"
-    # a window of a second over the data's months: counted before any is made
-    with pytest.raises(ParameterError, match=r"windows of 0:00:01 .* at most 100,000"):
-        trends.trend(tracker.store, "stable", by=timedelta(seconds=1))
+    # a window of 0.1 s over the data's months: counted before any is made
+    with pytest.raises(ParameterError, match=r"windows of 0:00:00.100000 .* at most 3,000,000"):
+        trends.trend(tracker.store, "stable", by=timedelta(seconds=0.1))
     hourly = trends.trend(tracker.store, "stable", by=timedelta(hours=7), percentiles=False)
     steps = {b - a for a, b in itertools.pairwise(hourly.starts)}
     assert steps == {timedelta(hours=7)}

@@ -15,9 +15,9 @@ from adlstate.validation import check_timestamp
 __all__ = ["as_datetime", "default_baseline", "in_period", "window_starts", "windows_of"]
 
 _FIXED = {"day": timedelta(days=1), "week": timedelta(days=7)}
-#: The most windows one trend computes: every day of 250 years (a month window
-#: cannot exceed it over the years a store holds).
-MAX_WINDOWS = 100_000
+#: The most windows one trend computes: every day a store can hold a time of
+#: (1970 to 9999: 2,932,897 days), so only a window shorter than a day can reach it.
+MAX_WINDOWS = 3_000_000
 
 
 def as_datetime(value: Any, name: str) -> datetime:
