@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import median_filter
 
-from adlstate.errors import ParameterError, ShapeError, UnknownLabelError
+from adlstate.errors import NonFiniteError, ParameterError, ShapeError, UnknownLabelError
 from adlstate.validation import (
     as_float_array,
     check_bool,
@@ -444,9 +444,17 @@ def _prepare_window(joints: NDArray[np.float64], centring: str) -> NDArray[np.fl
     across = across - (across @ up)[:, None] * up
     mean_across = _unit(across.mean(axis=0))
     if not (unit > 0 and np.isfinite(up).all() and np.isfinite(mean_across).all()):
+        collapsed = np.flatnonzero(~(np.linalg.norm(shoulders - hips, axis=1) > 0))
+        which = (
+            f" Frames {collapsed[:10].tolist()}{' ...' if collapsed.size > 10 else ''} have "
+            "their shoulders on their hips (a lost skeleton reported as zeros?); "
+            "skeleton.repair replaces such frames from their neighbours."
+            if 0 < collapsed.size < joints.shape[0]
+            else ""
+        )
         raise ShapeError(
             "Cannot prepare a degenerate skeleton (no limb length, the shoulders on the hips, "
-            "or the hips along the trunk).",
+            f"or the hips along the trunk).{which}",
             joints.shape,
         )
     if centring == "frame":
@@ -615,17 +623,42 @@ def _interpolated(joints: NDArray[np.float64], bad: NDArray[np.bool_]) -> NDArra
     return repaired
 
 
+def _fill_missing(window: NDArray[np.float64], index: int | None) -> None:
+    """Fill, in place, each joint of ``window`` (T, 19, 3) missing in some frames (a
+    NaN or infinite coordinate) by linear interpolation in time between the frames
+    that have it, held at the ends; a joint missing in every frame is refused."""
+    present = np.logical_and.reduce(np.isfinite(window), axis=2)  # (T, 19)
+    frames = np.arange(window.shape[0])
+    for joint in np.flatnonzero(~present.all(axis=0)):
+        known = np.flatnonzero(present[:, joint])
+        if known.size == 0:
+            where = "" if index is None else f" of window {index}"
+            raise NonFiniteError(
+                f"Joint {JOINT_NAMES[joint]!r}{where} is missing (NaN or infinite) in every "
+                "frame: there is nothing to fill it from.",
+                JOINT_NAMES[joint],
+            )
+        for axis in range(3):
+            window[:, joint, axis] = np.interp(frames, known, window[known, joint, axis])
+
+
 def _checked_window(
     joints: Any, spread: Any, span: Any, where: str
 ) -> tuple[NDArray[np.float64], float, int]:
     array = np.asarray(joints)
-    array = as_float_array(joints, "joints", ndim=4 if array.ndim == 4 else 3)
+    # a missing joint (NaN or infinite) is filled below, not refused
+    array = as_float_array(joints, "joints", ndim=4 if array.ndim == 4 else 3, finite=False)
     if array.shape[-2:] != (N_JOINTS, 3):
         raise ShapeError(
             f"The 'joints' parameter of {where} must be (T, 19, 3) or (N, T, 19, 3); got "
             f"{array.shape}.",
             array.shape,
         )
+    if not np.isfinite(array).all():
+        batch = array.copy() if array.ndim == 4 else array[None].copy()
+        for index, window in enumerate(batch):
+            _fill_missing(window, index if array.ndim == 4 else None)
+        array = batch if array.ndim == 4 else batch[0]
     threshold = check_finite_number(spread, "spread")
     if not threshold > 0:
         raise ParameterError(
@@ -704,8 +737,11 @@ def outlier_frames(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArra
     ShapeError
         For another shape.
     NonFiniteError
-        For NaN or infinite positions (a missing joint must be filled, or its
-        frame dropped, by the caller).
+        For a joint missing (NaN or infinite) in every frame of a window. A
+        joint missing in some frames (an untracked joint, as MediaPipe's or
+        a Kinect's) is first filled from the frames that have it, by
+        linear interpolation in time, held at the ends; the tests then
+        judge the filled window.
     ParameterError
         For a ``spread`` that is not positive, or a ``span`` that is not an
         odd int >= 3.
@@ -735,9 +771,12 @@ def repair(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArray[np.flo
     Each outlier frame becomes the linear interpolation in time, joint by
     joint, between the nearest good frames before and after it; before the
     first good frame and after the last, the nearest good frame is held.
-    Good frames are left exactly as they were. A window with no good frame
-    (nothing to interpolate from) or fewer than 3 frames is returned as it
-    is; ``outlier_frames(joints).all()`` tells the first case.
+    Good frames are left exactly as they were, but for their missing joints
+    (NaN or infinite), which are filled first, joint by joint, from the
+    frames that have them (see :func:`outlier_frames`). A window with no
+    good frame (nothing to interpolate from) or fewer than 3 frames is
+    returned so filled, as it is otherwise; ``outlier_frames(joints).all()``
+    tells the first case.
 
     Parameters
     ----------

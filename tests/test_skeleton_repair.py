@@ -179,12 +179,38 @@ def test_a_batch_is_its_windows() -> None:
     assert skeleton.repair(np.empty((0, 5, 19, 3))).shape == (0, 5, 19, 3)
 
 
+def test_missing_joints_are_filled_from_the_frames_that_have_them() -> None:
+    # an untracked joint (MediaPipe's NaN, a Kinect's dropout) over a few frames
+    truth = walk(0)
+    window = truth.copy()
+    window[3:6, 4] = np.nan
+    window[0, 7, 2] = np.inf  # at the start: the first frame that has it is held
+    repaired = skeleton.repair(window)
+    assert np.isfinite(repaired).all()
+    np.testing.assert_array_equal(
+        repaired[:, [j for j in range(19) if j not in (4, 7)]],
+        truth[:, [j for j in range(19) if j not in (4, 7)]],
+    )
+    for frame in (3, 4, 5):
+        step = (frame - 2) / 4.0
+        np.testing.assert_allclose(
+            repaired[frame, 4], truth[2, 4] + step * (truth[6, 4] - truth[2, 4])
+        )
+    np.testing.assert_array_equal(repaired[0, 7], truth[1, 7])
+    assert not skeleton.outlier_frames(window).any()  # filled, the walk is plausible
+    batch = np.stack([truth, window])
+    np.testing.assert_array_equal(skeleton.repair(batch)[1], repaired)
+    assert np.isnan(window[3, 4, 0])  # the caller's array is left as it was
+
+
 def test_bad_input_is_refused() -> None:
     window = walk(0)
-    window[3, 4, 1] = np.nan
+    window[:, 4, 1] = np.nan
     for function in (skeleton.outlier_frames, skeleton.repair):
-        with pytest.raises(NonFiniteError):
+        with pytest.raises(NonFiniteError, match=r"Joint 'waist' is missing .* in every frame"):
             function(window)
+        with pytest.raises(NonFiniteError, match="of window 1"):
+            function(np.stack([walk(0), window]))
         with pytest.raises(ShapeError, match="19, 3"):
             function(np.zeros((10, 20, 3)))
         with pytest.raises(ParameterError, match="spread"):
@@ -296,3 +322,16 @@ def test_citi_repair_costs_clean_and_outlier_clips_little(citi_all) -> None:
     print(f"\nCITI repaired: clean 1-6 -> 7-10 {clean:.4f}, 1-6 -> outlier set {outlier:.4f}")
     assert clean >= 0.925  # measured: 0.9417 (raw 0.9500)
     assert outlier >= 0.75  # measured: 0.7692 (raw 0.7802)
+
+
+def test_a_lost_frame_of_zeros_is_named_by_prepare_and_replaced_by_repair() -> None:
+    # a Kinect reports a frame it lost the person in as all zeros
+    truth = walk(0)
+    window = truth.copy()
+    window[7] = 0.0
+    with pytest.raises(ShapeError, match=r"Frames \[7\] have their shoulders on their hips"):
+        skeleton.prepare(window)
+    assert np.flatnonzero(skeleton.outlier_frames(window)).tolist() == [7]
+    repaired = skeleton.repair(window)
+    np.testing.assert_allclose(repaired[7], (truth[6] + truth[8]) / 2.0)
+    assert np.isfinite(skeleton.prepare(repaired)).all()
