@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adlstate import skeleton
+from adlstate import EmbeddingSpace, skeleton
 from adlstate.features import FeatureEncoder
 
 CITI = Path(__file__).resolve().parents[2] / "shared" / "data" / "citi"
@@ -104,14 +104,13 @@ def nearest_centre_accuracy(
     clips: np.ndarray, actions: np.ndarray, train: np.ndarray, test: np.ndarray
 ) -> float:
     """The share of ``test`` clips whose embedding is nearest their activity's
-    centre (the mean embedding of its ``train`` clips), the encoder fitted on ``train``."""
+    centre (the mean embedding of its ``train`` clips: an EmbeddingSpace's nearest
+    class, eq. 7), the encoder fitted on ``train``."""
     encoder = FeatureEncoder.fit(clips[train], actions[train])
-    known = encoder.encode_many(clips[train])
-    names = np.unique(actions[train])
-    centres = np.stack([known[actions[train] == a].mean(axis=0) for a in names])
-    tested = encoder.encode_many(clips[test])
-    named = names[np.linalg.norm(tested[:, None] - centres[None], axis=2).argmin(axis=1)]
-    return float(np.mean(named == actions[test]))
+    space = EmbeddingSpace(encoder.embedding_dim)
+    space.add_many([str(a) for a in actions[train]], encoder.encode_many(clips[train]))
+    named = space.score_many(encoder.encode_many(clips[test])).labels
+    return float(np.mean(named == actions[test].astype(str)))
 
 
 def main() -> None:

@@ -57,26 +57,43 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 
 
-@pytest.fixture(scope="session")
-def citi_clips() -> list[dict[str, object]]:
-    """The real CITI-DailyActivities 3D clips, or a skip naming the folder."""
+def _citi() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All 482 CITI clips as stored (482, 100, 19, 3), their actions and subjects
+    (482,); or a skip naming the folder."""
     data = CITI_DIR / "citi_data"
     labels = CITI_DIR / "citi_labels"
     if not data.is_dir() or not labels.is_dir():
         pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
-    action = np.load(labels / "action_labels.npy").ravel().astype(int)
-    subject = np.load(labels / "subject_labels.npy").ravel().astype(int)
-    clips = []
-    for index in range(1, 301):  # the clean set; 301-482 have corrupted frames
-        positions = np.load(data / f"citi_data_{index:04d}.npy", allow_pickle=False)
-        clips.append(
-            {
-                "action": int(action[index - 1]),
-                "subject": int(subject[index - 1]),
-                "positions": positions.reshape(100, 19, 3),
-            }
-        )
-    return clips
+    actions = np.load(labels / "action_labels.npy").ravel().astype(int)
+    subjects = np.load(labels / "subject_labels.npy").ravel().astype(int)
+    positions = np.stack(
+        [
+            np.load(data / f"citi_data_{index:04d}.npy", allow_pickle=False).reshape(100, 19, 3)
+            for index in range(1, actions.shape[0] + 1)
+        ]
+    )
+    return positions, actions, subjects
+
+
+@pytest.fixture(scope="session")
+def citi_clips() -> list[dict[str, object]]:
+    """The real CITI-DailyActivities 3D clips of the clean set, or a skip naming the folder."""
+    positions, actions, subjects = _citi()
+    # the clean set; 301-482 have corrupted frames
+    return [
+        {"action": int(actions[i]), "subject": int(subjects[i]), "positions": positions[i]}
+        for i in range(300)
+    ]
+
+
+@pytest.fixture(scope="session")
+def citi_all() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All 482 CITI clips converted (482, 100, 19, 3) (clips 301-482 have corrupted
+    frames), their actions and subjects (482,); or a skip naming the folder."""
+    from adlstate import skeleton
+
+    positions, actions, subjects = _citi()
+    return np.stack([skeleton.from_citi(clip) for clip in positions]), actions, subjects
 
 
 POSTGRES_URL = os.environ.get(

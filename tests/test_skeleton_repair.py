@@ -8,15 +8,12 @@ subjects 7-10), skipping when the data folder is absent.
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from adlstate import NonFiniteError, ParameterError, ShapeError, skeleton
+from adlstate import EmbeddingSpace, NonFiniteError, ParameterError, ShapeError, skeleton
 from adlstate.features import FeatureEncoder
 
 from .test_skeleton_prepare import _BODY, rotation
@@ -223,43 +220,16 @@ def test_bad_input_is_refused() -> None:
 
 # --- real CITI clips -------------------------------------------------------------------
 
-CITI_DIR = Path(
-    os.environ.get(
-        "ADLSTATE_CITI_DIR", Path(__file__).resolve().parents[2] / "shared" / "data" / "citi"
-    )
-)
-
-
-@pytest.fixture(scope="module")
-def citi_all():
-    """All 482 CITI clips converted (482, 100, 19, 3), actions, subjects (482,); or a
-    skip naming the folder (as conftest's citi_clips, which has the clean set only)."""
-    data, labels = CITI_DIR / "citi_data", CITI_DIR / "citi_labels"
-    if not data.is_dir() or not labels.is_dir():
-        pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
-    actions = np.load(labels / "action_labels.npy").ravel().astype(int)
-    subjects = np.load(labels / "subject_labels.npy").ravel().astype(int)
-    clips = np.stack(
-        [
-            skeleton.from_citi(
-                np.load(data / f"citi_data_{i:04d}.npy", allow_pickle=False).reshape(100, 19, 3)
-            )
-            for i in range(1, 483)
-        ]
-    )
-    return clips, actions, subjects
-
 
 def _accuracy(clips, actions, train, test) -> float:
     """The share of ``test`` clips nearest their activity's centre (the mean of its
-    ``train`` clips' embeddings), the FeatureEncoder fitted on ``train``."""
+    ``train`` clips' embeddings: an EmbeddingSpace's nearest class, eq. 7), the
+    FeatureEncoder fitted on ``train``."""
     encoder = FeatureEncoder.fit(clips[train], actions[train])
-    known = encoder.encode_many(clips[train])
-    names = np.unique(actions[train])
-    centres = np.stack([known[actions[train] == a].mean(axis=0) for a in names])
-    tested = encoder.encode_many(clips[test])
-    named = names[np.linalg.norm(tested[:, None] - centres[None], axis=2).argmin(axis=1)]
-    return float(np.mean(named == actions[test]))
+    space = EmbeddingSpace(encoder.embedding_dim)
+    space.add_many([str(a) for a in actions[train]], encoder.encode_many(clips[train]))
+    named = space.score_many(encoder.encode_many(clips[test])).labels
+    return float(np.mean(named == actions[test].astype(str)))
 
 
 def _glitched(window: np.ndarray, rng: np.random.Generator) -> np.ndarray:
