@@ -283,7 +283,7 @@ def predict(model: nn.Module, inputs: Inputs, *, batch_size: int = 256) -> NDArr
 
 def _class_indices(labels: Any) -> NDArray[np.int64]:
     """``labels`` (N,) as class indices >= 0, or a named error."""
-    values = np.asarray(labels) if not isinstance(labels, (str, bytes)) else np.asarray(None)
+    values = np.asarray(labels)  # a str or bytes is 0-d of kind U or S: refused below
     if values.ndim != 1 or values.dtype.kind not in "iu":
         raise ShapeError(
             f"The 'labels' must be class indices (N,) of ints; got {type(labels).__name__} of "

@@ -386,8 +386,7 @@ class Store:
             }
         try:
             with ExitStack() as stack:
-                if self._writer is None:
-                    raise StoreError("The store is closed.", self.url)
+                self._check_open()
                 shared = self._writer.driver_connection if self.in_memory else None
                 if shared is not None and shared.in_transaction:
                     # An in-memory database is one connection: a read inside its open
@@ -770,8 +769,7 @@ class Store:
         PostgreSQL locks the users' rows. Commits on exit, rolls back on error
         (:class:`_Write`, as :meth:`transaction`).
         """
-        if self._writer is None:
-            raise StoreError("The store is closed.", self.url)
+        self._check_open()
         ids = sorted(set(user_ids))
         began: list[Writer] = []
 

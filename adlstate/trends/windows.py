@@ -34,22 +34,22 @@ def as_datetime(value: Any, name: str) -> datetime:
 
 def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[datetime]:
     """The starts of the windows ``by`` that cover ``[start, end)``."""
-    if not isinstance(by, (str, timedelta)):
+    if isinstance(by, timedelta):
+        if by <= timedelta(0):
+            raise ParameterError(f"The 'by' window must be positive; got {by!r}.", by)
+        step, first = by, start
+    elif not isinstance(by, str) or by not in ("day", "week", "month"):
         raise ParameterError(
             f"The 'by' parameter must be 'day', 'week', 'month' or a timedelta; got "
             f"{type(by).__name__} {by!r}.",
             by,
         )
-    if isinstance(by, timedelta):
-        if by <= timedelta(0):
-            raise ParameterError(f"The 'by' window must be positive; got {by!r}.", by)
-        step, first = by, start
     elif by == "day":
         step, first = _FIXED["day"], start.replace(hour=0, minute=0, second=0, microsecond=0)
     elif by == "week":
         midnight = start.replace(hour=0, minute=0, second=0, microsecond=0)
         step, first = _FIXED["week"], midnight - timedelta(days=midnight.weekday())
-    elif by == "month":
+    else:  # month
         starts = []
         current = start.replace(day=1, hour=0, minute=0, second=0, microsecond=0)
         while current < end:
@@ -58,10 +58,6 @@ def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[d
                 year=current.year + current.month // 12, month=current.month % 12 + 1
             )
         return starts
-    else:
-        raise ParameterError(
-            f"The 'by' parameter must be 'day', 'week', 'month' or a timedelta; got {by!r}.", by
-        )
     count = max(0, -((first - end) // step))  # ceil, in whole microseconds
     if count > MAX_WINDOWS:
         raise ParameterError(
