@@ -18,7 +18,11 @@ and the same ~20,000 with ``habit_window=200`` (classes of the latest 200).
 Each series of timed runs starts with the set-up's dirty pages written
 back (``settled``), and synchronous FULL, whose commits wait on the disk,
 is taken in 40 short alternating turns on one raw connection, as
-PostgreSQL is.
+PostgreSQL is. The *floor* is raw's one-row transactions with an
+``EmbeddingSpace``'s score and add of each row between them (the nearest
+class and eq. 5-8 alone: no decision, no checks, no tracker), against raw
+alone: what an observe built on this core's statistics could reach at
+best, since the work between two commits also slows the commits.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import sqlalchemy as sa
 
-from adlstate import Tracker
+from adlstate import EmbeddingSpace, Tracker
 from adlstate.simulate import World
 from adlstate.store import Store
 from adlstate.store.codec import encode
@@ -157,6 +161,31 @@ def raw_rate(connection: sqlite3.Connection, rows) -> float:
 def raw_single(path: Path, rows, synchronous: str) -> float:
     connection = raw_connection(path, synchronous)
     rate = raw_rate(connection, rows)
+    connection.close()
+    return rate
+
+
+def floor_space(world: World, per_class: int = 300) -> EmbeddingSpace:
+    """A bare space of ``per_class`` members of each of the world's ADLs."""
+    space = EmbeddingSpace(world.dim)
+    for label in world.labels:
+        space.add_many([label] * per_class, world.performances(label, per_class)[0])
+    return space
+
+
+def raw_with_space(path: Path, rows, space: EmbeddingSpace, embeddings, labels) -> float:
+    """Raw's one-row transactions with ``space.score`` and ``space.add`` of each row
+    between them: eq. 5-8 and the nearest class alone, without the decision, the
+    checks or the tracker. No store doing that work in this core can be faster."""
+    connection = raw_connection(path, "normal")
+    start = time.perf_counter()
+    for i, row in enumerate(rows):
+        space.score(embeddings[i])
+        space.add(labels[i % len(labels)], embeddings[i])
+        connection.execute("BEGIN")
+        connection.execute(SQL, row)
+        connection.execute("COMMIT")
+    rate = len(rows) / (time.perf_counter() - start)
     connection.close()
     return rate
 
@@ -402,6 +431,19 @@ def main() -> None:
         report("durable observe, one transaction each", pairs, 0.5)
         print("    " + cpu_pairs(PAIRS))
         tracker.close()
+        pairs = []
+        settled()
+        for k in range(PAIRS):
+            raw = raw_single(folder / f"raw_alone_{k}.db", rows, "normal")
+            floor = raw_with_space(
+                folder / f"raw_floor_{k}.db", rows, floor_space(world), embeddings, world.labels
+            )
+            pairs.append((floor, raw))
+        report("floor: raw + EmbeddingSpace score and add", pairs, 0.5, baseline="raw alone")
+        print(
+            "    the floor is raw's transactions with eq. 5-8 of each row between them (~300 "
+            "members/class, no decision): an observe in this core is at most as fast"
+        )
 
         batch_e, batch_m = stream(world, N_BATCH)
         batch_rows = raw_rows(batch_e, batch_m, world.labels)
