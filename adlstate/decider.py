@@ -167,14 +167,15 @@ class Decider:
         policy = self.policy
         own = profile.calibration.get(label, [])
         personal = len(own) >= policy.own_calibration_min
-        key: Any = ("own", len(own)) if personal else ("population", size)
+        own_class = label in profile.active
+        key: Any = ("own", len(own)) if personal else ("population", size, own_class)
         cached = profile.thresholds.get(label)
         if cached is not None and cached[0] == key:
             return cached[1:]
         if personal:
             scores = np.sort(np.asarray(own[-policy.calibration_window :], dtype=np.float64))
         else:
-            scores = self.population.r_scores(label, size)
+            scores = self.population.r_scores(label, size, own_class)
         t_unseen, t_atypical = calibration.conformal_thresholds(
             scores, policy.alpha_unseen, policy.alpha_atypical
         )

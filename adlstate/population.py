@@ -47,9 +47,12 @@ __all__ = [
     "off_span_ratio",
     "random_offset_scores",
     "shape_scores",
+    "stored_groups",
+    "within_subject",
 ]
 
-#: ("r" or "b", a class label or None for the pool, a size key).
+#: (kind: "r", "b", "p", "o" or "g", see :meth:`Population.calibrate`; a class label or
+#: None for the pool; a size key).
 CalibrationKey = tuple[str, str | None, int]
 
 #: Folds of the cross-fitted shape calibration. Ten, not three: a shape fitted on
@@ -111,6 +114,29 @@ def ledoit_wolf_shrinkage(centred: NDArray[np.float64]) -> float:
     if delta <= 0.0:
         return 1.0
     return float(min(max(beta, 0.0), delta) / delta)
+
+
+def within_subject(
+    members: NDArray[np.float64], groups: NDArray[np.int64]
+) -> NDArray[np.float64] | None:
+    """Each member's offset from its own subject's mean, (n', dim), for the n'
+    members of subjects with at least two.
+
+    An offset from the mean of a subject's n_s members (itself included) is
+    scaled by ``sqrt(n_s / (n_s - 1))``, so that every row has the spread of
+    one repetition about that person's own centre, whatever n_s. None where
+    fewer than two subjects repeat.
+    """
+    subjects, counts = np.unique(groups, return_counts=True)
+    repeated = subjects[counts >= 2]
+    if repeated.shape[0] < 2:
+        return None
+    rows = []
+    for subject in repeated:
+        own = members[groups == subject]
+        n = own.shape[0]
+        rows.append((own - own.mean(axis=0)) * math.sqrt(n / (n - 1)))
+    return np.concatenate(rows)
 
 
 def fit_shape(members: NDArray[np.float64]) -> ClassShape | None:
@@ -263,7 +289,11 @@ class Population:
     :func:`adlstate.calibration.few_shot_scores`, or, where :attr:`groups`
     names each member's subject, within subjects:
     :func:`adlstate.calibration.grouped_few_shot_scores`); ``scores[("b", label,
-    SHAPE_REVISION)]`` those of b. Label None is the pool of every class.
+    SHAPE_REVISION)]`` those of b. Where :attr:`groups` is given,
+    ``scores[("o", label, size)]`` serve a class of the user's own
+    (:meth:`_own_class_scores`) and ``scores[("g", label, 0)]`` hold the
+    groups, so that a reopened tracker has them. Label None is the pool of
+    every class.
     """
 
     seed_id: int
@@ -351,6 +381,11 @@ class Population:
             computed[("r", None, size)] = together[order]
             if size < 0:
                 computed[("p", None, size)] = np.concatenate(ranges)[order]
+        if self.groups is not None:
+            computed.update(self._own_class_scores(personal_min))
+            for label in labels:
+                if ("g", label, 0) not in self.scores:
+                    computed[("g", label, 0)] = self.groups[label].astype(np.float64)
         for label in labels:
             self.shapes[label] = fit_shape(self.members[label])
         if ("b", None, SHAPE_REVISION) not in self.scores:
@@ -364,9 +399,55 @@ class Population:
         self.scores.update(computed)
         return computed
 
-    def r_scores(self, label: str, size: int) -> NDArray[np.float64]:
+    def _own_class_scores(self, personal_min: int) -> dict[CalibrationKey, NDArray[np.float64]]:
+        """r's scores for a class of the user's own, within subjects: a repetition
+        against a class of n other repetitions (:func:`within_subject`), at every
+        size a user's own class can have. Keys ("o", label or None, size); a class
+        in which fewer than two subjects repeat has none (the pool serves it)."""
+        assert self.groups is not None
+        computed: dict[CalibrationKey, NDArray[np.float64]] = {}
+        offsets: dict[str, NDArray[np.float64]] = {}
+        for label, members in self.members.items():
+            found = within_subject(members, self.groups[label])
+            if found is not None and found.shape[0] >= 3:
+                offsets[label] = found
+        if not offsets:
+            return computed
+        grams = {
+            label: calibration.centred_gram(rows)
+            for label, rows in offsets.items()
+            if rows.shape[0] <= calibration.LOO_MAX
+        }
+        for size in sorted({s for s in self.sizes(personal_min) if s >= 3}):
+            if ("o", None, size) in self.scores:
+                continue
+            parts = []
+            for index, label in enumerate(self.members):
+                if label not in offsets:
+                    continue
+                rng = np.random.default_rng([self.seed_id, index, size + 2000])
+                part = calibration.population_scores(offsets[label], size, rng, grams.get(label))
+                parts.append(part)
+                computed[("o", label, size)] = part
+            computed[("o", None, size)] = np.sort(np.concatenate(parts), kind="stable")
+        return computed
+
+    def r_scores(self, label: str, size: int, own_class: bool = False) -> NDArray[np.float64]:
         """The calibration of r for ``label`` at key ``size``: its own scores where
-        :attr:`calibrates_itself` accepts them, else the pool of every seed class."""
+        :attr:`calibrates_itself` accepts them, else the pool of every seed class.
+
+        ``own_class``: for a class of the user's own (their performances alone),
+        the within-subject scores where the seed named its subjects
+        (:meth:`_own_class_scores`); the population's class, which mixes people,
+        is calibrated on draws that mix them too.
+        """
+        if own_class and size >= 0:
+            within = self.scores.get(("o", label, size))
+            if within is not None and self.calibrates_itself(within.shape[0]):
+                return within
+            pooled = self.scores.get(("o", None, size))
+            if pooled is not None:
+                return pooled
         own = self.scores.get(("r", label, size))  # None for a class of one user alone
         if own is not None and self.calibrates_itself(own.shape[0]):
             return own
@@ -386,6 +467,26 @@ class Population:
         own = self.scores[("b", label, SHAPE_REVISION)]
         pooled = self.scores[("b", None, SHAPE_REVISION)]
         return own if self.calibrates_itself(own.shape[0]) else pooled
+
+
+def stored_groups(
+    stored: Mapping[CalibrationKey, NDArray[np.float64]], members: Mapping[str, NDArray[np.float64]]
+) -> dict[str, NDArray[np.int64]] | None:
+    """The seed's subjects by class, as :meth:`Population.calibrate` stored them
+    (keys ("g", label, 0)); None where the seed named none. Raises ValueError
+    naming the class whose stored subjects do not match its members."""
+    if not any(key[0] == "g" for key in stored):
+        return None
+    groups = {}
+    for label, rows in members.items():
+        codes = stored.get(("g", label, 0))
+        if codes is None or codes.shape != (rows.shape[0],) or not (codes == np.round(codes)).all():
+            raise ValueError(
+                f"the stored subjects of seed class {label!r} do not match its "
+                f"{rows.shape[0]} members"
+            )
+        groups[label] = codes.astype(np.int64)
+    return groups
 
 
 def needs_pool(m: int, alpha: float) -> bool:

@@ -44,7 +44,7 @@ from adlstate.motion import MotionGate
 from adlstate.nonconformity import Nonconformity
 from adlstate.observation import DECISION_COLUMNS, Observation, Observations
 from adlstate.policy import NEW_CLASS_MIN, Policy
-from adlstate.population import Population
+from adlstate.population import Population, stored_groups
 from adlstate.profile import UserProfile
 from adlstate.state import State
 from adlstate.store import ConcurrentWriteError, Store, Writer
@@ -284,6 +284,14 @@ class Tracker:
             shared.frozen = True
             classes[label] = shared
             members[label] = rows
+        stored = self.store.calibration(seed_id)
+        if groups is None:
+            try:
+                by_label = stored_groups(stored, members)
+            except ValueError as exc:
+                raise StoreError(f"Seed {seed_id} is damaged: {exc}.", seed_id) from None
+        else:
+            by_label = {label: groups[keys == label] for label in classes}
         population = Population(
             seed_id=seed_id,
             dim=record.dim,
@@ -291,12 +299,12 @@ class Tracker:
             gate=MotionGate(record.m_min, record.m_max),
             classes=classes,
             members=members,
-            groups=None if groups is None else {label: groups[keys == label] for label in classes},
+            groups=by_label,
         )
         decider = Decider(population, self.policy)
         # Computed once per seed and stored with it; only what is missing (an
         # older store, a larger personal_min) is computed here, never in observe.
-        computed = population.calibrate(self.policy.personal_min, self.store.calibration(seed_id))
+        computed = population.calibrate(self.policy.personal_min, stored)
         if computed:
             self.store.put_calibration(seed_id, computed)
         decider.prepare()
@@ -320,8 +328,10 @@ class Tracker:
         user's few-shot centres (one or two enrolled trials) are then
         calibrated on how far a seed subject's own repetition falls from
         their other trials, not another subject's
-        (:func:`adlstate.calibration.grouped_few_shot_scores`). The scores
-        are stored with the seed; the groups themselves are not.
+        (:func:`adlstate.calibration.grouped_few_shot_scores`), and a
+        class of the user's own on the seed subjects' repetitions about
+        their own means (:func:`adlstate.population.within_subject`). The
+        scores and the subjects (as codes) are stored with the seed.
 
         Fits the motion gate to ``motions`` (unless ``gate`` is given) and
         the population calibration. Every class needs at least 3 members.

@@ -241,6 +241,8 @@ def test_within_subject_calibration_keeps_the_guarantee_and_tightens_it(enrol) -
     rng, performer, labels, rows, groups = subjects_world(3 + enrol, dim, k, subjects=8, trials=4)
     motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(len(labels), 19)))
     flagged: dict[bool, list[float]] = {True: [], False: []}
+    unseen: dict[bool, list[float]] = {True: [], False: []}
+    atypical: dict[bool, list[float]] = {True: [], False: []}
     thresholds: dict[bool, float] = {}
     calibrated: dict[bool, int] = {}
     for grouped in (True, False):
@@ -254,17 +256,85 @@ def test_within_subject_calibration_keeps_the_guarantee_and_tightens_it(enrol) -
                 tracker.observe_many(name, e, motions[:enrol], labels=[f"adl_{j}"] * enrol)
             for j in range(k):
                 made = tracker.observe_many(name, own[j] + rng.normal(size=(10, dim)), motions[:10])
-                # r beyond the threshold: unseen or atypical (equal alphas, one threshold)
-                flagged[grouped].append(float(np.mean([o.score > o.t_unseen for o in made])))
-                thresholds[grouped] = made[0].t_unseen
+                states = list(made.states)
+                unseen[grouped].append(states.count("unseen") / 10)
+                atypical[grouped].append(states.count("atypical") / 10)
+                flagged[grouped].append(unseen[grouped][-1] + atypical[grouped][-1])
+                # r's conformal threshold (t_unseen may be scaled by the joint test of a
+                # class without a shape; with equal alphas t_atypical is r's own)
+                thresholds[grouped] = made[0].t_atypical
                 calibrated[grouped] = made[0].n_calibration
         tracker.close()
-    rates = np.array(flagged[True])
     # within-subject: every (held-out trial, enrolled trials) of a subject, 8 x 4 x 3 per class
     assert calibrated[True] == 96
     m = calibrated[True]
-    spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 1200))
-    assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
-    print(f"flagged {rates.mean():.3f} grouped, {np.mean(flagged[False]):.3f} not; t {thresholds}")
+    for rates in (np.array(unseen[True]), np.array(atypical[True])):
+        spread = max(
+            rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 1200)
+        )
+        assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
+    print(
+        f"unseen {np.mean(unseen[True]):.3f} atypical {np.mean(atypical[True]):.3f} grouped, "
+        f"flagged {np.mean(flagged[False]):.3f} not; t {thresholds}"
+    )
     assert thresholds[True] < 0.7 * thresholds[False]
     assert np.mean(flagged[False]) < np.mean(flagged[True])
+
+
+def repeating_world(seed: int, dim: int, k: int, subjects: int, trials: int):
+    """Classes whose repetitions vary along three directions of their own, while people
+    differ from one another in every direction (an offset not shaped like the class)."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(k, dim)) * 10 * np.sqrt(dim)
+    scales = np.full(dim, 0.3)
+    scales[:3] = 3.0
+    bases = [np.linalg.qr(rng.normal(size=(dim, dim)))[0] for _ in range(k)]
+
+    def performer():
+        offset = rng.normal(size=(k, dim))
+        own = centres + offset / np.linalg.norm(offset, axis=1, keepdims=True) * 6.0
+
+        def repeat(j: int, n: int) -> np.ndarray:
+            return own[j] + rng.normal(size=(n, dim)) * scales @ bases[j].T
+
+        return own, repeat
+
+    labels, rows, groups = [], [], []
+    for s in range(subjects):
+        _, repeat = performer()
+        for j in range(k):
+            rows.append(repeat(j, trials))
+            labels += [f"adl_{j}"] * trials
+            groups += [s] * trials
+    return rng, performer, labels, np.concatenate(rows), groups
+
+
+def test_a_class_of_the_users_own_is_calibrated_on_repetitions_not_on_people() -> None:
+    """Five enrolled trials make the user's own class: its r is calibrated on a seed
+    subject's repetition against a class of their own other repetitions. Draws of
+    the whole seed class mix people, whose offsets (here in every direction) make
+    such a class rounder than one person's, and its r's threshold too tight: 12% of
+    typical performances were flagged atypical at alpha 0.05 in a household with
+    such offsets (issue 13)."""
+    alpha, k, dim = 0.05, 4, 32
+    rng, performer, labels, rows, groups = repeating_world(11, dim, k, subjects=8, trials=12)
+    motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(len(labels), 19)))
+    tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
+    tracker.seed(labels, rows, motions, groups=groups)
+    unseen, atypical = [], []
+    for u in range(12):
+        _, repeat = performer()
+        for j in range(k):
+            tracker.observe_many(f"u{u}", repeat(j, 5), motions[:5], labels=[f"adl_{j}"] * 5)
+        for j in range(k):
+            made = tracker.observe_many(f"u{u}", repeat(j, 20), motions[:20])
+            states = list(made.states)
+            unseen.append(states.count("unseen") / 20)
+            atypical.append(states.count("atypical") / 20)
+            m = made[0].n_calibration
+    for rates in (np.array(unseen), np.array(atypical)):
+        spread = max(
+            rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 960)
+        )
+        assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
+    print(f"unseen {np.mean(unseen):.3f}, atypical {np.mean(atypical):.3f}, m {m}")

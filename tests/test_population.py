@@ -17,6 +17,7 @@ from adlstate.population import (
     off_span_ratio,
     random_offset_scores,
     shape_scores,
+    within_subject,
 )
 
 
@@ -335,3 +336,55 @@ def test_b_scores_of_an_earlier_shape_rule_are_computed_again(tmp_path) -> None:
         np.testing.assert_array_equal(stored[key], values)  # b computed again, and stored
     kept = {key for key in stored if key[0] == "b" and key[2] == SHAPE_REVISION - 1}
     assert len(kept) == len([key for key in current if key[0] == "b"])  # the old rows stay
+
+
+def test_within_subject_offsets_are_repetitions_about_each_subjects_own_mean(rng) -> None:
+    members = rng.normal(size=(9, 3))
+    groups = np.array([0, 0, 0, 1, 1, 2, 0, 1, 3])  # subjects 2 and 3 do not repeat
+    offsets = within_subject(members, groups)
+    assert offsets is not None and offsets.shape == (7, 3)
+    expected = []
+    for subject in (0, 1):
+        own = members[groups == subject]
+        n = own.shape[0]
+        for i in range(n):
+            # a repetition's offset from the mean of the subject's other trials, scaled
+            # to the spread of one trial about the subject's centre: the same direction
+            others = np.delete(own, i, axis=0).mean(axis=0)
+            expected.append((own[i] - others) * (n - 1) / n * np.sqrt(n / (n - 1)))
+    np.testing.assert_allclose(offsets, np.array(expected), atol=1e-12)
+    assert within_subject(members, np.array([0, 0, 1, 2, 3, 4, 5, 6, 7])) is None
+
+
+def test_the_seeds_subjects_are_stored_and_a_reopened_tracker_calibrates_with_them(
+    tmp_path,
+) -> None:
+    import sqlalchemy as sa
+
+    from adlstate import StoreError
+    from adlstate.store.schema import seed_calibration
+
+    rng = np.random.default_rng(3)
+    rows = np.concatenate([rng.normal(size=(12, 4)), rng.normal(size=(12, 4)) + 9])
+    motions = np.exp(rng.normal(0, 0.1, size=(24, 19)))
+    groups = list(range(4)) * 6
+    path = tmp_path / "grouped.db"
+    with Tracker(path) as tracker:
+        tracker.seed(["a"] * 12 + ["b"] * 12, rows, motions, groups=groups)
+        stored = tracker.store.calibration(1)
+    np.testing.assert_array_equal(stored[("g", "a", 0)], groups[:12])
+    assert ("o", "a", 5) in stored and ("o", None, 5) in stored
+    # a larger personal_min asks for few-shot sizes not stored: computed within subjects
+    with Tracker(path, personal_min=6) as reopened:
+        computed = reopened.store.calibration(1)[("r", "a", -5)]
+    with Tracker(":memory:", personal_min=6) as fresh:
+        fresh.seed(["a"] * 12 + ["b"] * 12, rows, motions, groups=groups)
+        np.testing.assert_array_equal(fresh.store.calibration(1)[("r", "a", -5)], computed)
+    with Tracker(path) as damaged, damaged.store.transaction() as connection:
+        connection.execute(
+            sa.update(seed_calibration)
+            .where(seed_calibration.c.kind == "g", seed_calibration.c.label == "b")
+            .values(scores=b"\x00" * 8)
+        )
+    with pytest.raises(StoreError, match="'b'"):
+        Tracker(path)

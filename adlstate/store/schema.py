@@ -60,8 +60,10 @@ seed_embeddings = sa.Table(
 )
 
 #: The decision's calibration scores of a seed (adlstate.population), computed
-#: once when the seed is made: (kind "r", "b" or "p" (the population's range of
-#: r's few-shot draws), label, "" for the pool, size).
+#: once when the seed is made: (kind "r", "b", "p" (the population's range of
+#: r's few-shot draws), "o" (r of a user's own class, within subjects) or "g"
+#: (the seed subject of each member, as codes; size 0), label, "" for the pool,
+#: size).
 seed_calibration = sa.Table(
     "seed_calibration",
     metadata,
