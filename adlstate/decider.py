@@ -14,8 +14,11 @@ Calibration of class k: the user's own labelled performances of k once
 there are ``own_calibration_min`` of them (the last ``calibration_window``),
 else the population seed's class k resampled at the size of the user's
 class (:mod:`adlstate.calibration` states the guarantee and its
-assumption). A seed class of m members gives finite thresholds at level
-alpha only when ceil((1 - alpha)(m + 1)) <= m (m >= 19 at alpha = 0.05):
+assumption); for a class of the user's own, where the seed named its
+subjects, resampled from the seed subjects' repetitions about their own
+means (:meth:`~adlstate.population.Population.r_scores`). A seed class
+of m members gives finite thresholds at level alpha only when
+ceil((1 - alpha)(m + 1)) <= m (m >= 19 at alpha = 0.05):
 ``calibration="auto"`` then pools the scores of every seed class, resampled
 at the same size (r is scale-free, so pooled scores are exchangeable with a
 new one to the extent the classes share a shape); ``"class"`` never pools,

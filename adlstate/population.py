@@ -42,6 +42,7 @@ __all__ = [
     "Population",
     "equal_error_split",
     "fit_shape",
+    "group_scores",
     "ledoit_wolf_shrinkage",
     "noise_edge",
     "off_span_ratio",
@@ -291,9 +292,9 @@ class Population:
     :func:`adlstate.calibration.grouped_few_shot_scores`); ``scores[("b", label,
     SHAPE_REVISION)]`` those of b. Where :attr:`groups` is given,
     ``scores[("o", label, size)]`` serve a class of the user's own
-    (:meth:`_own_class_scores`) and ``scores[("g", label, 0)]`` hold the
-    groups, so that a reopened tracker has them. Label None is the pool of
-    every class.
+    (:meth:`_own_class_scores`); the groups themselves are stored with the
+    seed (:func:`group_scores`, read back by :func:`stored_groups`). Label
+    None is the pool of every class.
     """
 
     seed_id: int
@@ -306,7 +307,8 @@ class Population:
     calibrates_itself: Callable[[int], bool] = field(default=lambda m: True)
     shapes: dict[str, ClassShape | None] = field(default_factory=dict)
     #: Per class, the seed subject (an integer code) of each member, when the seed
-    #: named them: few-shot centres are then calibrated within subjects.
+    #: named them: few-shot centres and a user's own classes are then calibrated
+    #: within subjects.
     groups: dict[str, NDArray[np.int64]] | None = None
     scores: dict[CalibrationKey, NDArray[np.float64]] = field(default_factory=dict)
     _space: EmbeddingSpace | None = field(default=None, init=False, repr=False, compare=False)
@@ -383,9 +385,6 @@ class Population:
                 computed[("p", None, size)] = np.concatenate(ranges)[order]
         if self.groups is not None:
             computed.update(self._own_class_scores(personal_min))
-            for label in labels:
-                if ("g", label, 0) not in self.scores:
-                    computed[("g", label, 0)] = self.groups[label].astype(np.float64)
         for label in labels:
             self.shapes[label] = fit_shape(self.members[label])
         if ("b", None, SHAPE_REVISION) not in self.scores:
@@ -402,34 +401,27 @@ class Population:
     def _own_class_scores(self, personal_min: int) -> dict[CalibrationKey, NDArray[np.float64]]:
         """r's scores for a class of the user's own, within subjects: a repetition
         against a class of n other repetitions (:func:`within_subject`), at every
-        size a user's own class can have. Keys ("o", label or None, size); a class
-        in which fewer than two subjects repeat has none (the pool serves it)."""
+        size a user's own class can have; keys ("o", label, size). A class in
+        which fewer than two subjects repeat has none. Only sizes not stored are
+        computed."""
         assert self.groups is not None
         computed: dict[CalibrationKey, NDArray[np.float64]] = {}
-        offsets: dict[str, NDArray[np.float64]] = {}
-        for label, members in self.members.items():
-            found = within_subject(members, self.groups[label])
-            if found is not None and found.shape[0] >= 3:
-                offsets[label] = found
-        if not offsets:
-            return computed
-        grams = {
-            label: calibration.centred_gram(rows)
-            for label, rows in offsets.items()
-            if rows.shape[0] <= calibration.LOO_MAX
-        }
-        for size in sorted({s for s in self.sizes(personal_min) if s >= 3}):
-            if ("o", None, size) in self.scores:
+        sizes = sorted({size for size in self.sizes(personal_min) if size >= 3})
+        for index, (label, members) in enumerate(self.members.items()):
+            missing = [size for size in sizes if ("o", label, size) not in self.scores]
+            offsets = within_subject(members, self.groups[label]) if missing else None
+            if offsets is None or offsets.shape[0] < 3:
                 continue
-            parts = []
-            for index, label in enumerate(self.members):
-                if label not in offsets:
-                    continue
+            gram = (
+                calibration.centred_gram(offsets)
+                if offsets.shape[0] <= calibration.LOO_MAX
+                else None
+            )
+            for size in missing:
                 rng = np.random.default_rng([self.seed_id, index, size + 2000])
-                part = calibration.population_scores(offsets[label], size, rng, grams.get(label))
-                parts.append(part)
-                computed[("o", label, size)] = part
-            computed[("o", None, size)] = np.sort(np.concatenate(parts), kind="stable")
+                computed[("o", label, size)] = calibration.population_scores(
+                    offsets, size, rng, gram
+                )
         return computed
 
     def r_scores(self, label: str, size: int, own_class: bool = False) -> NDArray[np.float64]:
@@ -437,17 +429,15 @@ class Population:
         :attr:`calibrates_itself` accepts them, else the pool of every seed class.
 
         ``own_class``: for a class of the user's own (their performances alone),
-        the within-subject scores where the seed named its subjects
-        (:meth:`_own_class_scores`); the population's class, which mixes people,
-        is calibrated on draws that mix them too.
+        the class's within-subject scores where the seed named its subjects
+        (:meth:`_own_class_scores`) and :attr:`calibrates_itself` accepts them;
+        otherwise, as for the population's class, which mixes people, draws
+        that mix them too.
         """
-        if own_class and size >= 0:
+        if own_class:
             within = self.scores.get(("o", label, size))
             if within is not None and self.calibrates_itself(within.shape[0]):
                 return within
-            pooled = self.scores.get(("o", None, size))
-            if pooled is not None:
-                return pooled
         own = self.scores.get(("r", label, size))  # None for a class of one user alone
         if own is not None and self.calibrates_itself(own.shape[0]):
             return own
@@ -469,6 +459,18 @@ class Population:
         return own if self.calibrates_itself(own.shape[0]) else pooled
 
 
+def group_scores(
+    labels: list[str], codes: NDArray[np.int64]
+) -> dict[CalibrationKey, NDArray[np.float64]]:
+    """The seed's subjects (one code per row, in the order of ``labels``) as the
+    calibration entries :func:`stored_groups` reads: ("g", label, 0), the codes of
+    the class's members in seed order."""
+    keys = np.asarray(labels, dtype=object)
+    return {
+        ("g", label, 0): codes[keys == label].astype(np.float64) for label in dict.fromkeys(labels)
+    }
+
+
 def stored_groups(
     stored: Mapping[CalibrationKey, NDArray[np.float64]], members: Mapping[str, NDArray[np.float64]]
 ) -> dict[str, NDArray[np.int64]] | None:
@@ -480,7 +482,12 @@ def stored_groups(
     groups = {}
     for label, rows in members.items():
         codes = stored.get(("g", label, 0))
-        if codes is None or codes.shape != (rows.shape[0],) or not (codes == np.round(codes)).all():
+        if (
+            codes is None
+            or codes.shape != (rows.shape[0],)
+            or not (np.abs(codes) < 2**53).all()  # NaN and infinity fail too
+            or not (codes == np.round(codes)).all()
+        ):
             raise ValueError(
                 f"the stored subjects of seed class {label!r} do not match its "
                 f"{rows.shape[0]} members"

@@ -44,7 +44,7 @@ from adlstate.motion import MotionGate
 from adlstate.nonconformity import Nonconformity
 from adlstate.observation import DECISION_COLUMNS, Observation, Observations
 from adlstate.policy import NEW_CLASS_MIN, Policy
-from adlstate.population import Population, stored_groups
+from adlstate.population import Population, group_scores, stored_groups
 from adlstate.profile import UserProfile
 from adlstate.state import State
 from adlstate.store import ConcurrentWriteError, Store, Writer
@@ -269,7 +269,7 @@ class Tracker:
             )
         return self._decider
 
-    def _load_population(self, seed_id: int, groups: NDArray[np.int64] | None = None) -> None:
+    def _load_population(self, seed_id: int) -> None:
         record = self.store.latest_seed()
         assert record is not None
         labels, embeddings, _ = self.store.seed_data(seed_id)
@@ -285,13 +285,10 @@ class Tracker:
             classes[label] = shared
             members[label] = rows
         stored = self.store.calibration(seed_id)
-        if groups is None:
-            try:
-                by_label = stored_groups(stored, members)
-            except ValueError as exc:
-                raise StoreError(f"Seed {seed_id} is damaged: {exc}.", seed_id) from None
-        else:
-            by_label = {label: groups[keys == label] for label in classes}
+        try:
+            by_label = stored_groups(stored, members)
+        except ValueError as exc:
+            raise StoreError(f"Seed {seed_id} is damaged: {exc}.", seed_id) from None
         population = Population(
             seed_id=seed_id,
             dim=record.dim,
@@ -405,6 +402,7 @@ class Tracker:
                 numbering: dict[str | int, int] = {}
                 codes = np.array([numbering.setdefault(g, len(numbering)) for g in group_list])
             fitted = gate if gate is not None else MotionGate.fit(motion)
+            # the subjects go in with the seed: a reopened tracker calibrates with them
             seed_id = self.store.add_seed(
                 dim=array.shape[1],
                 n_joints=motion.shape[1],
@@ -414,9 +412,10 @@ class Tracker:
                 embeddings=array,
                 motions=motion,
                 note=note,
+                calibration=None if codes is None else group_scores(label_list, codes),
             )
             # calibrates every class, at every size
-            self._load_population(seed_id, codes)
+            self._load_population(seed_id)
             return seed_id
 
     # -- users --------------------------------------------------------------

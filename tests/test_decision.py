@@ -321,20 +321,17 @@ def test_a_class_of_the_users_own_is_calibrated_on_repetitions_not_on_people() -
     motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(len(labels), 19)))
     tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
     tracker.seed(labels, rows, motions, groups=groups)
-    unseen, atypical = [], []
+    flagged = []
     for u in range(12):
         _, repeat = performer()
         for j in range(k):
             tracker.observe_many(f"u{u}", repeat(j, 5), motions[:5], labels=[f"adl_{j}"] * 5)
         for j in range(k):
             made = tracker.observe_many(f"u{u}", repeat(j, 20), motions[:20])
-            states = list(made.states)
-            unseen.append(states.count("unseen") / 20)
-            atypical.append(states.count("atypical") / 20)
+            # equal alphas, one threshold: unseen or atypical is r beyond it
+            flagged.append(sum(state != "seen" for state in made.states) / 20)
             m = made[0].n_calibration
-    for rates in (np.array(unseen), np.array(atypical)):
-        spread = max(
-            rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 960)
-        )
-        assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
-    print(f"unseen {np.mean(unseen):.3f}, atypical {np.mean(atypical):.3f}, m {m}")
+    rates = np.array(flagged)
+    spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 960))
+    assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
+    print(f"flagged {rates.mean():.3f}, m {m}")

@@ -365,26 +365,51 @@ def test_the_seeds_subjects_are_stored_and_a_reopened_tracker_calibrates_with_th
     from adlstate.store.schema import seed_calibration
 
     rng = np.random.default_rng(3)
-    rows = np.concatenate([rng.normal(size=(12, 4)), rng.normal(size=(12, 4)) + 9])
-    motions = np.exp(rng.normal(0, 0.1, size=(24, 19)))
-    groups = list(range(4)) * 6
+    # four subjects of seven trials per class, named out of order: codes, not names
+    rows = np.concatenate([rng.normal(size=(28, 4)), rng.normal(size=(28, 4)) + 9])
+    rows += np.repeat(rng.normal(size=(8, 4)) * 3, 7, axis=0)  # each subject's own offset
+    motions = np.exp(rng.normal(0, 0.1, size=(56, 19)))
+    groups = [name for name in ("zoe", "al", "mo", "bo") for _ in range(7)] * 2
+    labels = ["a"] * 28 + ["b"] * 28
     path = tmp_path / "grouped.db"
     with Tracker(path) as tracker:
-        tracker.seed(["a"] * 12 + ["b"] * 12, rows, motions, groups=groups)
+        tracker.seed(labels, rows, motions, groups=groups)
         stored = tracker.store.calibration(1)
-    np.testing.assert_array_equal(stored[("g", "a", 0)], groups[:12])
-    assert ("o", "a", 5) in stored and ("o", None, 5) in stored
-    # a larger personal_min asks for few-shot sizes not stored: computed within subjects
+    np.testing.assert_array_equal(stored[("g", "a", 0)], np.repeat([0, 1, 2, 3], 7))
+    assert ("o", "a", 5) in stored and ("o", "b", 64) in stored
+    # a larger personal_min asks for a few-shot size not stored: computed within subjects
     with Tracker(path, personal_min=6) as reopened:
         computed = reopened.store.calibration(1)[("r", "a", -5)]
-    with Tracker(":memory:", personal_min=6) as fresh:
-        fresh.seed(["a"] * 12 + ["b"] * 12, rows, motions, groups=groups)
-        np.testing.assert_array_equal(fresh.store.calibration(1)[("r", "a", -5)], computed)
-    with Tracker(path) as damaged, damaged.store.transaction() as connection:
-        connection.execute(
-            sa.update(seed_calibration)
-            .where(seed_calibration.c.kind == "g", seed_calibration.c.label == "b")
-            .values(scores=b"\x00" * 8)
-        )
-    with pytest.raises(StoreError, match="'b'"):
-        Tracker(path)
+    for named, store in ((True, ":memory:"), (False, ":memory:")):
+        with Tracker(store, personal_min=6) as fresh:
+            fresh.seed(labels, rows, motions, groups=groups if named else None)
+            fresh_scores = fresh.store.calibration(1)[("r", "a", -5)]
+        assert np.array_equal(fresh_scores, computed) == named
+    engine = sa.create_engine(f"sqlite:///{path}")
+    for damage in (b"\x00" * 8, np.array([np.inf] * 28).tobytes()):
+        with engine.begin() as connection:
+            connection.execute(
+                sa.update(seed_calibration)
+                .where(seed_calibration.c.kind == "g", seed_calibration.c.label == "b")
+                .values(scores=damage)
+            )
+        with pytest.raises(StoreError, match="'b'"):
+            Tracker(path)
+    engine.dispose()
+
+
+def test_an_own_class_whose_subjects_barely_repeat_keeps_finite_thresholds() -> None:
+    """Where the class's within-subject scores cannot calibrate it, the class's own
+    draws or the pool of every class do, as for the population's class."""
+    rng = np.random.default_rng(4)
+    rows = np.concatenate([rng.normal(size=(6, 4)), rng.normal(size=(60, 4)) + 9])
+    rows[36:] += 9
+    labels = ["a"] * 6 + ["b"] * 30 + ["c"] * 30
+    groups = [0, 0, 1, 1, 2, 2, *range(3, 63)]  # only a's subjects repeat, twice
+    motions = np.exp(rng.normal(0, 0.1, size=(66, 19)))
+    with Tracker(":memory:") as tracker:
+        tracker.seed(labels, rows, motions, groups=groups)
+        tracker.observe_many("u", rows[:6] + 0.1, motions[:6], labels=["a"] * 6)
+        probe = tracker.predict("u", rows[0] - 15.0, motions[0])
+    assert probe.label == "a" and np.isfinite(probe.t_unseen) and probe.n_calibration > 6
+    assert probe.state.value != "seen"

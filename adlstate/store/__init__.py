@@ -181,6 +181,22 @@ def _normalise_url(url: Any) -> tuple[str, bool]:
     )
 
 
+def _calibration_rows(
+    seed_id: int, scores: Mapping[tuple[str, str | None, int], NDArray[np.float64]]
+) -> list[dict[str, Any]]:
+    """The rows of table seed_calibration for ``scores``, keyed (kind, label or None, size)."""
+    return [
+        {
+            "seed_id": seed_id,
+            "kind": kind,
+            "label": "" if label is None else label,
+            "size": size,
+            "scores": encode_float64(values),
+        }
+        for (kind, label, size), values in scores.items()
+    ]
+
+
 class Store:
     """An adlstate store at ``url`` (see the module docstring).
 
@@ -488,12 +504,15 @@ class Store:
         embeddings: NDArray[Any],
         motions: NDArray[Any],
         note: str = "",
+        calibration: Mapping[tuple[str, str | None, int], NDArray[np.float64]] | None = None,
     ) -> int:
         """Store a new seed version; returns its id.
 
         Labels follow the name rule and the note must be storable text
         (:class:`~adlstate.ParameterError` otherwise, nothing stored); the
-        arrays are the tracker's, already checked.
+        arrays are the tracker's, already checked. ``calibration``: entries
+        of :meth:`put_calibration` known before the seed is calibrated (its
+        subjects), stored in the seed's own transaction.
         """
         checked = [check_name(label, "labels") for label in labels]
         note = check_text(note, "note")
@@ -521,6 +540,10 @@ class Store:
                     for i, label in enumerate(checked)
                 ],
             )
+            if calibration:
+                connection.execute(
+                    sa.insert(seed_calibration), _calibration_rows(seed_id, calibration)
+                )
         return int(seed_id)
 
     def latest_seed(self) -> SeedRecord | None:
@@ -555,16 +578,7 @@ class Store:
 
         A no-op where another process stored them first.
         """
-        rows = [
-            {
-                "seed_id": seed_id,
-                "kind": kind,
-                "label": "" if label is None else label,
-                "size": size,
-                "scores": encode_float64(values),
-            }
-            for (kind, label, size), values in scores.items()
-        ]
+        rows = _calibration_rows(seed_id, scores)
         if not rows:
             return
         # Another process may have stored this seed's calibration first: the

@@ -73,7 +73,7 @@ seed_calibration = sa.Table(
     sa.Column("kind", sa.String(8), primary_key=True),
     sa.Column("label", sa.String(200), primary_key=True),
     sa.Column("size", sa.Integer, primary_key=True),
-    sa.Column("scores", sa.LargeBinary, nullable=False),  # sorted float64
+    sa.Column("scores", sa.LargeBinary, nullable=False),  # float64 (r, o, b: sorted)
 )
 
 users = sa.Table(
