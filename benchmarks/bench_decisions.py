@@ -1,6 +1,7 @@
 """The decision over random worlds: detection against shift and mix, beside an oracle (issue 13).
 
-Run: python benchmarks/bench_decisions.py [worlds]   (default 100; 2 processes, 43 min measured)
+Run: python benchmarks/bench_decisions.py [worlds] [--subjects S]
+(default 100 worlds; 2 processes, 43 min measured)
 
 Each world draws (not with ``simulate.World``; class shapes from
 ``simulate.covariance_root``): a dimension in
@@ -13,6 +14,12 @@ trials pushed 1-4 spreads (the user's RMS distance to their centre) along
 a direction drawn from the class's own covariance; new ADLs whose centre
 lies 1-4 class spreads from the nearest known centre in a random
 direction; and blends at mixes 0.3-0.5 between two known centres.
+
+With ``--subjects S`` the seed is S people too, each with a personal
+offset and spread drawn as the user's are (offsets in random directions,
+not shaped like the classes), each performing every ADL about size / S
+times (at least twice), and the seed names them (``groups``): the user is
+one more person of the same law.
 
 Printed: per family and overall, the atypical rate (with the right ADL)
 against the shift, the unseen rate against the new ADL's distance and the
@@ -46,6 +53,8 @@ SHIFTS = (1.0, 2.0, 3.0, 4.0)
 DISTANCES = (1.0, 2.0, 3.0, 4.0)
 MIXES = (0.3, 0.4, 0.5)
 ALPHAS = (0.01, 0.05, 0.1)
+#: Seed subjects (``--subjects``); 0: a seed of anonymous members.
+SUBJECTS = 0
 
 
 def world(index: int):
@@ -95,18 +104,32 @@ def run_world(index: int) -> dict:
     rng, family, dim, k, roots, scale, centres, sizes = world(index)
     labels = [f"adl_{j:02d}" for j in range(k)]
     motions = lambda n: np.exp(rng.normal(np.log(0.4), 0.2, size=(n, 19)))  # noqa: E731
-    seed_labels, seed_e = [], []
-    for j in range(k):
-        seed_e.append(centres[j] + draw(rng, roots[j], scale[j], int(sizes[j])))
-        seed_labels += [labels[j]] * int(sizes[j])
+    seed_labels, seed_e, groups = [], [], []
+
+    def person() -> tuple[np.ndarray, float]:
+        direction = rng.normal(size=dim)
+        offset = direction / np.linalg.norm(direction) * rng.uniform(0.5, 1.5) * np.sqrt(dim)
+        return offset, float(rng.uniform(0.4, 1.0))
+
+    if SUBJECTS:
+        for subject in range(SUBJECTS):
+            own, own_spread = person()
+            for j in range(k):
+                n = max(2, int(sizes[j]) // SUBJECTS)
+                rows = draw(rng, roots[j], scale[j] * own_spread, n)
+                seed_e.append(centres[j] + own * scale[j] + rows)
+                seed_labels += [labels[j]] * n
+                groups += [subject] * n
+    else:
+        for j in range(k):
+            seed_e.append(centres[j] + draw(rng, roots[j], scale[j], int(sizes[j])))
+            seed_labels += [labels[j]] * int(sizes[j])
     seed_embeddings = np.concatenate(seed_e)
-    offset_dir = rng.normal(size=dim)
-    offset = offset_dir / np.linalg.norm(offset_dir) * rng.uniform(0.5, 1.5) * np.sqrt(dim)
-    spread = float(rng.uniform(0.4, 1.0))
+    offset, spread = person()
     # alpha 0.05 in every world; the other alphas (false alarms only) in every fifth
     for alpha in ALPHAS if index % 5 == 0 else (0.05,):
         tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
-        tracker.seed(seed_labels, seed_embeddings, motions(len(seed_labels)))
+        tracker.seed(seed_labels, seed_embeddings, motions(len(seed_labels)), groups=groups or None)
         sub = np.random.default_rng([index, int(alpha * 1000)])
         user_centres = centres + offset * scale[:, None]
         for j in range(k):
@@ -176,7 +199,13 @@ def power(null, alternative) -> float:
 
 
 def main() -> None:
-    worlds = int(sys.argv[1]) if len(sys.argv) > 1 else 100
+    global SUBJECTS
+    arguments = sys.argv[1:]
+    if "--subjects" in arguments:
+        at = arguments.index("--subjects")
+        SUBJECTS = int(arguments[at + 1])
+        del arguments[at : at + 2]
+    worlds = int(arguments[0]) if arguments else 100
     table: dict = defaultdict(list)
     start = time.perf_counter()
     with multiprocessing.Pool(2) as pool:
@@ -186,7 +215,10 @@ def main() -> None:
             print(
                 f"{done} worlds, {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True
             )
-    print(f"{worlds} worlds in {time.perf_counter() - start:.0f} s; enrolment {ENROL} per ADL")
+    print(
+        f"{worlds} worlds in {time.perf_counter() - start:.0f} s; enrolment {ENROL} per ADL; "
+        f"seed subjects {SUBJECTS or 'not named'}"
+    )
     for family in (*FAMILIES, "all"):
         fams = FAMILIES if family == "all" else (family,)
 
