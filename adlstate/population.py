@@ -42,7 +42,7 @@ __all__ = [
     "Population",
     "equal_error_split",
     "fit_shape",
-    "group_scores",
+    "group_entries",
     "ledoit_wolf_shrinkage",
     "noise_edge",
     "off_span_ratio",
@@ -293,7 +293,7 @@ class Population:
     SHAPE_REVISION)]`` those of b. Where :attr:`groups` is given,
     ``scores[("o", label, size)]`` serve a class of the user's own
     (:meth:`_own_class_scores`); the groups themselves are stored with the
-    seed (:func:`group_scores`, read back by :func:`stored_groups`). Label
+    seed (:func:`group_entries`, read back by :func:`stored_groups`). Label
     None is the pool of every class.
     """
 
@@ -459,7 +459,7 @@ class Population:
         return own if self.calibrates_itself(own.shape[0]) else pooled
 
 
-def group_scores(
+def group_entries(
     labels: list[str], codes: NDArray[np.int64]
 ) -> dict[CalibrationKey, NDArray[np.float64]]:
     """The seed's subjects (one code per row, in the order of ``labels``) as the
@@ -474,7 +474,7 @@ def group_scores(
 def stored_groups(
     stored: Mapping[CalibrationKey, NDArray[np.float64]], members: Mapping[str, NDArray[np.float64]]
 ) -> dict[str, NDArray[np.int64]] | None:
-    """The seed's subjects by class, as :meth:`Population.calibrate` stored them
+    """The seed's subjects by class, as :func:`group_entries` gave them to the store
     (keys ("g", label, 0)); None where the seed named none. Raises ValueError
     naming the class whose stored subjects do not match its members."""
     if not any(key[0] == "g" for key in stored):

@@ -44,7 +44,7 @@ from adlstate.motion import MotionGate
 from adlstate.nonconformity import Nonconformity
 from adlstate.observation import DECISION_COLUMNS, Observation, Observations
 from adlstate.policy import NEW_CLASS_MIN, Policy
-from adlstate.population import Population, group_scores, stored_groups
+from adlstate.population import Population, group_entries, stored_groups
 from adlstate.profile import UserProfile
 from adlstate.state import State
 from adlstate.store import ConcurrentWriteError, Store, Writer
@@ -412,7 +412,7 @@ class Tracker:
                 embeddings=array,
                 motions=motion,
                 note=note,
-                calibration=None if codes is None else group_scores(label_list, codes),
+                calibration=None if codes is None else group_entries(label_list, codes),
             )
             # calibrates every class, at every size
             self._load_population(seed_id)
