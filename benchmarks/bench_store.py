@@ -146,10 +146,13 @@ def settled() -> None:
     os.sync()
 
 
-def raw_rate(connection: sqlite3.Connection, rows) -> float:
-    """One-row transactions per second on ``connection``, inserting ``rows``."""
+def raw_rate(connection: sqlite3.Connection, rows, before=None) -> float:
+    """One-row transactions per second on ``connection``, inserting ``rows``;
+    ``before(i)`` called before the i-th, if given."""
     start, cpu = time.perf_counter(), time.process_time()
-    for row in rows:
+    for i, row in enumerate(rows):
+        if before is not None:
+            before(i)
         connection.execute("BEGIN")
         connection.execute(SQL, row)
         connection.execute("COMMIT")
@@ -177,15 +180,13 @@ def raw_with_space(path: Path, rows, space: EmbeddingSpace, embeddings, labels) 
     """Raw's one-row transactions with ``space.score`` and ``space.add`` of each row
     between them: eq. 5-8 and the nearest class alone, without the decision, the
     checks or the tracker. No store doing that work in this core can be faster."""
-    connection = raw_connection(path, "normal")
-    start = time.perf_counter()
-    for i, row in enumerate(rows):
+
+    def score_and_add(i: int) -> None:
         space.score(embeddings[i])
         space.add(labels[i % len(labels)], embeddings[i])
-        connection.execute("BEGIN")
-        connection.execute(SQL, row)
-        connection.execute("COMMIT")
-    rate = len(rows) / (time.perf_counter() - start)
+
+    connection = raw_connection(path, "normal")
+    rate = raw_rate(connection, rows, score_and_add)
     connection.close()
     return rate
 
