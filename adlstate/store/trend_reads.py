@@ -157,12 +157,16 @@ class TrendReads:
         """The ids of ``names``, in their order; UnknownUserError names a missing one."""
         for name in names:
             check_name(name, "user")
-        found = {
-            name: uid
-            for name, uid in self._connection.execute(
-                sa.select(users.c.name, users.c.id).where(users.c.name.in_(list(names)))
-            )
-        }
+        n = len(names)
+        # on the driver's cursor, compiled once per count of names, as the reads below
+        rows = self._run(
+            ("user_ids", n),
+            lambda: sa.select(users.c.name, users.c.id).where(
+                users.c.name.in_([sa.bindparam(f"name_{i}") for i in range(n)])
+            ),
+            {f"name_{i}": name for i, name in enumerate(names)},
+        )
+        found = dict(rows)
         for name in names:
             if name not in found:
                 raise UnknownUserError(f"Unknown user {name!r}.", name)
