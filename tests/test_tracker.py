@@ -245,6 +245,58 @@ def test_observe_many_decides_against_the_space_at_batch_start(
     assert len(many.history("ann")) == 12
 
 
+def test_a_seed_of_named_subjects_decides_alike_reopened(make_tracker, durable_url) -> None:
+    """The subjects stored with the seed: a reopened tracker (SQLite or PostgreSQL)
+    calibrates few-shot centres and the user's own classes within subjects, as the
+    writer did, and decides bit for bit alike."""
+    rng = np.random.default_rng(8)
+    centres = rng.normal(size=(3, 12)) * 20
+    subjects = rng.normal(size=(5, 3, 12)) * 2
+    rows = np.concatenate(
+        [centres[j] + subjects[s, j] + rng.normal(size=(6, 12)) for s in range(5) for j in range(3)]
+    )
+    labels = [f"adl_{j}" for s in range(5) for j in range(3) for _ in range(6)]
+    groups = [f"subject {4 - s}" for s in range(5) for _ in range(18)]
+    motions = np.exp(rng.normal(0, 0.1, size=(len(labels), 19)))
+    user = centres + rng.normal(size=(3, 12)) * 2
+    plan = [(f"adl_{j}", user[j] + rng.normal(size=12)) for _ in range(8) for j in range(3)]
+    plan += [
+        (None, user[j] + rng.normal(size=12) * (1 + i % 3)) for i in range(30) for j in (i % 3,)
+    ]
+
+    def run(tracker, steps):
+        return [
+            tracker.observe("ann", e, motions[0], label=label, timestamp=float(t))
+            for t, (label, e) in steps
+        ]
+
+    steps = list(enumerate(plan))
+    reference = make_tracker(seed=False)
+    reference.seed(labels, rows, motions, groups=groups)
+    expected = run(reference, steps)
+    first = make_tracker(durable_url, seed=False)
+    first.seed(labels, rows, motions, groups=groups)
+    got = run(first, steps[:30])
+    first.close()
+    got += run(make_tracker(durable_url, seed=False), steps[30:])
+    anonymous = make_tracker(seed=False)
+    anonymous.seed(labels, rows, motions)
+    # own classes from the ninth trial on: calibrated otherwise without the subjects
+    assert any(
+        a.t_atypical != b.t_atypical
+        for a, b in zip(expected[24:], run(anonymous, steps)[24:], strict=True)
+    )
+    for a, b in zip(expected, got, strict=True):
+        assert (a.state, a.label, a.score, a.t_unseen, a.t_atypical, a.n_calibration) == (
+            b.state,
+            b.label,
+            b.score,
+            b.t_unseen,
+            b.t_atypical,
+            b.n_calibration,
+        )
+
+
 def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_url, world) -> None:
     style = world.style(offset=0.5, spread=0.6)
     streams = []
