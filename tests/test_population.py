@@ -386,14 +386,18 @@ def test_the_seeds_subjects_are_stored_and_a_reopened_tracker_calibrates_with_th
             fresh_scores = fresh.store.calibration(1)[("r", "a", -5)]
         assert np.array_equal(fresh_scores, computed) == named
     engine = sa.create_engine(f"sqlite:///{path}")
-    for damage in (b"\x00" * 8, np.array([np.inf] * 28).tobytes()):
+    for damage, named in (
+        (b"\x00" * 8, "'b'"),
+        (np.array([np.inf] * 28).tobytes(), "'b'"),
+        (b"\x00" * 5, "seed 1 \\('g', 'b', 0\\)"),  # not whole float64 values
+    ):
         with engine.begin() as connection:
             connection.execute(
                 sa.update(seed_calibration)
                 .where(seed_calibration.c.kind == "g", seed_calibration.c.label == "b")
                 .values(scores=damage)
             )
-        with pytest.raises(StoreError, match="'b'"):
+        with pytest.raises(StoreError, match=named):
             Tracker(path)
     engine.dispose()
 

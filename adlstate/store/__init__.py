@@ -594,7 +594,11 @@ class Store:
                 sa.select(seed_calibration).where(seed_calibration.c.seed_id == seed_id)
             ).all()
         return {
-            (row.kind, row.label or None, row.size): decode_float64(row.scores, name="scores")
+            (row.kind, row.label or None, row.size): decode_float64(
+                # a damaged entry named by its key, not only by the column
+                row.scores,
+                name=f"scores of seed {seed_id} ({row.kind!r}, {row.label!r}, {row.size})",
+            )
             for row in rows
         }
 
