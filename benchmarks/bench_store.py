@@ -21,8 +21,9 @@ is taken in 40 short alternating turns on one raw connection, as
 PostgreSQL is. The *floor* is raw's one-row transactions with an
 ``EmbeddingSpace``'s score and add of each row between them (the nearest
 class and eq. 5-8 alone: no decision, no checks, no tracker), against raw
-alone: what an observe built on this core's statistics could reach at
-best, since the work between two commits also slows the commits.
+alone, at ~300 members/class and at each history size: what an observe
+built on this core's statistics could reach at best, since the work
+between two commits also slows the commits.
 """
 
 from __future__ import annotations
@@ -314,6 +315,17 @@ def history(folder: Path) -> None:
         report(name if window is None else f"{name}, window {window}", pairs[case], target)
         CPU.extend(cpu[case])
         print("    " + cpu_pairs(PAIRS))
+        if window is None:
+            world = trackers[case][0]
+            embeddings, motions = streams[case]
+            rows = raw_rows(embeddings, motions, world.labels)
+            floor = []
+            for k in range(PAIRS):
+                raw = raw_single(folder / f"raw_alone_{size}_{k}.db", rows, "normal")
+                path = folder / f"raw_floor_{size}_{k}.db"
+                space = floor_space(world, size)
+                floor.append((raw_with_space(path, rows, space, embeddings, world.labels), raw))
+            report(f"    floor at {size:,} members/class", floor, target, baseline="raw alone")
     for _, tracker in trackers.values():
         tracker.close()
 
