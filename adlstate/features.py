@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from adlstate.errors import AdlStateError, ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
 from adlstate.skeleton import JOINT_NAMES, N_JOINTS, prepare
-from adlstate.validation import check_sequence
+from adlstate.validation import check_path, check_sequence
 
 __all__ = ["LANDMARKS", "N_FEATURES", "FeatureEncoder", "clip_features"]
 
@@ -384,11 +384,7 @@ class FeatureEncoder:
         ParameterError
             For a file that is not such an encoder (named, with what is wrong).
         """
-        if not isinstance(path, (str, os.PathLike)):
-            raise ParameterError(
-                f"The 'path' parameter must be a file path; got {type(path).__name__} {path!r}.",
-                path,
-            )
+        path = check_path(path, "path")
         try:
             loaded = np.load(path, allow_pickle=False)
         except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as error:

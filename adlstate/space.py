@@ -36,7 +36,13 @@ from adlstate.errors import (
     UnknownLabelError,
 )
 from adlstate.scoring import ClassStatistics, ClassTable, PaperScore, ScoringRule
-from adlstate.validation import as_float_array, check_finite, check_positive_int, check_sequence
+from adlstate.validation import (
+    as_float_array,
+    check_choice,
+    check_finite,
+    check_positive_int,
+    check_sequence,
+)
 
 __all__ = ["FAISS_MIN_BATCH", "FAISS_MIN_CLASSES", "EmbeddingSpace", "Score", "Scores"]
 
@@ -142,14 +148,8 @@ class EmbeddingSpace:
 
     def __init__(self, dim: int, *, rule: ScoringRule | None = None, search: str = "auto") -> None:
         self.dim = check_positive_int(dim, "dim")
-        if not isinstance(search, str) or search not in ("auto", "numpy", "faiss"):
-            raise ParameterError(
-                f"The 'search' parameter of EmbeddingSpace must be 'auto', 'numpy' or "
-                f"'faiss'; got {search!r} instead.",
-                search,
-            )
+        self.search = check_choice(search, "search", ("auto", "numpy", "faiss"))
         self.rule: ScoringRule = PaperScore() if rule is None else rule
-        self.search = search
         self._classes: list[ClassMembers] = []
         self._views: list[ClassStatistics] = []
         self._labels: list[str] = []
