@@ -169,7 +169,7 @@ def raw_single(path: Path, rows, synchronous: str) -> float:
     return rate
 
 
-def floor_space(world: World, per_class: int = 300) -> EmbeddingSpace:
+def floor_space(world: World, per_class: int) -> EmbeddingSpace:
     """A bare space of ``per_class`` members of each of the world's ADLs."""
     space = EmbeddingSpace(world.dim)
     for label in world.labels:
@@ -190,6 +190,18 @@ def raw_with_space(path: Path, rows, space: EmbeddingSpace, embeddings, labels) 
     rate = raw_rate(connection, rows, score_and_add)
     connection.close()
     return rate
+
+
+def floor_pairs(folder: Path, world: World, per_class: int, embeddings, rows):
+    """``PAIRS`` (floor, raw alone) rates: :func:`raw_with_space` on a fresh space of
+    ``per_class`` members of each ADL, and :func:`raw_single`, on the same ``rows``."""
+    pairs = []
+    for k in range(PAIRS):
+        raw = raw_single(folder / f"raw_alone_{per_class}_{k}.db", rows, "normal")
+        space = floor_space(world, per_class)
+        path = folder / f"raw_floor_{per_class}_{k}.db"
+        pairs.append((raw_with_space(path, rows, space, embeddings, world.labels), raw))
+    return pairs
 
 
 def raw_memory_connection() -> sqlite3.Connection:
@@ -319,12 +331,7 @@ def history(folder: Path) -> None:
             world = trackers[case][0]
             embeddings, motions = streams[case]
             rows = raw_rows(embeddings, motions, world.labels)
-            floor = []
-            for k in range(PAIRS):
-                raw = raw_single(folder / f"raw_alone_{size}_{k}.db", rows, "normal")
-                path = folder / f"raw_floor_{size}_{k}.db"
-                space = floor_space(world, size)
-                floor.append((raw_with_space(path, rows, space, embeddings, world.labels), raw))
+            floor = floor_pairs(folder, world, size, embeddings, rows)
             report(f"    floor at {size:,} members/class", floor, target, baseline="raw alone")
     for _, tracker in trackers.values():
         tracker.close()
@@ -444,14 +451,8 @@ def main() -> None:
         report("durable observe, one transaction each", pairs, 0.5)
         print("    " + cpu_pairs(PAIRS))
         tracker.close()
-        pairs = []
         settled()
-        for k in range(PAIRS):
-            raw = raw_single(folder / f"raw_alone_{k}.db", rows, "normal")
-            floor = raw_with_space(
-                folder / f"raw_floor_{k}.db", rows, floor_space(world), embeddings, world.labels
-            )
-            pairs.append((floor, raw))
+        pairs = floor_pairs(folder, world, 300, embeddings, rows)
         report("floor: raw + EmbeddingSpace score and add", pairs, 0.5, baseline="raw alone")
         print(
             "    the floor is raw's transactions with eq. 5-8 of each row between them (~300 "
