@@ -68,8 +68,9 @@ __all__ = [
 
 #: Classes of at least this many members are calibrated by leave-one-out.
 LOO_FROM = 64
-#: Class sizes below LOO_FROM are calibrated at the largest of these <= n.
-_BUCKETS = (3, 4, 5, 6, 7, 8, 10, 12, 14, 17, 20, 24, 29, 35, 42, 50, 58)
+#: Class sizes below LOO_FROM are calibrated at the largest of these <= n (2: a user's
+#: class of two performances, the first with a spread of its own).
+_BUCKETS = (2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 17, 20, 24, 29, 35, 42, 50, 58)
 _DRAWS = 999
 #: The most members a calibration reads (leave-one-out, or the Gram matrix of a resample).
 LOO_MAX = 2000

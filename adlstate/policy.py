@@ -22,12 +22,15 @@ from adlstate.validation import (
     check_sequence,
 )
 
-__all__ = ["CALIBRATIONS", "NEW_CLASS_MIN", "SNAPSHOT_EVERY", "Policy"]
+__all__ = ["CALIBRATIONS", "NEW_CLASS_MIN", "PERSONAL_MIN_LEAST", "SNAPSHOT_EVERY", "Policy"]
 
 #: The calibration choices (see :class:`~adlstate.Tracker`).
 CALIBRATIONS = ("auto", "class", "pooled")
 #: A class the seed does not know becomes scorable at this many members.
 NEW_CLASS_MIN = 3
+#: The fewest own members at which a user's class of a seed ADL can replace the
+#: population's: two performances are the fewest that have a spread.
+PERSONAL_MIN_LEAST = 2
 #: A user's class statistics are snapshotted each time their count crosses a multiple of this.
 SNAPSHOT_EVERY = 64
 
@@ -96,7 +99,7 @@ class Policy:
                 f"{rule!r} instead.",
                 rule,
             )
-        personal = check_positive_int(personal_min, "personal_min", minimum=NEW_CLASS_MIN)
+        personal = check_positive_int(personal_min, "personal_min", minimum=PERSONAL_MIN_LEAST)
         if habit_window is not None:
             # at least a class's size at activation; at most what one pass per change affords
             habit_window = check_positive_int(

@@ -326,8 +326,9 @@ class Population:
     def sizes(self, personal_min: int) -> list[int]:
         """The calibration keys' sizes a tracker with ``personal_min`` can ask for."""
         few = [-n for n in range(1, personal_min)]
-        # from 3 members on: a user's own new class (not the seed's) is scored from 3
-        buckets = sorted({calibration.size_bucket(n) for n in range(3, calibration.LOO_FROM + 1)})
+        # from 2 members on: a user's class of a seed ADL is their own from personal_min
+        # (at least 2), a new ADL's from 3
+        buckets = sorted({calibration.size_bucket(n) for n in range(2, calibration.LOO_FROM + 1)})
         populations = sorted({calibration.size_bucket(c.count) for c in self.classes.values()})
         return few + sorted(set(buckets) | set(populations))
 
@@ -406,7 +407,7 @@ class Population:
         computed."""
         assert self.groups is not None
         computed: dict[CalibrationKey, NDArray[np.float64]] = {}
-        sizes = sorted({size for size in self.sizes(personal_min) if size >= 3})
+        sizes = sorted({size for size in self.sizes(personal_min) if size >= 2})
         for index, (label, members) in enumerate(self.members.items()):
             missing = [size for size in sizes if ("o", label, size) not in self.scores]
             offsets = within_subject(members, self.groups[label]) if missing else None

@@ -12,7 +12,9 @@ user's own performances:
   member it is the centre of k in their space (few-shot) with the
   population's spread and shape; at ``personal_min`` members (5, as in the
   paper's protocol where each user's first five trials per ADL build their
-  space) it replaces the population's class k;
+  space; at least 2, the fewest with a spread), once they have a spread of
+  their own (:data:`NO_SPREAD`), it replaces the population's class k (a
+  windowed class whose latest members have none goes back to few-shot);
 * once the class is their own, performances in ``update_on`` states join it;
   non-ADL never enters a space.
 
@@ -40,7 +42,14 @@ from adlstate.state import STATES, State
 from adlstate.store import Store
 from adlstate.store.codec import encode_float64
 
-__all__ = ["UserProfile"]
+__all__ = ["NO_SPREAD", "UserProfile"]
+
+#: A user's class of a seed ADL whose D_k is at most this fraction of the population's
+#: has no spread of its own: copies of one performance (an enrolment sent twice, or
+#: one clip encoded twice). As the user's class it would put every other performance
+#: far beyond its range, and nothing would join it again; it stays a few-shot centre
+#: of one performance (the population's spread standing in).
+NO_SPREAD = 1e-3
 
 
 @dataclass
@@ -130,16 +139,30 @@ class UserProfile:
         read from the store if only their summary was in memory."""
         return self._members(label).members()
 
+    def _has_spread(self, own: ClassMembers, shared: ClassMembers | None) -> bool:
+        """Whether the user's class ``own`` of a seed ADL (``shared``: the population's
+        class; None for a new ADL) has a spread of its own."""
+        return shared is None or own.statistics()[0] > NO_SPREAD * shared.statistics()[0]
+
     def _maybe_activate(self, label: str) -> None:
-        if label in self.active:
-            return
+        """Place class ``label`` in the space as the rule of the module says, from its
+        members as they stand (so a reloaded profile places it alike)."""
         own = self.own[label]
         shared = self.population.classes.get(label)
-        if own.count >= self.policy.class_min(shared is not None):
+        if label in self.active:
+            # a windowed class's spread can fall back to none (its last members copies)
+            if own.window is None or self._has_spread(own, shared):
+                return
+            self.active.discard(label)
+            self.thresholds.pop(label, None)
+        elif own.count >= self.policy.class_min(shared is not None) and self._has_spread(
+            own, shared
+        ):
             self.active.add(label)
             self.space.put_class(label, own)
             self.thresholds.pop(label, None)
-        elif own.count and shared is not None:
+            return
+        if own.count and shared is not None:
             # Few-shot: the user's first performances place the centre, the
             # population's class still gives the spread and the shape.
             self.space.put_class(
@@ -148,10 +171,13 @@ class UserProfile:
 
     def calibration_key(self, label: str, n_k: int) -> int:
         """Which calibration serves class ``label`` of the space (of n_k members): the
-        size bucket, or -n for a few-shot centre of n own performances."""
+        size bucket, or -n for a few-shot centre of n own performances (copies of
+        one performance, without a spread, are a centre of one)."""
         if label not in self.active:
             own = self.own.get(label)
             if own is not None and own.count:
+                if own.count == 1 or not self._has_spread(own, self.population.classes[label]):
+                    return -1
                 return -own.count
         return calibration.size_bucket(n_k)
 
@@ -241,6 +267,8 @@ class UserProfile:
     def _add(self, label: str, rows: NDArray[np.float64]) -> None:
         if label in self.active:
             self.space.add_trusted(label, rows)
+            if self.own[label].window is not None:
+                self._maybe_activate(label)
         else:
             self.own[label].update(rows)
             self._maybe_activate(label)

@@ -129,7 +129,12 @@ class Tracker:
         flagged unseen, and flagged atypical (default 0.05 each).
     personal_min:
         Own members of class k after which the user's class k replaces the
-        population's in their space (default 5; at least 3).
+        population's in their space, with the user's own spread (default 5;
+        at least 2, the fewest that have one). Until then the population's
+        spread stands in: a user who varies more than the seed's people is
+        flagged above alpha, one who varies less has fewer unusual
+        performances flagged; 2 judges each in their own units, at a price
+        with small seed classes (``docs/decisions.md``, few-shot).
     own_calibration_min, calibration_window:
         The user's own labelled performances of k needed before they
         calibrate k (default 20), and how many of the latest are used (200).
@@ -891,18 +896,22 @@ class Tracker:
             if self._decider is not None:
                 population = {k: c.count for k, c in self._decider.population.classes.items()}
             own: dict[str, int] = {}
+            active: set[str] | None = None
             if user is not None:
                 user_id = self.store.user_id(check_name(user, "user"))
                 own = {label: count for label, count, _ in self.store.class_counts(user_id)}
+                if self._decider is not None:
+                    # the profile's own say: a class of copies of one performance is not
+                    # the user's, however many there are
+                    active = self._user(user, create=False).active
             rows: list[dict[str, Any]] = []
             for name in sorted(set(population) | set(own)):
                 row: dict[str, Any] = {"adl": name, "population": population.get(name, 0)}
                 if user is not None:
                     needed = self.policy.class_min(name in population)
+                    theirs = own.get(name, 0) >= needed if active is None else name in active
                     row.update(
-                        user=user,
-                        own=own.get(name, 0),
-                        space="own" if own.get(name, 0) >= needed else "population",
+                        user=user, own=own.get(name, 0), space="own" if theirs else "population"
                     )
                 rows.append(row)
             return rows

@@ -1,6 +1,7 @@
 """The decision over random worlds: detection against shift and mix, beside an oracle (issue 13).
 
-Run: python benchmarks/bench_decisions.py [worlds] [--subjects S]
+Run: python benchmarks/bench_decisions.py [worlds] [--subjects S] [--enrol N]
+     [--personal-min P]
 (default 100 worlds; 2 processes, 43 min measured)
 
 Each world draws (not with ``simulate.World``; class shapes from
@@ -14,6 +15,9 @@ trials pushed 1-4 spreads (the user's RMS distance to their centre) along
 a direction drawn from the class's own covariance; new ADLs whose centre
 lies 1-4 class spreads from the nearest known centre in a random
 direction; and blends at mixes 0.3-0.5 between two known centres.
+
+``--enrol N`` enrols N trials per ADL instead of 5, and ``--personal-min
+P`` makes the tracker's ``personal_min`` P (default 5).
 
 With ``--subjects S`` the seed is S people too, each with a personal
 offset and spread drawn as the user's are (offsets in random directions,
@@ -55,6 +59,8 @@ MIXES = (0.3, 0.4, 0.5)
 ALPHAS = (0.01, 0.05, 0.1)
 #: Seed subjects (``--subjects``); 0: a seed of anonymous members.
 SUBJECTS = 0
+#: The tracker's personal_min (``--personal-min``).
+PERSONAL_MIN = 5
 
 
 def world(index: int):
@@ -128,7 +134,9 @@ def run_world(index: int) -> dict:
     offset, spread = person()
     # alpha 0.05 in every world; the other alphas (false alarms only) in every fifth
     for alpha in ALPHAS if index % 5 == 0 else (0.05,):
-        tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
+        tracker = Tracker(
+            ":memory:", alpha_unseen=alpha, alpha_atypical=alpha, personal_min=PERSONAL_MIN
+        )
         tracker.seed(seed_labels, seed_embeddings, motions(len(seed_labels)), groups=groups or None)
         sub = np.random.default_rng([index, int(alpha * 1000)])
         user_centres = centres + offset * scale[:, None]
@@ -199,16 +207,20 @@ def power(null, alternative) -> float:
 
 
 def main() -> None:
-    global SUBJECTS
+    global SUBJECTS, ENROL, PERSONAL_MIN
     arguments = sys.argv[1:]
-    if "--subjects" in arguments:
-        at = arguments.index("--subjects")
-        SUBJECTS = int(arguments[at + 1])
-        del arguments[at : at + 2]
+    options = {"--subjects": SUBJECTS, "--enrol": ENROL, "--personal-min": PERSONAL_MIN}
+    for name in options:
+        if name in arguments:
+            at = arguments.index(name)
+            options[name] = int(arguments[at + 1])
+            del arguments[at : at + 2]
+    SUBJECTS, ENROL, PERSONAL_MIN = options.values()
     worlds = int(arguments[0]) if arguments else 100
     table: dict = defaultdict(list)
     start = time.perf_counter()
-    with multiprocessing.Pool(2) as pool:
+    # the workers read the options from their copy of the module: fork keeps them
+    with multiprocessing.get_context("fork").Pool(2) as pool:
         for done, part in enumerate(pool.imap_unordered(run_world, range(worlds)), start=1):
             for key, values in part.items():
                 table[key].extend(values)
@@ -217,7 +229,7 @@ def main() -> None:
             )
     print(
         f"{worlds} worlds in {time.perf_counter() - start:.0f} s; enrolment {ENROL} per ADL; "
-        f"seed subjects {SUBJECTS or 'not named'}"
+        f"seed subjects {SUBJECTS or 'not named'}; personal_min {PERSONAL_MIN}"
     )
     for family in (*FAMILIES, "all"):
         fams = FAMILIES if family == "all" else (family,)

@@ -335,3 +335,67 @@ def test_a_class_of_the_users_own_is_calibrated_on_repetitions_not_on_people() -
     spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * (1 - alpha) / 960))
     assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
     print(f"flagged {rates.mean():.3f}, m {m}")
+
+
+def spread_world(seed: int, dim: int, k: int):
+    """Six seed subjects, each with an offset of their own and a spread of 0.6-1.0,
+    named to the tracker; ``user(spread)``: a new person, as offset, of that spread."""
+    rng = np.random.default_rng(seed)
+    directions = rng.normal(size=(k, dim))
+    centres = directions / np.linalg.norm(directions, axis=1, keepdims=True) * 8 * np.sqrt(dim)
+
+    def performer(spread: float):
+        offset = rng.normal(size=dim)
+        own = centres + offset / np.linalg.norm(offset) * rng.uniform(0.5, 1.5) * np.sqrt(dim)
+        return lambda j, n: own[j] + rng.normal(size=(n, dim)) * spread
+
+    labels, rows, groups = [], [], []
+    for s in range(6):
+        repeat = performer(float(rng.uniform(0.6, 1.0)))
+        for j in range(k):
+            rows.append(repeat(j, 10))
+            labels += [f"adl_{j}"] * 10
+            groups += [s] * 10
+    return rng, performer, labels, np.concatenate(rows), groups
+
+
+def test_two_performances_give_the_user_their_own_spread() -> None:
+    """From the second performance of an ADL on (personal_min 2) r takes the user's
+    own spread, so users who vary more or less than every seed subject are judged
+    alike: those 1.3 times as spread as the seed's loosest are flagged at most at
+    alpha, and 3-spread pushes of those 0.4 times as spread are flagged. With the
+    population's spread standing in (personal_min 5, the default) the loose are
+    flagged far above alpha and the tight pushes mostly missed (isotropic classes
+    in 32 dimensions, where distances concentrate; measured: 2.3% vs 90.4% of the
+    loose users' typical performances flagged, 100% vs 38.5% of the tight users'
+    pushes; printed)."""
+    alpha, k, dim = 0.05, 5, 32
+    found = {}
+    for personal_min in (2, 5):
+        rng, performer, labels, rows, groups = spread_world(21, dim, k)
+        motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(40, 19)))
+        tracker = Tracker(":memory:", personal_min=personal_min)
+        tracker.seed(labels, rows, np.resize(motions, (len(labels), 19)), groups=groups)
+        flagged, pushes = [], []
+        for u in range(10):
+            loose, tight = performer(1.3), performer(0.4)
+            for j in range(k):
+                for name, repeat in ((f"loose{u}", loose), (f"tight{u}", tight)):
+                    e = repeat(j, 2)
+                    tracker.observe_many(name, e, motions[:2], labels=[f"adl_{j}"] * 2)
+            for j in range(k):
+                made = tracker.observe_many(f"loose{u}", loose(j, 20), motions[:20])
+                flagged.append(sum(state != "seen" for state in made.states) / 20)
+                m = made[0].n_calibration
+                push = rng.normal(size=(4, dim))
+                push *= 3 * 0.4 * np.sqrt(dim) / np.linalg.norm(push, axis=1, keepdims=True)
+                made = tracker.observe_many(f"tight{u}", tight(j, 4) + push, motions[:4])
+                pushes.extend(state != "seen" for state in made.states)
+        tracker.close()
+        found[personal_min] = (np.array(flagged), float(np.mean(pushes)), m)
+    for personal_min, (rates, caught, _) in found.items():
+        print(f"personal_min {personal_min}: flagged {rates.mean():.3f}, pushes {caught:.3f}")
+    rates, caught, m = found[2]
+    spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * 0.95 / 1000))
+    assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
+    assert caught >= 0.9

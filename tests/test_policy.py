@@ -7,7 +7,7 @@ import inspect
 import pytest
 
 from adlstate import ParameterError, State, Tracker
-from adlstate.policy import NEW_CLASS_MIN, Policy
+from adlstate.policy import NEW_CLASS_MIN, PERSONAL_MIN_LEAST, Policy
 
 GOOD = {
     "alpha_unseen": 0.05,
@@ -38,7 +38,7 @@ def test_the_defaults_are_the_trackers() -> None:
         ("alpha_unseen", 1.5, "alpha_unseen"),
         ("alpha_atypical", -0.1, "alpha_atypical"),
         ("alpha_unseen", 0.6, "sum to less than 1"),
-        ("personal_min", NEW_CLASS_MIN - 1, "personal_min"),
+        ("personal_min", PERSONAL_MIN_LEAST - 1, "personal_min"),
         ("own_calibration_min", 0, "own_calibration_min"),
         ("calibration_window", 2.5, "calibration_window"),
         ("update_on", "seen", "update_on"),

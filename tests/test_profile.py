@@ -90,15 +90,34 @@ def test_a_class_becomes_the_users_own_at_personal_min(tracker) -> None:
     profile = fresh(tracker, "a")
     label = "adl_01"
     population_centroid = profile.space.centroid(label).copy()
-    profile.apply(rows(2, 1) + 5.0, [label] * 2, [label] * 2)
+    profile.apply(rows(1, 1) + 5.0, [label], [label])
     # few-shot: the user's centre, the population's spread
     assert label not in profile.active
     np.testing.assert_allclose(profile.space.centroid(label), profile.own[label].centroid())
     assert not np.allclose(profile.space.centroid(label), population_centroid)
     assert profile.space.count(label) == tracker._require_population().classes[label].count
-    profile.apply(rows(tracker.personal_min, 2) + 5.0, [label] * tracker.personal_min, [None] * 5)
+    more = tracker.personal_min
+    profile.apply(rows(more, 2) + 5.0, [label] * more, [None] * more)
     assert label in profile.active
-    assert profile.space.count(label) == 2 + tracker.personal_min
+    assert profile.space.count(label) == 1 + more
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-6])
+def test_copies_of_one_performance_are_one_centre_not_a_class(tracker, noise) -> None:
+    # an enrolment sent twice (or one clip encoded twice, noise) has no spread: the
+    # user's class would put every other performance far beyond its range, so it
+    # stays a few-shot centre of one performance
+    profile = fresh(tracker, "c")
+    label = "adl_02"
+    copies = np.repeat(rows(1, 4) + 5.0, tracker.personal_min + 1, axis=0)
+    copies += noise * rows(copies.shape[0], 6)
+    profile.apply(copies, [label] * copies.shape[0], [label] * copies.shape[0])
+    assert label not in profile.active
+    assert profile.calibration_key(label, 0) == -1
+    np.testing.assert_allclose(profile.space.centroid(label), copies.mean(axis=0))
+    profile.apply(rows(1, 5) + 5.0, [label], [None])
+    assert label in profile.active
+    assert profile.space.count(label) == copies.shape[0] + 1
 
 
 def test_a_reloaded_profile_equals_the_writers(tmp_path) -> None:

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -297,7 +298,10 @@ def test_a_seed_of_named_subjects_decides_alike_reopened(make_tracker, durable_u
         )
 
 
-def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_url, world) -> None:
+@pytest.mark.parametrize("personal_min", [5, 2])
+def test_reopened_tracker_decides_exactly_as_the_writer(
+    make_tracker, durable_url, world, personal_min
+) -> None:
     style = world.style(offset=0.5, spread=0.6)
     streams = []
     for label in world.labels:
@@ -307,21 +311,21 @@ def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_ur
     plan = [streams[i] for i in order]
     seed = world.seed_set(per_class=40)
 
-    reference = make_tracker(seed=seed)
+    reference = make_tracker(seed=seed, personal_min=personal_min)
     expected = []
     for i, (label, e, m) in enumerate(plan):
         given = label if i < 25 else None
         expected.append(reference.observe("ann", e, m, label=given, timestamp=float(i)))
 
     # not from make_tracker: its store is closed without the flush a close would do
-    first = Tracker(durable_url)
+    first = Tracker(durable_url, personal_min=personal_min)
     first.seed(*seed)
     got = [
         first.observe("ann", e, m, label=label if i < 25 else None, timestamp=float(i))
         for i, (label, e, m) in enumerate(plan[:40])
     ]
     first.store.close()  # no flush: the next tracker must cope with stale snapshots
-    second = make_tracker(durable_url, seed=False)
+    second = make_tracker(durable_url, seed=False, personal_min=personal_min)
     got += [
         second.observe("ann", e, m, label=None, timestamp=float(i + 40))
         for i, (label, e, m) in enumerate(plan[40:])
@@ -339,7 +343,7 @@ def test_reopened_tracker_decides_exactly_as_the_writer(make_tracker, durable_ur
             b.t_unseen,
         )
     second.close()
-    third = make_tracker(durable_url, seed=False)  # from flushed snapshots
+    third = make_tracker(durable_url, seed=False, personal_min=personal_min)  # snapshots
     e, m = world.performances("adl_01", 1, style)
     assert third.observe("ann", e[0], m[0]).score == reference.observe("ann", e[0], m[0]).score
 
@@ -385,6 +389,35 @@ def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
     # the log keeps every member: without the window the class is all 85 of them
     lifetime = make_tracker(durable_url, seed=False)
     assert lifetime.observe("ann", more_e[0], more_m[0]).n_k == 85
+
+
+def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
+    make_tracker, durable_url, world
+) -> None:
+    # a window of 2 and personal_min 2: two distinct enrolments make the class the
+    # user's; two copies of one performance after them leave the window without a
+    # spread, and the class goes back to a few-shot centre, in the writer as in a
+    # reopened tracker (which sees only the window)
+    seed = world.seed_set(per_class=40)
+    e, m = world.performances("adl_00", 6)
+    first = make_tracker(durable_url, seed=seed, personal_min=2, habit_window=2)
+
+    def space() -> str:
+        rows = first.activity_table("ann")
+        return next(row["space"] for row in rows if row["adl"] == "adl_00")
+
+    first.observe_many("ann", e[:2], m[:2], labels=["adl_00"] * 2)
+    assert space() == "own"
+    first.observe_many("ann", np.stack([e[2], e[2]]), m[2:4], labels=["adl_00"] * 2)
+    assert space() == "population"
+    expected = [first.predict("ann", e[i], m[i]) for i in range(3, 6)]
+    assert all(math.isfinite(o.score) for o in expected)
+    first.close()
+    second = make_tracker(durable_url, seed=False, personal_min=2, habit_window=2)
+    got = [second.predict("ann", e[i], m[i]) for i in range(3, 6)]
+    assert [(o.state, o.score, o.t_unseen, o.d_k) for o in got] == [
+        (o.state, o.score, o.t_unseen, o.d_k) for o in expected
+    ]
 
 
 def first_snapshots(url: str, user_id: int) -> dict[str, object]:
