@@ -15,6 +15,7 @@ and delegates the rest (``docs/architecture.md`` walks one observation):
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import threading
@@ -227,9 +228,17 @@ class Tracker:
         self._users: OrderedDict[str, UserProfile] = OrderedDict()
         self._decider: Decider | None = None
         self._closed = False
-        seed = self.store.latest_seed()
-        if seed is not None:
-            self._load_population(seed.id)
+        try:
+            seed = self.store.latest_seed()
+            if seed is not None:
+                self._load_population(seed.id)
+        except BaseException:
+            # a store this tracker opened is closed with it (a caller's is left open);
+            # a failure to close must not hide why it could not open
+            if not isinstance(url, Store):
+                with contextlib.suppress(Exception):
+                    self.store.close()
+            raise
 
     @property
     def alpha_unseen(self) -> float:

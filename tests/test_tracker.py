@@ -91,6 +91,43 @@ def test_a_closed_store_refuses_every_read_and_write_and_a_new_tracker(tmp_path,
         assert len(reopened.history("ann")) == 1
 
 
+def test_a_tracker_that_cannot_open_its_seed_closes_the_store_it_opened(
+    tmp_path, world, monkeypatch
+) -> None:
+    import sqlalchemy as sa
+
+    from adlstate.store import Store
+    from adlstate.store.schema import seed_calibration
+
+    path = tmp_path / "damaged.db"
+    with Tracker(path) as tracker:
+        tracker.seed(*world.seed_set(per_class=20))
+    engine = sa.create_engine(f"sqlite:///{path}")
+    with engine.begin() as connection:  # not whole float64 values
+        connection.execute(
+            sa.update(seed_calibration)
+            .where(seed_calibration.c.kind == "r")
+            .values(scores=b"\x00" * 5)
+        )
+    engine.dispose()
+    opened: list[Store] = []
+    real_init = Store.__init__
+
+    def recording(self, *args, **kwargs) -> None:
+        real_init(self, *args, **kwargs)
+        opened.append(self)
+
+    monkeypatch.setattr(Store, "__init__", recording)
+    with pytest.raises(StoreError, match="not whole float64 values"):
+        Tracker(path)
+    assert len(opened) == 1 and opened[0].closed
+    store = Store(path)  # a caller's store is the caller's to close
+    with pytest.raises(StoreError, match="not whole float64 values"):
+        Tracker(store)
+    assert not store.closed
+    store.close()
+
+
 def test_observe_before_seed_and_bad_input_store_nothing(make_tracker, store_url, world) -> None:
     tracker = make_tracker(store_url, seed=False)
     with pytest.raises(NotSeededError):
