@@ -13,8 +13,8 @@ user's own performances:
   population's spread and shape; at ``personal_min`` members (5, as in the
   paper's protocol where each user's first five trials per ADL build their
   space; at least 2, the fewest with a spread), once they have a spread of
-  their own (:data:`NO_SPREAD`), it replaces the population's class k (a
-  windowed class whose latest members have none goes back to few-shot);
+  their own (:data:`NO_SPREAD`), it replaces the population's class k (and
+  goes back to few-shot if copies of one performance swamp that spread);
 * once the class is their own, performances in ``update_on`` states join it;
   non-ADL never enters a space.
 
@@ -150,8 +150,9 @@ class UserProfile:
         own = self.own[label]
         shared = self.population.classes.get(label)
         if label in self.active:
-            # a windowed class's spread can fall back to none (its last members copies)
-            if own.window is None or self._has_spread(own, shared):
+            # a class's spread can fall back to none: its latest members copies of one
+            # performance (all of a window, or enough to swamp the rest)
+            if self._has_spread(own, shared):
                 return
             self.active.discard(label)
             self.thresholds.pop(label, None)
@@ -267,11 +268,9 @@ class UserProfile:
     def _add(self, label: str, rows: NDArray[np.float64]) -> None:
         if label in self.active:
             self.space.add_trusted(label, rows)
-            if self.own[label].window is not None:
-                self._maybe_activate(label)
         else:
             self.own[label].update(rows)
-            self._maybe_activate(label)
+        self._maybe_activate(label)
 
     def _calibrate(self, vector: NDArray[np.float64], label: str) -> float | None:
         """A labelled row's score against its class before it joins, kept as a

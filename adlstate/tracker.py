@@ -917,8 +917,11 @@ class Tracker:
             for name in sorted(set(population) | set(own)):
                 row: dict[str, Any] = {"adl": name, "population": population.get(name, 0)}
                 if user is not None:
-                    needed = self.policy.class_min(name in population)
-                    theirs = own.get(name, 0) >= needed if active is None else name in active
+                    theirs = (
+                        name in active
+                        if active is not None
+                        else own.get(name, 0) >= self.policy.class_min(name in population)
+                    )
                     row.update(
                         user=user, own=own.get(name, 0), space="own" if theirs else "population"
                     )

@@ -428,16 +428,17 @@ def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
     assert lifetime.observe("ann", more_e[0], more_m[0]).n_k == 85
 
 
+@pytest.mark.parametrize(("window", "copies"), [(2, 2), (None, 5000)])
 def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
-    make_tracker, durable_url, world
+    make_tracker, durable_url, world, window, copies
 ) -> None:
-    # a window of 2 and personal_min 2: two distinct enrolments make the class the
-    # user's; two copies of one performance after them leave the window without a
-    # spread, and the class goes back to a few-shot centre, in the writer as in a
-    # reopened tracker (which sees only the window)
+    # personal_min 2: two distinct enrolments make the class the user's; copies of
+    # one performance after them (filling a window of 2, or swamping the two) leave
+    # it without a spread of its own, and it goes back to a few-shot centre, in the
+    # writer as in a reopened tracker (which reads the window, or a snapshot)
     seed = world.seed_set(per_class=40)
     e, m = world.performances("adl_00", 6)
-    first = make_tracker(durable_url, seed=seed, personal_min=2, habit_window=2)
+    first = make_tracker(durable_url, seed=seed, personal_min=2, habit_window=window)
 
     def space() -> str:
         rows = first.activity_table("ann")
@@ -445,12 +446,17 @@ def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
 
     first.observe_many("ann", e[:2], m[:2], labels=["adl_00"] * 2)
     assert space() == "own"
-    first.observe_many("ann", np.stack([e[2], e[2]]), m[2:4], labels=["adl_00"] * 2)
+    first.observe_many(
+        "ann",
+        np.repeat(e[2:3], copies, axis=0),
+        np.repeat(m[2:3], copies, axis=0),
+        labels=["adl_00"] * copies,
+    )
     assert space() == "population"
     expected = [first.predict("ann", e[i], m[i]) for i in range(3, 6)]
     assert all(math.isfinite(o.score) for o in expected)
     first.close()
-    second = make_tracker(durable_url, seed=False, personal_min=2, habit_window=2)
+    second = make_tracker(durable_url, seed=False, personal_min=2, habit_window=window)
     got = [second.predict("ann", e[i], m[i]) for i in range(3, 6)]
     assert [(o.state, o.score, o.t_unseen, o.d_k) for o in got] == [
         (o.state, o.score, o.t_unseen, o.d_k) for o in expected
