@@ -312,6 +312,15 @@ class Population:
     groups: dict[str, NDArray[np.int64]] | None = None
     scores: dict[CalibrationKey, NDArray[np.float64]] = field(default_factory=dict)
     _space: EmbeddingSpace | None = field(default=None, init=False, repr=False, compare=False)
+    _typical: float | None = field(default=None, init=False, repr=False, compare=False)
+
+    def typical_mean_distance(self) -> float:
+        """The median over the seed's classes of their D_k (eq. 8; embedding units): how
+        far a performance of an ADL typically lies from its class's centre, the scale
+        against which a user's new ADL has a spread of its own or none."""
+        if self._typical is None:
+            self._typical = float(np.median([c.statistics()[0] for c in self.classes.values()]))
+        return self._typical
 
     def space(self) -> EmbeddingSpace:
         """A new space of the population's classes (shared, frozen), in seed order:

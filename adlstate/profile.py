@@ -15,6 +15,9 @@ user's own performances:
   space; at least 2, the fewest with a spread), once they have a spread of
   their own (:data:`NO_SPREAD`), it replaces the population's class k (and
   goes back to few-shot if copies of one performance swamp that spread);
+* a new ADL (labelled, not in the seed) enters their space at
+  :data:`~adlstate.policy.NEW_CLASS_MIN` members with a spread of its own, and
+  leaves it again if copies of one performance swamp that spread;
 * once the class is their own, performances in ``update_on`` states join it;
   non-ADL never enters a space.
 
@@ -48,7 +51,10 @@ __all__ = ["NO_SPREAD", "UserProfile"]
 #: has no spread of its own: copies of one performance (an enrolment sent twice, or
 #: one clip encoded twice). As the user's class it would put every other performance
 #: far beyond its range, and nothing would join it again; it stays a few-shot centre
-#: of one performance (the population's spread standing in).
+#: of one performance (the population's spread standing in). A user's new ADL is held
+#: to the seed's typical D_k (:meth:`Population.typical_mean_distance`): without a
+#: spread it is not in their space (as before its third member), and its
+#: performances come out unseen, to be discovered or labelled.
 NO_SPREAD = 1e-3
 
 
@@ -140,9 +146,13 @@ class UserProfile:
         return self._members(label).members()
 
     def _has_spread(self, own: ClassMembers, shared: ClassMembers | None) -> bool:
-        """Whether the user's class ``own`` of a seed ADL (``shared``: the population's
-        class; None for a new ADL) has a spread of its own."""
-        return shared is None or own.statistics()[0] > NO_SPREAD * shared.statistics()[0]
+        """Whether the user's class ``own`` has a spread of its own: against the
+        population's class ``shared`` of a seed ADL, or, for a new ADL (None), against
+        how widely the seed's classes typically spread."""
+        reference = (
+            self.population.typical_mean_distance() if shared is None else shared.statistics()[0]
+        )
+        return own.statistics()[0] > NO_SPREAD * reference
 
     def _maybe_activate(self, label: str) -> None:
         """Place class ``label`` in the space as the rule of the module says, from its
@@ -156,6 +166,9 @@ class UserProfile:
                 return
             self.active.discard(label)
             self.thresholds.pop(label, None)
+            if shared is None:  # a new ADL has no population's class to stand in
+                self.space.remove_class(label)
+                return
         elif own.count >= self.policy.class_min(shared is not None) and self._has_spread(
             own, shared
         ):
@@ -177,7 +190,7 @@ class UserProfile:
         if label not in self.active:
             own = self.own.get(label)
             if own is not None and own.count:
-                if own.count == 1 or not self._has_spread(own, self.population.classes[label]):
+                if own.count == 1 or not self._has_spread(own, self.population.classes.get(label)):
                     return -1
                 return -own.count
         return calibration.size_bucket(n_k)

@@ -299,6 +299,28 @@ class EmbeddingSpace:
         self._views[index] = ClassStatistics(label, members)
         self._refresh_centroid(index)
 
+    def remove_class(self, label: str) -> None:
+        """Take class ``label`` out of the space; the other classes keep their order
+        (and the space its anchor, so their scores are the same bits as before).
+
+        Raises :class:`UnknownLabelError` for a label the space does not hold.
+        """
+        index = self._index_of.get(label) if isinstance(label, str) else None
+        if index is None:
+            raise UnknownLabelError(
+                f"Unknown class {label!r}; the space holds {list(self._labels)!r}.", label
+            )
+        del self._labels[index], self._classes[index], self._views[index]
+        self._index_of = {name: i for i, name in enumerate(self._labels)}
+        self._centroids = np.delete(self._centroids, index, axis=0)
+        self._centroid_sq = np.delete(self._centroid_sq, index)
+        self._absolute = np.delete(self._absolute, index, axis=0)
+        self._absolute_sq = np.delete(self._absolute_sq, index)
+        self._centroid_half_sq = 0.5 * self._centroid_sq
+        self._centroid_sq_max = float(self._centroid_sq.max()) if self._labels else 0.0
+        if self._faiss is not None:
+            self._faiss.invalidate()
+
     def copy(self) -> EmbeddingSpace:
         """A space of the same classes, in the same order, with the same anchor,
         independent of this one: putting or growing a class in one leaves the

@@ -898,7 +898,9 @@ class Tracker:
         population seed (``population``); with ``user`` also the user's own
         performances of it (``own``) and where their space takes it from
         (``space``: ``"population"`` until they have enough of their own, then
-        ``"own"``). Raises :class:`~adlstate.UnknownUserError` for an unknown user.
+        ``"own"``; ``"none"`` for an ADL the seed lacks that is not yet in their space:
+        fewer than three performances, or copies of one). Raises
+        :class:`~adlstate.UnknownUserError` for an unknown user.
         """
         with self._lock:
             population: dict[str, int] = {}
@@ -922,9 +924,8 @@ class Tracker:
                         if active is not None
                         else own.get(name, 0) >= self.policy.class_min(name in population)
                     )
-                    row.update(
-                        user=user, own=own.get(name, 0), space="own" if theirs else "population"
-                    )
+                    space = "own" if theirs else "population" if name in population else "none"
+                    row.update(user=user, own=own.get(name, 0), space=space)
                 rows.append(row)
             return rows
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from adlstate import Tracker
-from adlstate.policy import SNAPSHOT_EVERY
+from adlstate.policy import NEW_CLASS_MIN, SNAPSHOT_EVERY
 from adlstate.profile import UserProfile
 from adlstate.simulate import World
 
@@ -118,6 +118,23 @@ def test_copies_of_one_performance_are_one_centre_not_a_class(tracker, noise) ->
     profile.apply(rows(1, 5) + 5.0, [label], [None])
     assert label in profile.active
     assert profile.space.count(label) == copies.shape[0] + 1
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-6])
+def test_copies_of_one_performance_of_a_new_adl_are_not_in_the_space(tracker, noise) -> None:
+    # was: three copies enrolled as a new ADL made a class of D_k 0, beyond whose
+    # range every later performance fell (r = +inf): nothing would join it again
+    profile = fresh(tracker, "d")
+    label = "new one"
+    copies = np.repeat(rows(1, 7) + 5.0, NEW_CLASS_MIN + 1, axis=0)
+    copies += noise * rows(copies.shape[0], 8)
+    profile.apply(copies, [label] * copies.shape[0], [label] * copies.shape[0])
+    assert label not in profile.active and label not in profile.space
+    assert profile.own[label].count == copies.shape[0]
+    profile.apply(rows(1, 9) + 5.0, [label], [label])
+    assert label in profile.active
+    assert profile.space.count(label) == copies.shape[0] + 1
+    assert profile.space.mean_distance(label) > 0.1
 
 
 def test_a_reloaded_profile_equals_the_writers(tmp_path) -> None:

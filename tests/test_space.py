@@ -282,3 +282,39 @@ def test_put_class_refuses_what_is_not_a_class_of_its_dimension() -> None:
     with pytest.raises(ParameterError, match="'labels' parameter must be a sequence"):
         space.add_many(None, np.eye(3))  # type: ignore[arg-type]
     assert space.size == 2 and space.score(np.eye(3)[0]).label == "a"
+
+
+@given(adl_st.labelled_embeddings(members=st.integers(2, 20)), st.data())
+def test_removing_a_class_leaves_the_others_scoring_as_before(drawn, data) -> None:
+    # A user's new ADL leaves their space when copies swamp its spread
+    # (adlstate.profile): the other classes must score the same bits as before it came.
+    labels, embeddings = drawn
+    dim = embeddings.shape[1]
+    queries = data.draw(adl_st.embeddings(dim=dim, count=st.integers(1, 5)))
+    for search in ("numpy", "faiss"):
+        space = EmbeddingSpace(dim, search=search)
+        space.add_many(labels, embeddings)
+        before = space.score_many(queries)
+        grown = space.copy()
+        other = ClassMembers(dim)
+        other.update(embeddings[:2] + 1.0)
+        grown.put_class("new one", other)
+        grown.score_many(queries)  # a search index built with it, then stale
+        grown.remove_class("new one")
+        assert grown.labels == space.labels
+        _same_scores(grown.score_many(queries), before)
+        first = space.labels[0]
+        space.remove_class(first)
+        assert first not in space and space.labels == tuple(dict.fromkeys(labels))[1:]
+        if space.labels:
+            distances = [np.linalg.norm(queries[0] - space.centroid(k)) for k in space.labels]
+            assert space.nearest(queries[0])[1] == pytest.approx(min(distances), rel=1e-12)
+
+
+def test_removing_an_unknown_class_raises_and_changes_nothing() -> None:
+    space = EmbeddingSpace(3)
+    space.add_many(["a", "a", "b"], np.eye(3))
+    for label in ("c", None, 3):
+        with pytest.raises(UnknownLabelError, match=repr(label)):
+            space.remove_class(label)  # type: ignore[arg-type]
+    assert space.labels == ("a", "b") and space.size == 3

@@ -463,6 +463,41 @@ def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
     ]
 
 
+@pytest.mark.parametrize(("window", "copies"), [(5, 5), (None, 20000)])
+def test_copies_of_one_performance_take_a_new_adl_out_of_the_space_and_reopen_alike(
+    make_tracker, durable_url, world, window, copies
+) -> None:
+    # three distinct performances make a new ADL scorable; copies of one after them
+    # (filling a window of 5, or swamping the three) leave it without a spread, and
+    # it leaves the user's space, in the writer as in a reopened tracker
+    seed = world.seed_set(per_class=40)
+    e, m = world.novel(6)
+    first = make_tracker(durable_url, seed=seed, habit_window=window)
+
+    def space() -> str:
+        rows = first.activity_table("ann")
+        return next(row["space"] for row in rows if row["adl"] == "arm exercises")
+
+    first.observe_many("ann", e[:3], m[:3], labels=["arm exercises"] * 3, new_activity=True)
+    assert space() == "own"
+    assert first.predict("ann", e[3], m[3]).label == "arm exercises"
+    first.observe_many(
+        "ann",
+        np.repeat(e[2:3], copies, axis=0),
+        np.repeat(m[2:3], copies, axis=0),
+        labels=["arm exercises"] * copies,
+    )
+    assert space() == "none"
+    expected = [first.predict("ann", e[i], m[i]) for i in range(3, 6)]
+    assert all(o.label != "arm exercises" and o.state is State.UNSEEN for o in expected)
+    first.close()
+    second = make_tracker(durable_url, seed=False, habit_window=window)
+    got = [second.predict("ann", e[i], m[i]) for i in range(3, 6)]
+    assert [(o.state, o.label, o.score, o.t_unseen, o.d_k) for o in got] == [
+        (o.state, o.label, o.score, o.t_unseen, o.d_k) for o in expected
+    ]
+
+
 def first_snapshots(url: str, user_id: int) -> dict[str, object]:
     from adlstate.store import Store
 
