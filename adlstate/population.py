@@ -446,19 +446,27 @@ class Population:
         """
         if own_class:
             within = self.scores.get(("o", label, size))
-            if within is not None and self.calibrates_itself(within.shape[0]):
+            if within is not None and self._enough(label, within):
                 return within
         own = self.scores.get(("r", label, size))  # None for a class of one user alone
-        if own is not None and self.calibrates_itself(own.shape[0]):
+        if own is not None and self._enough(label, own):
             return own
         return self.scores[("r", None, size)]
+
+    def _enough(self, label: str, scores: NDArray[np.float64]) -> bool:
+        """Whether class ``label``'s own ``scores`` calibrate it: judged on the
+        performances they hold out, not on their count. Resampled draws number
+        hundreds, but a seed class of a few members shows few distinct held-out
+        performances, and r's tail at a small class (the user's, of two or three)
+        lies beyond what they show."""
+        return self.calibrates_itself(min(scores.shape[0], self.classes[label].count))
 
     def range_scores(self, label: str, size: int) -> NDArray[np.float64] | None:
         """For a few-shot key ``size`` (< 0): the ratio to the population's range of the
         held-out performance of each of :meth:`r_scores`'s draws, in their order
         (None for other keys, or a calibration stored without them)."""
         own = self.scores.get(("r", label, size))
-        if own is not None and self.calibrates_itself(own.shape[0]):
+        if own is not None and self._enough(label, own):
             return self.scores.get(("p", label, size))
         return self.scores.get(("p", None, size))
 

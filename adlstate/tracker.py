@@ -155,10 +155,11 @@ class Tracker:
     synchronous:
         SQLite durability, ``"normal"`` or ``"full"`` (see Store).
     calibration:
-        ``"auto"`` (default): a seed class calibrates itself when its scores
-        can give finite thresholds at both alphas, else the scores of all
-        seed classes are pooled; ``"class"``: never pool; ``"pooled"``:
-        always pool (see :mod:`adlstate.decider`).
+        ``"auto"`` (default): a seed class calibrates itself when its scores,
+        counted by the members they hold out, can give finite thresholds at
+        both alphas, else the scores of all seed classes are pooled;
+        ``"class"``: never pool; ``"pooled"``: always pool (see
+        :mod:`adlstate.decider`).
     max_resident_users:
         How many users stay in memory (default 1000; None: every user
         touched). The least recently used beyond it are dropped and reloaded

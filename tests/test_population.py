@@ -417,3 +417,25 @@ def test_an_own_class_whose_subjects_barely_repeat_keeps_finite_thresholds() -> 
         probe = tracker.predict("u", rows[0] - 15.0, motions[0])
     assert probe.label == "a" and np.isfinite(probe.t_unseen) and probe.n_calibration > 6
     assert probe.state.value != "seen"
+
+
+@pytest.mark.parametrize("size", [-1, 2, 3])
+def test_a_seed_class_of_few_members_takes_the_pool_however_many_draws(size) -> None:
+    """r's draws at a small size number hundreds, but a class of 6 members holds out
+    6 performances: too few to show r's tail at alpha 0.05 (19 are the fewest), so
+    the class is calibrated by the pool of every class; one of 40 by its own draws."""
+    rng = np.random.default_rng(5)
+    rows = np.concatenate([rng.normal(size=(6, 8)), rng.normal(size=(40, 8)) + 9])
+    labels = ["small"] * 6 + ["large"] * 40
+    motions = np.exp(rng.normal(0, 0.1, size=(46, 19)))
+    with Tracker(":memory:", personal_min=2) as tracker:
+        tracker.seed(labels, rows, motions)
+        population = tracker._require_population()
+        own = population.scores[("r", "small", size)]
+        assert own.shape[0] >= 19  # draws enough to count as a calibration themselves
+        np.testing.assert_array_equal(
+            population.r_scores("small", size), population.scores[("r", None, size)]
+        )
+        np.testing.assert_array_equal(
+            population.r_scores("large", size), population.scores[("r", "large", size)]
+        )
