@@ -8,7 +8,7 @@ user's profile (:mod:`adlstate.profile`) the membership half.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from adlstate._members import MAX_WINDOW
 from adlstate.errors import ParameterError
@@ -22,7 +22,15 @@ from adlstate.validation import (
     check_sequence,
 )
 
-__all__ = ["CALIBRATIONS", "NEW_CLASS_MIN", "PERSONAL_MIN_LEAST", "SNAPSHOT_EVERY", "Policy"]
+__all__ = [
+    "CALIBRATIONS",
+    "NEW_CLASS_MIN",
+    "PERSONAL_MIN_LEAST",
+    "PERSONAL_MIN_NAMED",
+    "PERSONAL_MIN_UNNAMED",
+    "SNAPSHOT_EVERY",
+    "Policy",
+]
 
 #: The calibration choices (see :class:`~adlstate.Tracker`).
 CALIBRATIONS = ("auto", "class", "pooled")
@@ -31,6 +39,13 @@ NEW_CLASS_MIN = 3
 #: The fewest own members at which a user's class of a seed ADL can replace the
 #: population's: two performances are the fewest that have a spread.
 PERSONAL_MIN_LEAST = 2
+#: ``personal_min`` when none is given and the seed names its subjects: each user's
+#: class is their own, in their own units, from their second performance (its
+#: calibration then draws a subject's repetitions; docs/decisions.md, few-shot).
+PERSONAL_MIN_NAMED = 2
+#: ``personal_min`` when none is given and the seed does not name its subjects: a
+#: class of two or three drawn from a mix of people misses the tail of one person's r.
+PERSONAL_MIN_UNNAMED = 5
 #: A user's class statistics are snapshotted each time their count crosses a multiple of this.
 SNAPSHOT_EVERY = 64
 
@@ -49,7 +64,7 @@ class Policy:
 
     alpha_unseen: float = 0.05
     alpha_atypical: float = 0.05
-    personal_min: int = 5
+    personal_min: int = PERSONAL_MIN_UNNAMED
     own_calibration_min: int = 20
     calibration_window: int = 200
     update_on: frozenset[State] = frozenset({State.SEEN})
@@ -57,6 +72,8 @@ class Policy:
     calibration: str = "auto"
     rule: Nonconformity | None = None
     habit_window: int | None = None
+    #: Whether ``personal_min`` was left to the seed (:meth:`for_seed`).
+    personal_min_from_seed: bool = False
 
     @classmethod
     def checked(
@@ -64,7 +81,7 @@ class Policy:
         *,
         alpha_unseen: float,
         alpha_atypical: float,
-        personal_min: int,
+        personal_min: int | None,
         own_calibration_min: int,
         calibration_window: int,
         update_on: Sequence[str],
@@ -99,9 +116,15 @@ class Policy:
                 f"{rule!r} instead.",
                 rule,
             )
-        personal = check_positive_int(personal_min, "personal_min", minimum=PERSONAL_MIN_LEAST)
+        from_seed = personal_min is None
+        personal = (
+            PERSONAL_MIN_UNNAMED
+            if personal_min is None
+            else check_positive_int(personal_min, "personal_min", minimum=PERSONAL_MIN_LEAST)
+        )
         if habit_window is not None:
-            # at least a class's size at activation; at most what one pass per change affords
+            # at least a class's size at activation (left to the seed: the larger);
+            # at most what one pass per change affords
             habit_window = check_positive_int(
                 habit_window, "habit_window", minimum=personal, maximum=MAX_WINDOW
             )
@@ -116,7 +139,16 @@ class Policy:
             calibration=choice,
             rule=rule,
             habit_window=habit_window,
+            personal_min_from_seed=from_seed,
         )
+
+    def for_seed(self, named: bool) -> Policy:
+        """The policy for a seed that names its subjects (``named``) or not: a
+        ``personal_min`` left to the seed becomes :data:`PERSONAL_MIN_NAMED` or
+        :data:`PERSONAL_MIN_UNNAMED`; one given stays."""
+        if not self.personal_min_from_seed:
+            return self
+        return replace(self, personal_min=PERSONAL_MIN_NAMED if named else PERSONAL_MIN_UNNAMED)
 
     def class_min(self, known: bool) -> int:
         """Own members after which a user's class replaces the population's

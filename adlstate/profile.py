@@ -10,9 +10,10 @@ user's own performances:
 * while the user has no class of their own for k, seen performances nearest
   to k (and the very first one, even if atypical) build it: from its first
   member it is the centre of k in their space (few-shot) with the
-  population's spread and shape; at ``personal_min`` members (5, as in the
-  paper's protocol where each user's first five trials per ADL build their
-  space; at least 2, the fewest with a spread), once they have a spread of
+  population's spread and shape; at ``personal_min`` members (2 where the
+  seed names its subjects, else 5, as in the paper's protocol where each
+  user's first five trials per ADL build their space; at least 2, the fewest
+  with a spread), once they have a spread of
   their own (:data:`NO_SPREAD`), it replaces the population's class k (and
   goes back to few-shot if copies of one performance swamp that spread);
 * a new ADL (labelled, not in the seed) enters their space at

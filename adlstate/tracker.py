@@ -130,12 +130,15 @@ class Tracker:
         flagged unseen, and flagged atypical (default 0.05 each).
     personal_min:
         Own members of class k after which the user's class k replaces the
-        population's in their space, with the user's own spread (default 5;
-        at least 2, the fewest that have one). Until then the population's
-        spread stands in: a user who varies more than the seed's people is
-        flagged above alpha, one who varies less has fewer unusual
-        performances flagged; 2 judges each in their own units, at a price
-        with small seed classes (``docs/decisions.md``, few-shot).
+        population's in their space, with the user's own spread (at least
+        2, the fewest that have one). Until then the population's spread
+        stands in: a user who varies more than the seed's people is flagged
+        above alpha, one who varies less has fewer unusual performances
+        flagged. None (default): 2 where the seed names its subjects
+        (``seed(groups=...)``), whose repetitions then calibrate a user's
+        class of two, and 5 where it does not, where draws that mix people
+        miss the tail of one person's class of two (``docs/decisions.md``,
+        few-shot).
     own_calibration_min, calibration_window:
         The user's own labelled performances of k needed before they
         calibrate k (default 20), and how many of the latest are used (200).
@@ -178,8 +181,9 @@ class Tracker:
         Keep only the latest ``habit_window`` members of each of a user's
         own classes (default None: every member, a lifetime's habit): the
         centroid (eq. 5), D_k (eq. 8) and var_k are then today's habit,
-        exact over the window. Between ``personal_min`` and 1024 (each
-        change of a class costs one pass over its window). A store written
+        exact over the window. Between ``personal_min`` (5 where it is left to
+        the seed) and 1024 (each change of a class costs one pass over its
+        window). A store written
         with one window and reopened with another (or none) decides on the
         classes that window gives; the log keeps every member either way.
     """
@@ -190,7 +194,7 @@ class Tracker:
         *,
         alpha_unseen: float = 0.05,
         alpha_atypical: float = 0.05,
-        personal_min: int = 5,
+        personal_min: int | None = None,
         own_calibration_min: int = 20,
         calibration_window: int = 200,
         update_on: Sequence[str] = ("seen",),
@@ -253,7 +257,8 @@ class Tracker:
 
     @property
     def personal_min(self) -> int:
-        """The ``personal_min`` parameter."""
+        """The ``personal_min`` in force: the one given, or, left to the seed (None),
+        2 where the seed names its subjects and 5 otherwise (5 before a seed)."""
         return self.policy.personal_min
 
     # -- population ---------------------------------------------------------
@@ -313,6 +318,8 @@ class Tracker:
             members=members,
             groups=by_label,
         )
+        # a personal_min left to the seed follows whether it names its subjects
+        self.policy = self.policy.for_seed(by_label is not None)
         decider = Decider(population, self.policy)
         # Computed once per seed and stored with it; only what is missing (an
         # older store, a larger personal_min) is computed here, never in observe.

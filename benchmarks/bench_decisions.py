@@ -17,7 +17,8 @@ lies 1-4 class spreads from the nearest known centre in a random
 direction; and blends at mixes 0.3-0.5 between two known centres.
 
 ``--enrol N`` enrols N trials per ADL instead of 5, and ``--personal-min
-P`` makes the tracker's ``personal_min`` P (default 5).
+P`` makes the tracker's ``personal_min`` P (default: the tracker's own, 2
+with ``--subjects``, whose seed names them, and 5 without).
 
 With ``--subjects S`` the seed is S people too, each with a personal
 offset and spread drawn as the user's are (offsets in random directions,
@@ -48,6 +49,7 @@ from collections import defaultdict
 import numpy as np
 
 from adlstate import Tracker
+from adlstate.policy import PERSONAL_MIN_NAMED, PERSONAL_MIN_UNNAMED
 from adlstate.simulate import SHAPES, covariance_root
 
 FAMILIES = SHAPES
@@ -60,7 +62,7 @@ ALPHAS = (0.01, 0.05, 0.1)
 #: Seed subjects (``--subjects``); 0: a seed of anonymous members.
 SUBJECTS = 0
 #: The tracker's personal_min (``--personal-min``).
-PERSONAL_MIN = 5
+PERSONAL_MIN: int | None = None
 
 
 def world(index: int):
@@ -229,7 +231,8 @@ def main() -> None:
             )
     print(
         f"{worlds} worlds in {time.perf_counter() - start:.0f} s; enrolment {ENROL} per ADL; "
-        f"seed subjects {SUBJECTS or 'not named'}; personal_min {PERSONAL_MIN}"
+        f"seed subjects {SUBJECTS or 'not named'}; personal_min "
+        f"{PERSONAL_MIN or (PERSONAL_MIN_NAMED if SUBJECTS else PERSONAL_MIN_UNNAMED)}"
     )
     for family in (*FAMILIES, "all"):
         fams = FAMILIES if family == "all" else (family,)

@@ -246,7 +246,8 @@ def test_within_subject_calibration_keeps_the_guarantee_and_tightens_it(enrol) -
     thresholds: dict[bool, float] = {}
     calibrated: dict[bool, int] = {}
     for grouped in (True, False):
-        tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha)
+        # a few-shot centre of two, however the seed is named (not a class of the user's)
+        tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha, personal_min=5)
         tracker.seed(labels, rows, motions, groups=groups if grouped else None)
         for u in range(30):
             own = performer()
@@ -364,18 +365,19 @@ def test_two_performances_give_the_user_their_own_spread() -> None:
     own spread, so users who vary more or less than every seed subject are judged
     alike: those 1.3 times as spread as the seed's loosest are flagged at most at
     alpha, and 3-spread pushes of those 0.4 times as spread are flagged. With the
-    population's spread standing in (personal_min 5, the default) the loose are
+    population's spread standing in (personal_min 5) the loose are
     flagged far above alpha and the tight pushes mostly missed (isotropic classes
     in 32 dimensions, where distances concentrate; measured: 2.3% vs 90.4% of the
     loose users' typical performances flagged, 100% vs 38.5% of the tight users'
     pushes; printed)."""
     alpha, k, dim = 0.05, 5, 32
     found = {}
-    for personal_min in (2, 5):
+    for personal_min in (None, 5):  # None: the default, 2 for a seed that names its subjects
         rng, performer, labels, rows, groups = spread_world(21, dim, k)
         motions = np.exp(rng.normal(np.log(0.4), 0.1, size=(40, 19)))
         tracker = Tracker(":memory:", personal_min=personal_min)
         tracker.seed(labels, rows, np.resize(motions, (len(labels), 19)), groups=groups)
+        personal_min = tracker.personal_min
         flagged, pushes = [], []
         for u in range(10):
             loose, tight = performer(1.3), performer(0.4)
@@ -395,6 +397,7 @@ def test_two_performances_give_the_user_their_own_spread() -> None:
         found[personal_min] = (np.array(flagged), float(np.mean(pushes)), m)
     for personal_min, (rates, caught, _) in found.items():
         print(f"personal_min {personal_min}: flagged {rates.mean():.3f}, pushes {caught:.3f}")
+    assert sorted(found) == [2, 5]  # the default took the seed's subjects
     rates, caught, m = found[2]
     spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * 0.95 / 1000))
     assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread

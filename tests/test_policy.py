@@ -7,12 +7,18 @@ import inspect
 import pytest
 
 from adlstate import ParameterError, State, Tracker
-from adlstate.policy import NEW_CLASS_MIN, PERSONAL_MIN_LEAST, Policy
+from adlstate.policy import (
+    NEW_CLASS_MIN,
+    PERSONAL_MIN_LEAST,
+    PERSONAL_MIN_NAMED,
+    PERSONAL_MIN_UNNAMED,
+    Policy,
+)
 
 GOOD = {
     "alpha_unseen": 0.05,
     "alpha_atypical": 0.05,
-    "personal_min": 5,
+    "personal_min": None,
     "own_calibration_min": 20,
     "calibration_window": 200,
     "update_on": ("seen",),
@@ -29,7 +35,20 @@ def test_the_defaults_are_the_trackers() -> None:
         if name in GOOD
     }
     assert defaults == GOOD
-    assert Policy.checked(**GOOD) == Policy()
+    # a personal_min of None is left to the seed: 5 until one is loaded
+    assert Policy.checked(**GOOD) == Policy(personal_min_from_seed=True)
+
+
+def test_a_personal_min_left_to_the_seed_follows_whether_it_names_its_subjects() -> None:
+    left = Policy.checked(**GOOD)
+    assert left.personal_min == PERSONAL_MIN_UNNAMED
+    assert left.for_seed(named=True).personal_min == PERSONAL_MIN_NAMED == 2
+    assert left.for_seed(named=False).personal_min == PERSONAL_MIN_UNNAMED == 5
+    given = Policy.checked(**dict(GOOD, personal_min=7))
+    assert given.for_seed(named=True) is given and given.personal_min == 7
+    # a window must hold a class at activation, whichever the seed gives
+    with pytest.raises(ParameterError, match=r"habit_window.*>= 5.*got 4"):
+        Policy.checked(**dict(GOOD, habit_window=4))
 
 
 @pytest.mark.parametrize(

@@ -385,6 +385,32 @@ def test_reopened_tracker_decides_exactly_as_the_writer(
     assert third.observe("ann", e[0], m[0]).score == reference.observe("ann", e[0], m[0]).score
 
 
+def test_personal_min_left_to_the_seed_follows_its_subjects_and_reopens_alike(
+    make_tracker, durable_url, world
+) -> None:
+    # 2 where the seed names its subjects (stored with it: a reopened tracker takes
+    # the same), 5 where it does not; a personal_min given stays
+    labels, embeddings, motions = world.seed_set(per_class=40)
+    subjects = [i % 4 for i in range(len(labels))]
+    e, m = world.performances("adl_00", 2, world.style(offset=0.5, spread=0.6))
+    named = make_tracker(durable_url, seed=False)
+    assert named.personal_min == 5  # no seed yet
+    named.seed(labels, embeddings, motions, groups=subjects)
+    assert named.personal_min == 2
+    named.observe_many("ann", e, m, labels=["adl_00"] * 2)
+    expected = dataclasses.replace(named.predict("ann", e[0] + 0.1, m[0]), timestamp=None)
+    assert next(r for r in named.activity_table("ann") if r["adl"] == "adl_00")["space"] == "own"
+    named.close()
+    reopened = make_tracker(durable_url, seed=False)
+    assert reopened.personal_min == 2
+    got = reopened.predict("ann", e[0] + 0.1, m[0])
+    assert dataclasses.replace(got, timestamp=None) == expected
+    assert make_tracker(durable_url, seed=False, personal_min=5).personal_min == 5
+    reopened.seed(labels, embeddings, motions, reseed=True)  # a new version, unnamed
+    assert reopened.personal_min == 5
+    assert make_tracker(seed=(labels, embeddings, motions)).personal_min == 5
+
+
 def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
     make_tracker, durable_url, world
 ) -> None:

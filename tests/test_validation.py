@@ -137,7 +137,7 @@ NAME = {"str"}
 CALLS = [
     ("Tracker(url)", {"str"}, lambda t, bad: Tracker(bad)),  # "x" is a path
     ("Tracker(alpha_unseen)", {"0-d"}, lambda t, bad: Tracker(alpha_unseen=bad)),
-    ("Tracker(personal_min)", set(), lambda t, bad: Tracker(personal_min=bad)),
+    ("Tracker(personal_min)", {"None"}, lambda t, bad: Tracker(personal_min=bad)),
     ("Tracker(update_on)", {"empty-list"}, lambda t, bad: Tracker(update_on=bad)),
     ("Tracker(calibration)", set(), lambda t, bad: Tracker(calibration=bad)),
     ("Tracker(synchronous)", set(), lambda t, bad: Tracker(synchronous=bad)),
