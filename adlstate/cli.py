@@ -301,7 +301,7 @@ def demo(folder: str, days: int, as_json: bool) -> None:
         click.echo(_json_line(summary))
 
 
-def _load_seed_file(data: str) -> tuple[list[str], Any, Any]:
+def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | None]:
     try:
         arrays = np.load(data, allow_pickle=False)
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
@@ -316,7 +316,9 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any]:
                 f"{', '.join(arrays.files) or 'none'})"
             )
         loaded = {}
-        for name in ("labels", "embeddings", "motions"):
+        for name in ("labels", "embeddings", "motions", "groups"):
+            if name not in arrays.files:  # only groups may be missing here
+                continue
             try:
                 loaded[name] = arrays[name]
             except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # a damaged member
@@ -324,11 +326,22 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any]:
             except ValueError:  # numpy refuses object arrays without pickle
                 _fail(
                     f"the array {name!r} of {data} holds Python objects; save it as "
-                    f"{'strings' if name == 'labels' else 'numbers'}, e.g. "
+                    f"{'strings' if name in ('labels', 'groups') else 'numbers'}, e.g. "
                     f"numpy.savez(path, {name}=numpy.array({name}, dtype="
-                    f"{'str' if name == 'labels' else 'float'}))"
+                    f"{'str' if name in ('labels', 'groups') else 'float'}))"
                 )
-    return [str(x) for x in loaded["labels"]], loaded["embeddings"], loaded["motions"]
+    groups = loaded.get("groups")
+    named: list[str | int] | None = None
+    if groups is not None:
+        kind = getattr(groups, "dtype", np.dtype(object)).kind
+        if getattr(groups, "ndim", 0) != 1 or kind not in "iuU":
+            _fail(
+                f"the array 'groups' of {data} must name each row's subject, as strings or "
+                f"integers in one dimension; got {getattr(groups, 'dtype', '?')} of shape "
+                f"{getattr(groups, 'shape', '?')}"
+            )
+        named = [str(x) if kind == "U" else int(x) for x in groups]
+    return [str(x) for x in loaded["labels"]], loaded["embeddings"], loaded["motions"], named
 
 
 def _gate_text(tracker: Tracker) -> str:
@@ -349,12 +362,14 @@ def _gate_text(tracker: Tracker) -> str:
 def seed(data: str, reseed: bool, url: str, as_json: bool) -> None:
     """Seed the store from an .npz file with arrays labels, embeddings, motions.
 
-    Creates the store at a path if there is none.
+    An array groups, if there is one, names who performed each row (strings or
+    integers): users are then calibrated on how a seed person repeats themselves
+    (see Tracker.seed). Creates the store at a path if there is none.
     """
-    labels, embeddings, motions = _load_seed_file(data)
+    labels, embeddings, motions, groups = _load_seed_file(data)
     with _open_tracker(url, create=True) as tracker:
         try:
-            version = tracker.seed(labels, embeddings, motions, reseed=reseed)
+            version = tracker.seed(labels, embeddings, motions, reseed=reseed, groups=groups)
         except AlreadySeededError as error:
             _fail(
                 f"the store already has seed version {error.value}; use --reseed to add a new "
@@ -517,7 +532,8 @@ def adls(user: str | None, url: str, as_json: bool, as_csv: bool) -> None:
 
     Columns: the ADL, its members in the population seed, and with USER the
     user's own performances of it and where the user's space takes it from
-    ("population" until the user has enough of their own, then "own").
+    ("population" until the user has enough of their own, then "own"; "none"
+    for a new ADL of theirs not yet in their space).
     """
     with _open_tracker(url) as tracker:
         rows = tracker.activity_table(user)

@@ -143,7 +143,8 @@ class Policy:
         )
 
     def for_seed(self, named: bool) -> Policy:
-        """The policy for a seed that names its subjects (``named``) or not: a
+        """The policy for a seed that names subjects who repeat each of its classes
+        (``named``; :meth:`~adlstate.population.Population.names_repetitions`) or not: a
         ``personal_min`` left to the seed becomes :data:`PERSONAL_MIN_NAMED` or
         :data:`PERSONAL_MIN_UNNAMED`; one given stays."""
         if not self.personal_min_from_seed:

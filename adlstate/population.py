@@ -446,20 +446,43 @@ class Population:
         """
         if own_class:
             within = self.scores.get(("o", label, size))
-            if within is not None and self._enough(label, within):
+            if within is not None and self._enough(label, within, repetitions=True):
                 return within
         own = self.scores.get(("r", label, size))  # None for a class of one user alone
         if own is not None and self._enough(label, own):
             return own
         return self.scores[("r", None, size)]
 
-    def _enough(self, label: str, scores: NDArray[np.float64]) -> bool:
+    def _enough(self, label: str, scores: NDArray[np.float64], repetitions: bool = False) -> bool:
         """Whether class ``label``'s own ``scores`` calibrate it: judged on the
-        performances they hold out, not on their count. Resampled draws number
+        performances they hold out (the class's members; ``repetitions``: those of
+        its subjects who repeat it), not on their count. Resampled draws number
         hundreds, but a seed class of a few members shows few distinct held-out
         performances, and r's tail at a small class (the user's, of two or three)
         lies beyond what they show."""
-        return self.calibrates_itself(min(scores.shape[0], self.classes[label].count))
+        held_out = self.repeating(label) if repetitions else self.classes[label].count
+        return self.calibrates_itself(min(scores.shape[0], held_out))
+
+    def repeating(self, label: str) -> int:
+        """The members of class ``label`` whose subject performed it at least twice
+        (0 where the seed names no subjects)."""
+        if self.groups is None:
+            return 0
+        _, counts = np.unique(self.groups[label], return_counts=True)
+        return int(counts[counts >= 2].sum())
+
+    def names_repetitions(self) -> bool:
+        """Whether the seed names its subjects so that they show repetitions: in every
+        class a subject performing it at least twice, in some class two. Then a
+        user's class of two is calibrated on a subject's own repetitions
+        (``personal_min`` 2 by default); else on draws that mix people."""
+        if self.groups is None:
+            return False
+        repeating = []
+        for codes in self.groups.values():
+            _, counts = np.unique(codes, return_counts=True)
+            repeating.append(int(np.count_nonzero(counts >= 2)))
+        return min(repeating) >= 1 and max(repeating) >= 2
 
     def range_scores(self, label: str, size: int) -> NDArray[np.float64] | None:
         """For a few-shot key ``size`` (< 0): the ratio to the population's range of the

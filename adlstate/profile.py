@@ -53,9 +53,10 @@ __all__ = ["NO_SPREAD", "UserProfile"]
 #: one clip encoded twice). As the user's class it would put every other performance
 #: far beyond its range, and nothing would join it again; it stays a few-shot centre
 #: of one performance (the population's spread standing in). A user's new ADL is held
-#: to the seed's typical D_k (:meth:`Population.typical_mean_distance`): without a
-#: spread it is not in their space (as before its third member), and its
-#: performances come out unseen, to be discovered or labelled.
+#: to the seed's typical D_k
+#: (:meth:`~adlstate.population.Population.typical_mean_distance`): without a spread
+#: it is not in their space (as before its third member), and its performances come
+#: out unseen, to be discovered or labelled.
 NO_SPREAD = 1e-3
 
 
@@ -174,7 +175,10 @@ class UserProfile:
             own, shared
         ):
             self.active.add(label)
-            self.space.put_class(label, own)
+            if shared is None:
+                self._put_new_adl(label, own)
+            else:
+                self.space.put_class(label, own)
             self.thresholds.pop(label, None)
             return
         if own.count and shared is not None:
@@ -183,6 +187,21 @@ class UserProfile:
             self.space.put_class(
                 label, ClassMembers.from_summary(shared.count, own.centroid(), *shared.statistics())
             )
+
+    def _put_new_adl(self, label: str, own: ClassMembers) -> None:
+        """Put the user's new ADL ``label`` in the space among their other new ADLs, in
+        label order after the seed's classes: a class's place in the space changes the
+        last bits of its distances (the search's arithmetic runs over the classes in
+        order), so the writer, which activates and removes classes as they come, and a
+        reloaded profile, which reads them in the store's order, must place them alike."""
+        later = sorted(
+            k for k in self.space.labels if k not in self.population.classes and k > label
+        )
+        for k in later:
+            self.space.remove_class(k)
+        self.space.put_class(label, own)
+        for k in later:
+            self.space.put_class(k, self.own[k])
 
     def calibration_key(self, label: str, n_k: int) -> int:
         """Which calibration serves class ``label`` of the space (of n_k members): the

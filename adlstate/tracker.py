@@ -135,8 +135,9 @@ class Tracker:
         stands in: a user who varies more than the seed's people is flagged
         above alpha, one who varies less has fewer unusual performances
         flagged. None (default): 2 where the seed names its subjects
-        (``seed(groups=...)``), whose repetitions then calibrate a user's
-        class of two, and 5 where it does not, where draws that mix people
+        (``seed(groups=...)``, who repeat its classes), whose
+        repetitions then calibrate a user's class of two, and 5 where it
+        does not, where draws that mix people
         miss the tail of one person's class of two (``docs/decisions.md``,
         few-shot).
     own_calibration_min, calibration_window:
@@ -258,7 +259,8 @@ class Tracker:
     @property
     def personal_min(self) -> int:
         """The ``personal_min`` in force: the one given, or, left to the seed (None),
-        2 where the seed names its subjects and 5 otherwise (5 before a seed)."""
+        2 where the seed names subjects who repeat each class and 5 otherwise (5
+        before a seed)."""
         return self.policy.personal_min
 
     # -- population ---------------------------------------------------------
@@ -318,15 +320,17 @@ class Tracker:
             members=members,
             groups=by_label,
         )
-        # a personal_min left to the seed follows whether it names its subjects
-        self.policy = self.policy.for_seed(by_label is not None)
-        decider = Decider(population, self.policy)
+        # a personal_min left to the seed follows whether it names its subjects; the
+        # tracker takes the new policy only with the seed, once it has loaded
+        policy = self.policy.for_seed(population.names_repetitions())
+        decider = Decider(population, policy)
         # Computed once per seed and stored with it; only what is missing (an
         # older store, a larger personal_min) is computed here, never in observe.
-        computed = population.calibrate(self.policy.personal_min, stored)
+        computed = population.calibrate(policy.personal_min, stored)
         if computed:
             self.store.put_calibration(seed_id, computed)
         decider.prepare()
+        self.policy = policy
         self._decider = decider
         self._users.clear()
 
@@ -350,7 +354,9 @@ class Tracker:
         (:func:`adlstate.calibration.grouped_few_shot_scores`), and a
         class of the user's own on the seed subjects' repetitions about
         their own means (:func:`adlstate.population.within_subject`). The
-        scores and the subjects (as codes) are stored with the seed.
+        scores and the subjects (as codes) are stored with the seed. Where
+        every class shows two subjects' repetitions, a ``personal_min`` left
+        to the seed is 2; a new version that names no subjects makes it 5.
 
         Fits the motion gate to ``motions`` (unless ``gate`` is given) and
         the population calibration. Every class needs at least 3 members.
@@ -850,7 +856,8 @@ class Tracker:
         Its performances join the user's class ``label`` (new, or an existing
         ADL the user performs in their own way); similar performances then
         come out seen. With ``population``, ``label`` must be new, and it
-        also joins the population seed, as a new seed version.
+        also joins the population seed, as a new seed version (whose subjects
+        are the old version's, if it named them, and the user).
         """
         with self._lock:
             name = check_name(label, "label")
@@ -884,6 +891,12 @@ class Tracker:
             self._user(user, create=False)
             if population:
                 labels, embeddings, motions = self.store.seed_data(population_state.seed_id)
+                groups = None
+                if population_state.groups is not None:
+                    # the seed's subjects stay named, the user one more of them
+                    codes = {k: iter(v.tolist()) for k, v in population_state.groups.items()}
+                    user_code = 1 + max(int(v.max()) for v in population_state.groups.values())
+                    groups = [next(codes[k]) for k in labels] + [user_code] * candidate.size
                 self.seed(
                     [*labels, *[name] * candidate.size],
                     np.concatenate([embeddings, rows["embedding"]]),
@@ -891,6 +904,7 @@ class Tracker:
                     reseed=True,
                     gate=population_state.gate,
                     note=f"added {name!r} from {user!r}'s discovered candidate",
+                    groups=groups,
                 )
 
     # -- reading --------------------------------------------------------------

@@ -17,6 +17,7 @@ import pytest
 import sqlalchemy as sa
 from click.testing import CliRunner
 
+from adlstate import Tracker
 from adlstate.cli import main
 from adlstate.simulate import World
 from adlstate.store import _migrate
@@ -85,6 +86,27 @@ def test_seed_prints_the_gate_with_its_units(tmp_path) -> None:
     assert result.exit_code == 0, result.output
     assert "M_min = " in result.output and "joint path length per window" in result.output
     assert "MotionGate(" not in result.output
+
+
+def test_seed_takes_who_performed_each_row(tmp_path) -> None:
+    world = World(dim=8, n_adls=3, seed=4)
+    labels, embeddings, motions = world.seed_set(per_class=20)
+    people = np.array([f"p{i % 4}" for i in range(len(labels))])
+    data, db = tmp_path / "seed.npz", str(tmp_path / "named.db")
+    np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions, groups=people)
+    assert _invoke(["seed", str(data), "--db", db]).exit_code == 0
+    with Tracker(db) as tracker:
+        assert tracker.personal_min == 2  # a user's class is theirs from two performances
+        assert tracker._require_population().groups is not None
+    for bad in (np.ones((len(labels), 2), dtype=int), np.linspace(0, 1, len(labels))):
+        np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions, groups=bad)
+        refused = _invoke(["seed", str(data), "--db", str(tmp_path / "other.db")])
+        assert refused.exit_code != 0 and "the array 'groups' of" in refused.stderr
+    np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions, groups=[1, 2])
+    refused = _invoke(["seed", str(data), "--db", str(tmp_path / "other.db")])
+    assert refused.exit_code != 0 and "'groups' must give a str or int per seed row" in (
+        refused.stderr
+    )
 
 
 def test_observe_history_and_users_in_text_json_lines_and_csv(seeded_db) -> None:

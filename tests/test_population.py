@@ -439,3 +439,26 @@ def test_a_seed_class_of_few_members_takes_the_pool_however_many_draws(size) -> 
         np.testing.assert_array_equal(
             population.r_scores("large", size), population.scores[("r", "large", size)]
         )
+
+
+def test_an_own_class_calibrates_on_its_repetitions_only_where_enough_members_repeat() -> None:
+    """Its within-subject draws hold out only the members of subjects who repeat the
+    class: 6 of class a's 25 here (too few at alpha 0.05), so a's own draws, which
+    hold out all 25, calibrate a user's class of a; b's 30 all repeat."""
+    rng = np.random.default_rng(6)
+    rows = np.concatenate([rng.normal(size=(25, 4)), rng.normal(size=(30, 4)) + 9])
+    labels = ["a"] * 25 + ["b"] * 30
+    groups = [0, 0, 0, 1, 1, 1, *range(2, 21), *[21, 22, 23] * 10]
+    motions = np.exp(rng.normal(0, 0.1, size=(55, 19)))
+    with Tracker(":memory:") as tracker:
+        tracker.seed(labels, rows, motions, groups=groups)
+        population = tracker._require_population()
+        assert population.repeating("a") == 6 and population.repeating("b") == 30
+        for size in (2, 5):
+            assert population.scores[("o", "a", size)].shape[0] >= 19
+            np.testing.assert_array_equal(
+                population.r_scores("a", size, own_class=True), population.scores[("r", "a", size)]
+            )
+            np.testing.assert_array_equal(
+                population.r_scores("b", size, own_class=True), population.scores[("o", "b", size)]
+            )

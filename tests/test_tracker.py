@@ -409,6 +409,44 @@ def test_personal_min_left_to_the_seed_follows_its_subjects_and_reopens_alike(
     reopened.seed(labels, embeddings, motions, reseed=True)  # a new version, unnamed
     assert reopened.personal_min == 5
     assert make_tracker(seed=(labels, embeddings, motions)).personal_min == 5
+    # subjects named but never repeating an ADL: no repetitions to calibrate on
+    alone = make_tracker(seed=False)
+    alone.seed(labels, embeddings, motions, groups=list(range(len(labels))))
+    assert alone.personal_min == 5
+
+
+@pytest.mark.parametrize("window", [5, None])
+def test_a_users_new_adls_keep_one_order_in_their_space_and_reopen_alike(
+    make_tracker, durable_url, world, window
+) -> None:
+    # A class's place in the space changes the last bits of its distances. New ADLs
+    # came into the writer's space in the order they became scorable ("zz" before
+    # "aa"; and, windowed, "aa" taken out by copies and put back came last), into a
+    # reopened one in the store's order.
+    rng = np.random.default_rng(3)
+    (e, m), (other, _) = world.novel(1), world.novel(1)  # two new ADLs
+    first = rng.normal(size=(4, DIM)) * 0.3 + e[0]
+    second = rng.normal(size=(3, DIM)) * 0.3 + other[0]
+    writer = make_tracker(durable_url, seed=world.seed_set(per_class=40), habit_window=window)
+    for label, rows in (("zz", second), ("aa", first[:3])):
+        writer.observe_many(
+            "ann", rows, np.repeat(m[:1], 3, axis=0), labels=[label] * 3, new_activity=True
+        )
+    if window is not None:
+        writer.observe_many(
+            "ann", np.repeat(first[2:3], 5, axis=0), np.repeat(m[:1], 5, axis=0), labels=["aa"] * 5
+        )
+        assert "aa" not in writer._user("ann", create=False).space
+    writer.observe("ann", first[3], m[0], label="aa")  # a distinct one: in the space
+    probes = np.concatenate([first, second] * 8) + rng.normal(size=(56, DIM)) * 0.5
+    expected = [writer.predict("ann", q, m[0]) for q in probes]
+    assert {o.label for o in expected} >= {"aa", "zz"}
+    writer.close()
+    reopened = make_tracker(durable_url, seed=False, habit_window=window)
+    got = [reopened.predict("ann", q, m[0]) for q in probes]
+    assert [(o.state, o.label, o.score, o.d_min) for o in got] == [
+        (o.state, o.label, o.score, o.d_min) for o in expected
+    ]
 
 
 def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
@@ -580,6 +618,23 @@ def test_naming_for_the_population_adds_a_seed_version(tracker, world) -> None:
     assert tracker.seed_version == version + 1 and "stretching" in tracker.labels
     probe = novel_e[:3].mean(axis=0)
     assert tracker.observe("bob", probe, novel_m[0]).label == "stretching"
+
+
+def test_naming_for_the_population_keeps_the_seeds_subjects(make_tracker, world) -> None:
+    # was: the new version named no subjects, so it lost the within-subject
+    # calibration, and a personal_min left to the seed fell from 2 to 5
+    labels, embeddings, motions = world.seed_set(per_class=40)
+    tracker = make_tracker(seed=False)
+    tracker.seed(labels, embeddings, motions, groups=[i % 4 for i in range(len(labels))])
+    novel_e, novel_m = world.novel(10)
+    tracker.observe_many("ann", novel_e, novel_m)
+    tracker.name_activity("ann", tracker.discover("ann")[0], "stretching", population=True)
+    population = tracker._require_population()
+    assert population.groups is not None and tracker.personal_min == 2
+    named = population.groups["stretching"]
+    assert np.unique(named).size == 1  # the user, one more subject
+    assert named[0] not in set(np.concatenate([population.groups[k] for k in world.labels]))
+    np.testing.assert_array_equal(population.groups["adl_00"], np.arange(40) * 5 % 4)
 
 
 def test_small_seed_classes_pool_their_calibration(make_tracker, world) -> None:
