@@ -341,6 +341,11 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | N
                 f"{getattr(groups, 'shape', '?')}"
             )
         named = [str(x) if kind == "U" else int(x) for x in groups]
+        if len(named) != len(loaded["labels"]):  # before a store is made for it
+            _fail(
+                f"the array 'groups' of {data} names {len(named)} rows' subjects; the seed "
+                f"has {len(loaded['labels'])} rows"
+            )
     return [str(x) for x in loaded["labels"]], loaded["embeddings"], loaded["motions"], named
 
 

@@ -472,17 +472,20 @@ class Population:
         return int(counts[counts >= 2].sum())
 
     def names_repetitions(self) -> bool:
-        """Whether the seed names its subjects so that they show repetitions: in every
-        class a subject performing it at least twice, in some class two. Then a
-        user's class of two is calibrated on a subject's own repetitions
-        (``personal_min`` 2 by default); else on draws that mix people."""
+        """Whether the seed names its subjects so that every class shows repetitions:
+        two subjects who performed it at least twice each, or one subject alone
+        (whose draws are their own repetitions, as for an ADL a user added), and
+        some class two. Then a user's class of two is calibrated on a subject's
+        own repetitions (``personal_min`` 2 by default); else on draws that mix
+        people."""
         if self.groups is None:
             return False
         repeating = []
         for codes in self.groups.values():
-            _, counts = np.unique(codes, return_counts=True)
-            repeating.append(int(np.count_nonzero(counts >= 2)))
-        return min(repeating) >= 1 and max(repeating) >= 2
+            subjects, counts = np.unique(codes, return_counts=True)
+            alone = subjects.shape[0] == 1 and counts[0] >= 2
+            repeating.append(2 if alone else int(np.count_nonzero(counts >= 2)))
+        return min(repeating) >= 2 and any(np.unique(c).shape[0] >= 2 for c in self.groups.values())
 
     def range_scores(self, label: str, size: int) -> NDArray[np.float64] | None:
         """For a few-shot key ``size`` (< 0): the ratio to the population's range of the

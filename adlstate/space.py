@@ -169,7 +169,8 @@ class EmbeddingSpace:
 
     @property
     def labels(self) -> tuple[str, ...]:
-        """Class labels, in the order classes were first added."""
+        """Class labels, in the space's order: a class joins at the end when first put
+        or added, and removing one keeps the others' order."""
         return tuple(self._labels)
 
     def __len__(self) -> int:

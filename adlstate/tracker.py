@@ -355,8 +355,9 @@ class Tracker:
         class of the user's own on the seed subjects' repetitions about
         their own means (:func:`adlstate.population.within_subject`). The
         scores and the subjects (as codes) are stored with the seed. Where
-        every class shows two subjects' repetitions, a ``personal_min`` left
-        to the seed is 2; a new version that names no subjects makes it 5.
+        every class shows two subjects' repetitions (or is one subject's
+        alone), a ``personal_min`` left to the seed is 2; a new version that
+        names no subjects makes it 5. A subject is a str (not empty) or int.
 
         Fits the motion gate to ``motions`` (unless ``gate`` is given) and
         the population calibration. Every class needs at least 3 members.
@@ -426,6 +427,16 @@ class Tracker:
                         f"({len(label_list)}); got {len(group_list)} values "
                         f"({sorted({type(g).__name__ for g in group_list})}).",
                         len(group_list),
+                    )
+                blank = next(
+                    (i for i, g in enumerate(group_list) if isinstance(g, str) and not g.strip()),
+                    None,
+                )
+                if blank is not None:  # a missing name would make one subject of strangers
+                    raise ParameterError(
+                        f"The 'groups' parameter names no subject at row {blank} "
+                        f"({group_list[blank]!r}); a subject is a non-blank str or an int.",
+                        blank,
                     )
                 numbering: dict[str | int, int] = {}
                 codes = np.array([numbering.setdefault(g, len(numbering)) for g in group_list])

@@ -104,9 +104,15 @@ def test_seed_takes_who_performed_each_row(tmp_path) -> None:
         assert refused.exit_code != 0 and "the array 'groups' of" in refused.stderr
     np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions, groups=[1, 2])
     refused = _invoke(["seed", str(data), "--db", str(tmp_path / "other.db")])
-    assert refused.exit_code != 0 and "'groups' must give a str or int per seed row" in (
+    assert refused.exit_code == 2 and "names 2 rows' subjects; the seed has 60 rows" in (
         refused.stderr
     )
+    assert not (tmp_path / "other.db").exists()  # refused before a store was made
+    blank = people.copy()
+    blank[7] = " "
+    np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions, groups=blank)
+    refused = _invoke(["seed", str(data), "--db", str(tmp_path / "other.db")])
+    assert refused.exit_code == 2 and "names no subject at row 7 (' ')" in refused.stderr
 
 
 def test_observe_history_and_users_in_text_json_lines_and_csv(seeded_db) -> None:

@@ -413,6 +413,14 @@ def test_personal_min_left_to_the_seed_follows_its_subjects_and_reopens_alike(
     alone = make_tracker(seed=False)
     alone.seed(labels, embeddings, motions, groups=list(range(len(labels))))
     assert alone.personal_min == 5
+    # one class repeated by a single subject among people who performed it once:
+    # its user's classes would be calibrated on draws that mix people
+    mixed = list(subjects)
+    first = labels.index("adl_00")
+    mixed[first : first + 40] = [0, 0, *range(100, 138)]
+    once = make_tracker(seed=False)
+    once.seed(labels, embeddings, motions, groups=mixed)
+    assert once.personal_min == 5
 
 
 @pytest.mark.parametrize("window", [5, None])
