@@ -441,9 +441,7 @@ def test_a_users_new_adls_keep_one_order_in_their_space_and_reopen_alike(
             "ann", rows, np.repeat(m[:1], 3, axis=0), labels=[label] * 3, new_activity=True
         )
     if window is not None:
-        writer.observe_many(
-            "ann", np.repeat(first[2:3], 5, axis=0), np.repeat(m[:1], 5, axis=0), labels=["aa"] * 5
-        )
+        observe_copies(writer, first[2], m[0], "aa", 5)
         assert "aa" not in writer._user("ann", create=False).space
     writer.observe("ann", first[3], m[0], label="aa")  # a distinct one: in the space
     probes = np.concatenate([first, second] * 8) + rng.normal(size=(56, DIM)) * 0.5
@@ -500,6 +498,21 @@ def test_a_habit_window_decides_on_the_latest_performances_and_reopens_alike(
     assert lifetime.observe("ann", more_e[0], more_m[0]).n_k == 85
 
 
+def space_of(tracker: Tracker, adl: str) -> str:
+    """Where ann's space takes ``adl`` from (activity_table's "space")."""
+    return next(row["space"] for row in tracker.activity_table("ann") if row["adl"] == adl)
+
+
+def observe_copies(tracker: Tracker, embedding, motion, label: str, copies: int) -> None:
+    """ann's performance (embedding, motion) sent ``copies`` times, labelled."""
+    tracker.observe_many(
+        "ann",
+        np.repeat(embedding[None], copies, axis=0),
+        np.repeat(motion[None], copies, axis=0),
+        labels=[label] * copies,
+    )
+
+
 @pytest.mark.parametrize(("window", "copies"), [(2, 2), (None, 5000)])
 def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
     make_tracker, durable_url, world, window, copies
@@ -512,19 +525,10 @@ def test_copies_of_one_performance_are_not_the_users_class_and_reopen_alike(
     e, m = world.performances("adl_00", 6)
     first = make_tracker(durable_url, seed=seed, personal_min=2, habit_window=window)
 
-    def space() -> str:
-        rows = first.activity_table("ann")
-        return next(row["space"] for row in rows if row["adl"] == "adl_00")
-
     first.observe_many("ann", e[:2], m[:2], labels=["adl_00"] * 2)
-    assert space() == "own"
-    first.observe_many(
-        "ann",
-        np.repeat(e[2:3], copies, axis=0),
-        np.repeat(m[2:3], copies, axis=0),
-        labels=["adl_00"] * copies,
-    )
-    assert space() == "population"
+    assert space_of(first, "adl_00") == "own"
+    observe_copies(first, e[2], m[2], "adl_00", copies)
+    assert space_of(first, "adl_00") == "population"
     expected = [first.predict("ann", e[i], m[i]) for i in range(3, 6)]
     assert all(math.isfinite(o.score) for o in expected)
     first.close()
@@ -546,20 +550,11 @@ def test_copies_of_one_performance_take_a_new_adl_out_of_the_space_and_reopen_al
     e, m = world.novel(6)
     first = make_tracker(durable_url, seed=seed, habit_window=window)
 
-    def space() -> str:
-        rows = first.activity_table("ann")
-        return next(row["space"] for row in rows if row["adl"] == "arm exercises")
-
     first.observe_many("ann", e[:3], m[:3], labels=["arm exercises"] * 3, new_activity=True)
-    assert space() == "own"
+    assert space_of(first, "arm exercises") == "own"
     assert first.predict("ann", e[3], m[3]).label == "arm exercises"
-    first.observe_many(
-        "ann",
-        np.repeat(e[2:3], copies, axis=0),
-        np.repeat(m[2:3], copies, axis=0),
-        labels=["arm exercises"] * copies,
-    )
-    assert space() == "none"
+    observe_copies(first, e[2], m[2], "arm exercises", copies)
+    assert space_of(first, "arm exercises") == "none"
     expected = [first.predict("ann", e[i], m[i]) for i in range(3, 6)]
     assert all(o.label != "arm exercises" and o.state is State.UNSEEN for o in expected)
     first.close()
