@@ -302,7 +302,9 @@ class EmbeddingSpace:
 
     def remove_class(self, label: str) -> None:
         """Take class ``label`` out of the space; the other classes keep their order
-        (and the space its anchor, so their scores are the same bits as before).
+        and the space its anchor. A class's place changes the last bits of its
+        distances, so only the last class's removal leaves the others' scores the
+        same bits as before it came.
 
         Raises :class:`UnknownLabelError` for a label the space does not hold.
         """

@@ -135,11 +135,10 @@ class Tracker:
         stands in: a user who varies more than the seed's people is flagged
         above alpha, one who varies less has fewer unusual performances
         flagged. None (default): 2 where the seed names its subjects
-        (``seed(groups=...)``, who repeat its classes), whose
-        repetitions then calibrate a user's class of two, and 5 where it
-        does not, where draws that mix people
-        miss the tail of one person's class of two (``docs/decisions.md``,
-        few-shot).
+        (``seed(groups=...)``) and they repeat its ADLs, whose repetitions
+        then calibrate a user's class of two; else 5, where draws that mix
+        people miss the tail of one person's class of two
+        (``docs/decisions.md``, few-shot).
     own_calibration_min, calibration_window:
         The user's own labelled performances of k needed before they
         calibrate k (default 20), and how many of the latest are used (200).
@@ -184,9 +183,9 @@ class Tracker:
         centroid (eq. 5), D_k (eq. 8) and var_k are then today's habit,
         exact over the window. Between ``personal_min`` (5 where it is left to
         the seed) and 1024 (each change of a class costs one pass over its
-        window). A store written
-        with one window and reopened with another (or none) decides on the
-        classes that window gives; the log keeps every member either way.
+        window). A store written with one window and reopened with another
+        (or none) decides on the classes that window gives; the log keeps
+        every member either way.
     """
 
     def __init__(
