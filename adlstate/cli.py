@@ -333,12 +333,11 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | N
     groups = loaded.get("groups")
     named: list[str | int] | None = None
     if groups is not None:
-        kind = getattr(groups, "dtype", np.dtype(object)).kind
-        if getattr(groups, "ndim", 0) != 1 or kind not in "iuU":
+        kind = groups.dtype.kind
+        if groups.ndim != 1 or kind not in "iuU":
             _fail(
                 f"the array 'groups' of {data} must name each row's subject, as strings or "
-                f"integers in one dimension; got {getattr(groups, 'dtype', '?')} of shape "
-                f"{getattr(groups, 'shape', '?')}"
+                f"integers in one dimension; got {groups.dtype} of shape {groups.shape}"
             )
         named = [str(x) if kind == "U" else int(x) for x in groups]
         if len(named) != len(loaded["labels"]):  # before a store is made for it

@@ -480,12 +480,11 @@ class Population:
         people."""
         if self.groups is None:
             return False
-        repeating = []
-        for codes in self.groups.values():
-            subjects, counts = np.unique(codes, return_counts=True)
-            alone = subjects.shape[0] == 1 and counts[0] >= 2
-            repeating.append(2 if alone else int(np.count_nonzero(counts >= 2)))
-        return min(repeating) >= 2 and any(np.unique(c).shape[0] >= 2 for c in self.groups.values())
+        # per class, how often each of its subjects performed it
+        counts = [np.unique(codes, return_counts=True)[1] for codes in self.groups.values()]
+        return all(
+            (c.size == 1 and c[0] >= 2) or np.count_nonzero(c >= 2) >= 2 for c in counts
+        ) and any(c.size >= 2 for c in counts)
 
     def range_scores(self, label: str, size: int) -> NDArray[np.float64] | None:
         """For a few-shot key ``size`` (< 0): the ratio to the population's range of the
