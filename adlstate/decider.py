@@ -45,6 +45,7 @@ from adlstate.population import (
     equal_error_split,
     needs_pool,
     off_span_ratio,
+    other_class_offset_scores,
     random_offset_scores,
 )
 from adlstate.profile import UserProfile
@@ -114,17 +115,30 @@ class Decider:
         (call once the population is calibrated)."""
         alpha = self.policy.alpha_unseen
         population = self.population
+        # every seed member, class after class in the order of population.classes
+        seed_members = np.concatenate([population.members[label] for label in population.classes])
+        bounds = np.cumsum(
+            [0, *(population.members[label].shape[0] for label in population.classes)]
+        )
         for index, (label, shared) in enumerate(population.classes.items()):
             shape = population.shapes[label]
             if shape is None:
                 t_shape, error = math.inf, 1.0
             else:
-                # b's law for an offset unrelated to the class (a new ADL's), deterministic
-                # in the seed, against its law for a typical one (the cross-fitted scores)
+                # b's law for an offset unrelated to the class (a new ADL's) and for one
+                # towards another known ADL, deterministic in the seed, against its law
+                # for a typical one (the cross-fitted scores)
                 unrelated = random_offset_scores(
                     shape, np.random.default_rng([population.seed_id, index, 11])
                 )
-                t_shape, error = equal_error_split(population.b_scores(label), unrelated)
+                towards = other_class_offset_scores(
+                    shape,
+                    shared.centroid(),
+                    seed_members,
+                    slice(int(bounds[index]), int(bounds[index + 1])),
+                    np.random.default_rng([population.seed_id, index, 13]),
+                )
+                t_shape, error = equal_error_split(population.b_scores(label), unrelated, towards)
             shapeless = error > SHAPELESS_ERROR
             # where b cannot tell, it does not decide: only the range does
             self.t_shape[label] = math.inf if shapeless else t_shape

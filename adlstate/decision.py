@@ -17,9 +17,9 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 2. **unseen** when r > t_unseen and the performance is unlike the known
    ADL (:func:`unlike_known`): off the directions this ADL varies in
    (b > t_shape), or, for a class with no directions of its own (nearly
-   isotropic, where b cannot tell), beyond the population's range of the
-   ADL (around the population's centre); with M >= M_max as well, **non_adl** (movement
-   unlike any ADL). At a user's few-shot centre of a class without a shape,
+   isotropic, or varying towards the other ADLs, where b cannot tell),
+   beyond the population's range of the ADL (around the population's
+   centre); with M >= M_max as well, **non_adl** (movement unlike any ADL). At a user's few-shot centre of a class without a shape,
    both thresholds are scaled by :func:`joint_scale`, so that the pair is
    one test at alpha_unseen;
 3. **atypical** when r > t_atypical (the right ADL, performed unusually:
@@ -28,7 +28,8 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 
 t_unseen and t_atypical are conformal thresholds of r at alpha_unseen and
 alpha_atypical; t_shape is the equal-error split of b between a typical
-offset's law and a random direction's (:func:`adlstate.population.equal_error_split`). For a typical
+offset's law and those of a random direction and of an offset towards another
+known ADL (:func:`adlstate.population.equal_error_split`). For a typical
 performance of k exchangeable with the calibration: P(unseen) <=
 P(r > t_unseen) <= alpha_unseen and P(atypical) <= P(r > t_atypical) +
 P(M >= M_max) <= alpha_atypical + the gate's rate. Equal alphas are fine:

@@ -46,6 +46,7 @@ __all__ = [
     "ledoit_wolf_shrinkage",
     "noise_edge",
     "off_span_ratio",
+    "other_class_offset_scores",
     "random_offset_scores",
     "shape_scores",
     "stored_groups",
@@ -70,7 +71,8 @@ SHAPE_FOLDS = 10
 #: noise edge (:func:`noise_edge`).
 SHAPE_REVISION = 1
 
-#: Random offset directions per class from which b's law for a new ADL is read.
+#: Random offset directions per class from which b's law for a new ADL is read (and
+#: the most offsets towards other classes' members, for one resembling known ADLs).
 RANDOM_OFFSETS = 512
 
 #: Above this equal error of b's split (:func:`equal_error_split`) b cannot tell a
@@ -244,23 +246,56 @@ def random_offset_scores(
     return np.sort(off_span_ratio(rng.standard_normal((count, shape.dim)), shape))
 
 
+def other_class_offset_scores(
+    shape: ClassShape | None,
+    centre: NDArray[np.float64],
+    members: NDArray[np.float64],
+    own: slice,
+    rng: np.random.Generator,
+    count: int = RANDOM_OFFSETS,
+) -> NDArray[np.float64]:
+    """b of the offsets from ``centre`` of at most ``count`` of the seed's ``members``
+    (n, dim) outside the rows ``own`` (the class's), drawn without replacement,
+    sorted: what an offset towards another activity does to b.
+
+    Random directions (:func:`random_offset_scores`) stand for a new ADL
+    unrelated to every known one. An encoder trained to tell activities
+    apart places them all in a few shared directions, and a class varies
+    mostly towards the others (its confusions): there an offset towards
+    another activity, the kind a new ADL that resembles known ones makes,
+    lies along the class's own directions, and b cannot tell it from a
+    typical one. Empty without other members; all +inf for a class without
+    a shape.
+    """
+    others = members.shape[0] - (own.stop - own.start)
+    picks = np.sort(rng.choice(others, min(count, others), replace=False))
+    picks[picks >= own.start] += own.stop - own.start
+    if shape is None:
+        return np.full(picks.shape[0], np.inf)
+    return np.sort(off_span_ratio(members[picks] - centre, shape))
+
+
 def equal_error_split(
-    typical: NDArray[np.float64], alternative: NDArray[np.float64]
+    typical: NDArray[np.float64], alternative: NDArray[np.float64], *more: NDArray[np.float64]
 ) -> tuple[float, float]:
     """The threshold t of a statistic that is larger under ``alternative`` than under
     ``typical`` minimising the larger of the two errors, P_typical(x > t) and
     P_alternative(x <= t), over the two samples (each sorted ascending, non-empty);
-    with that error.
+    with that error. With ``more`` alternatives (sorted; an empty one is ignored),
+    the largest of every alternative's error and the typical one is minimised.
 
     The error is 0 for samples that do not overlap (t is then the largest
     typical value) and about 0.5 for samples of one law. Of equal errors the
     smallest t is taken, so the result is deterministic.
     """
-    candidates = np.concatenate([typical, alternative])
+    alternatives = [alternative, *(sample for sample in more if sample.shape[0])]
+    candidates = np.concatenate([typical, *alternatives])
     n = typical.shape[0]
     false_alternative = (n - np.searchsorted(typical, candidates, side="right")) / n
-    false_typical = np.searchsorted(alternative, candidates, side="right") / alternative.shape[0]
-    worse = np.maximum(false_alternative, false_typical)
+    worse = false_alternative
+    for sample in alternatives:
+        false_typical = np.searchsorted(sample, candidates, side="right") / sample.shape[0]
+        worse = np.maximum(worse, false_typical)
     best = np.flatnonzero(worse == worse.min())
     chosen = best[np.argmin(candidates[best])]
     return float(candidates[chosen]), float(worse[chosen])

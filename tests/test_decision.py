@@ -402,3 +402,75 @@ def test_two_performances_give_the_user_their_own_spread() -> None:
     spread = max(rates.std(ddof=1) / math.sqrt(rates.size), math.sqrt(alpha * 0.95 / 1000))
     assert rates.mean() <= alpha + 1 / (m + 1) + 4 * spread
     assert caught >= 0.9
+
+
+def confusable_world(seed: int, dim: int = 24, k: int = 5, shared: int = 4):
+    """Classes as an encoder trained to tell activities apart places them: their
+    centres in a few shared directions, each class varying mostly towards the others
+    (its confusions; the known ones towards the new ADL too, as an encoder trained on
+    it as well would place them), a little in every direction. Returns the rng, the
+    known labels, and a function drawing n performances of class j (j = k: the new
+    ADL)."""
+    rng = np.random.default_rng(seed)
+    basis = np.linalg.qr(rng.normal(size=(dim, shared)))[0]
+    centres = rng.normal(size=(k, shared)) * 4.0
+    # a new ADL's centre: of 20 drawn alike, the farthest from the known ones
+    candidates = rng.normal(size=(20, shared)) * 4.0
+    nearest = np.linalg.norm(candidates[:, None] - centres[None], axis=2).min(axis=1)
+    centres = np.vstack([centres, candidates[np.argmax(nearest)]])
+    labels = [f"adl_{j}" for j in range(k)]
+
+    def performances(j: int, n: int) -> np.ndarray:
+        towards = np.delete(centres, j, axis=0)[:k] - centres[j]
+        towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+        spread = rng.normal(size=(n, k)) @ towards  # along the confusions
+        return (centres[j] + spread) @ basis.T + rng.normal(size=(n, dim)) * 0.05
+
+    return rng, labels, performances
+
+
+def moving(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Motion embeddings (n, 19) of performances the motion gate passes."""
+    return np.exp(rng.normal(np.log(0.4), 0.1, size=(n, 19)))
+
+
+def test_a_new_adl_among_classes_that_vary_towards_each_other_is_unseen() -> None:
+    """Where the classes vary towards one another, an offset towards an activity lies
+    along a class's own directions, and b cannot tell a new ADL from an unusual
+    performance; random directions, the old alternative law, cannot show that
+    (their b is far above a typical offset's). With offsets towards the other
+    classes in b's alternative law the class has no usable shape there, and the
+    population's range decides: the new ADL, beyond it, comes out unseen."""
+    unseen = atypical = typical_flagged = total = 0
+    for seed in range(3):
+        rng, labels, performances = confusable_world(seed)
+        k = len(labels)
+        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+        tracker.seed(
+            [label for label in labels for _ in range(60)],
+            np.concatenate([performances(j, 60) for j in range(k)]),
+            moving(rng, 60 * k),
+        )
+        tracker.observe_many(
+            "u",
+            np.concatenate([performances(j, 5) for j in range(k)]),
+            moving(rng, 5 * k),
+            labels=[label for label in labels for _ in range(5)],
+        )
+        typical = tracker.observe_many(
+            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
+        )
+        typical_flagged += sum(o.state is not State.SEEN for o in typical)
+        new = tracker.observe_many("u", performances(k, 30), moving(rng, 30))
+        unseen += list(new.states).count("unseen")
+        atypical += list(new.states).count("atypical")
+        total += 30
+        tracker.close()
+    print(
+        f"\nnew ADL unseen {unseen / total:.3f}, atypical {atypical / total:.3f}; "
+        f"typical flagged {typical_flagged / (3 * 20 * 5):.3f}"
+    )
+    # measured: unseen 0.989, atypical 0.000, typical flagged 0.067 (random directions
+    # alone: unseen 0.000, atypical 1.000)
+    assert unseen / total >= 0.9
+    assert typical_flagged / (3 * 20 * 5) <= 0.05 + 0.05  # alpha and four binomial deviations

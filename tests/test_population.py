@@ -15,6 +15,7 @@ from adlstate.population import (
     ledoit_wolf_shrinkage,
     noise_edge,
     off_span_ratio,
+    other_class_offset_scores,
     random_offset_scores,
     shape_scores,
     within_subject,
@@ -206,6 +207,52 @@ def test_equal_error_split_minimises_the_larger_error(typical, alternative, gap)
         assert larger(other) >= error
     if low[-1] < high[0]:  # samples that do not overlap split without error
         assert error == 0.0 and low[-1] <= t < high[0]
+
+
+@settings(max_examples=60)
+@given(
+    typical=st.lists(st.floats(0, 100), min_size=1, max_size=30),
+    first=st.lists(st.floats(0, 100), min_size=1, max_size=30),
+    second=st.lists(st.floats(0, 100), max_size=30),
+)
+def test_equal_error_split_with_more_alternatives_minimises_the_largest_error(
+    typical, first, second
+) -> None:
+    low, one, two = (np.sort(np.asarray(x, dtype=np.float64)) for x in (typical, first, second))
+    t, error = equal_error_split(low, one, two)
+
+    def largest(threshold: float) -> float:
+        errors = [np.mean(low > threshold), np.mean(one <= threshold)]
+        return max(errors + ([np.mean(two <= threshold)] if two.size else []))
+
+    assert error == largest(t)
+    for other in np.concatenate([low, one, two, [low[0] - 1.0]]):
+        assert largest(other) >= error
+    if not two.size:  # an empty alternative is no alternative
+        assert (t, error) == equal_error_split(low, one)
+
+
+def test_other_class_offsets_are_drawn_outside_the_class_and_capped(rng) -> None:
+    members = np.concatenate([np.zeros((5, 3)), np.ones((7, 3)), np.full((4, 3), 2.0)])
+    shape = fit_shape(members_of(3, 40, 3, 1))
+    centre = np.zeros(3)
+    every = other_class_offset_scores(shape, centre, members, slice(5, 12), rng)
+    # the class's own rows (the ones) are never drawn: the 5 + 4 others are, once each
+    expected = np.sort(off_span_ratio(np.concatenate([members[:5], members[12:]]), shape))
+    np.testing.assert_array_equal(every, expected)
+    capped = other_class_offset_scores(shape, centre, members, slice(0, 5), rng, count=3)
+    assert capped.shape == (3,) and np.all(np.diff(capped) >= 0)
+    again = other_class_offset_scores(
+        shape, centre, members, slice(0, 5), np.random.default_rng(4), count=3
+    )
+    np.testing.assert_array_equal(
+        again,
+        other_class_offset_scores(
+            shape, centre, members, slice(0, 5), np.random.default_rng(4), count=3
+        ),
+    )
+    assert other_class_offset_scores(shape, centre, members[:5], slice(0, 5), rng).size == 0
+    assert np.all(other_class_offset_scores(None, centre, members, slice(0, 5), rng) == np.inf)
 
 
 def test_shape_scores_are_one_sorted_score_per_member(rng) -> None:
