@@ -115,11 +115,6 @@ class Decider:
         (call once the population is calibrated)."""
         alpha = self.policy.alpha_unseen
         population = self.population
-        # every seed member, class after class in the order of population.classes
-        seed_members = np.concatenate([population.members[label] for label in population.classes])
-        bounds = np.cumsum(
-            [0, *(population.members[label].shape[0] for label in population.classes)]
-        )
         for index, (label, shared) in enumerate(population.classes.items()):
             shape = population.shapes[label]
             if shape is None:
@@ -134,8 +129,7 @@ class Decider:
                 towards = other_class_offset_scores(
                     shape,
                     shared.centroid(),
-                    seed_members,
-                    slice(int(bounds[index]), int(bounds[index + 1])),
+                    [population.members[other] for other in population.classes if other != label],
                     np.random.default_rng([population.seed_id, index, 13]),
                 )
                 t_shape, error = equal_error_split(population.b_scores(label), unrelated, towards)

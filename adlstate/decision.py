@@ -19,9 +19,10 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
    (b > t_shape), or, for a class with no directions of its own (nearly
    isotropic, or varying towards the other ADLs, where b cannot tell),
    beyond the population's range of the ADL (around the population's
-   centre); with M >= M_max as well, **non_adl** (movement unlike any ADL). At a user's few-shot centre of a class without a shape,
-   both thresholds are scaled by :func:`joint_scale`, so that the pair is
-   one test at alpha_unseen;
+   centre); with M >= M_max as well, **non_adl** (movement unlike any ADL).
+   At a user's few-shot centre of a class without a shape, both thresholds
+   are scaled by :func:`joint_scale`, so that the pair is one test at
+   alpha_unseen;
 3. **atypical** when r > t_atypical (the right ADL, performed unusually:
    out along its own directions), or M >= M_max;
 4. **seen** otherwise.

@@ -8,6 +8,7 @@ only when one is asked for.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -146,11 +147,18 @@ class Observation:
             f"{self.t_unseen:.3g}, from {self.n_calibration} of {where} typical performances"
         )
         if self.off_span is not None and self.t_shape is not None:
-            side = "off" if self.off_span > self.t_shape else "along"
-            text += (
-                f"; off-span ratio b = {self.off_span:.3g} against {self.t_shape:.3g}: {side} "
-                "the ADL's own directions of variation"
-            )
+            if math.isinf(self.t_shape):
+                # no usable shape: b was not read, the population's range decided
+                text += (
+                    "; the ADL has no directions of its own that tell a new ADL from an "
+                    "unusual performance, so the population's range decided"
+                )
+            else:
+                side = "off" if self.off_span > self.t_shape else "along"
+                text += (
+                    f"; off-span ratio b = {self.off_span:.3g} against {self.t_shape:.3g}: "
+                    f"{side} the ADL's own directions of variation"
+                )
         return text
 
 

@@ -26,7 +26,7 @@ calibration scores serves every user and every class size.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -249,30 +249,37 @@ def random_offset_scores(
 def other_class_offset_scores(
     shape: ClassShape | None,
     centre: NDArray[np.float64],
-    members: NDArray[np.float64],
-    own: slice,
+    others: Sequence[NDArray[np.float64]],
     rng: np.random.Generator,
     count: int = RANDOM_OFFSETS,
 ) -> NDArray[np.float64]:
-    """b of the offsets from ``centre`` of at most ``count`` of the seed's ``members``
-    (n, dim) outside the rows ``own`` (the class's), drawn without replacement,
-    sorted: what an offset towards another activity does to b.
+    """b of offsets from ``centre`` towards the seed's other classes, sorted: what an
+    offset towards another activity does to b.
 
-    Random directions (:func:`random_offset_scores`) stand for a new ADL
-    unrelated to every known one. An encoder trained to tell activities
-    apart places them all in a few shared directions, and a class varies
-    mostly towards the others (its confusions): there an offset towards
-    another activity, the kind a new ADL that resembles known ones makes,
-    lies along the class's own directions, and b cannot tell it from a
-    typical one. Empty without other members; all +inf for a class without
-    a shape.
+    ``others`` holds each other class's members (n_j, dim); each class gives
+    ``ceil(count / len(others))`` of them, drawn without replacement (with,
+    from a class of fewer), so that every activity weighs alike, whatever
+    its size in the seed. Random directions (:func:`random_offset_scores`)
+    stand for a new ADL unrelated to every known one. An encoder trained to
+    tell activities apart places them all in a few shared directions, and a
+    class varies mostly towards the others (its confusions): there an
+    offset towards another activity, the kind a new ADL that resembles
+    known ones makes, lies along the class's own directions, and b cannot
+    tell it from a typical one. Empty without other classes; all +inf for
+    a class without a shape.
     """
-    others = members.shape[0] - (own.stop - own.start)
-    picks = np.sort(rng.choice(others, min(count, others), replace=False))
-    picks[picks >= own.start] += own.stop - own.start
+    if not others:
+        return np.empty(0)
+    each = -(-count // len(others))
+    drawn = np.concatenate(
+        [
+            members[rng.choice(members.shape[0], each, replace=members.shape[0] < each)]
+            for members in others
+        ]
+    )
     if shape is None:
-        return np.full(picks.shape[0], np.inf)
-    return np.sort(off_span_ratio(members[picks] - centre, shape))
+        return np.full(drawn.shape[0], np.inf)
+    return np.sort(off_span_ratio(drawn - centre, shape))
 
 
 def equal_error_split(

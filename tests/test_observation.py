@@ -56,3 +56,18 @@ def test_a_batch_indexes_like_a_sequence(tracker) -> None:
     assert batch.column("score").tolist() == [o.score for o in batch]
     with pytest.raises(ParameterError, match="Unknown numeric column 'label'"):
         batch.column("label")
+
+
+def test_explain_says_which_number_split_a_far_performance(tracker) -> None:
+    e, m = WORLD.performances("adl_00", 1)
+    made = tracker.observe("ann", e[0], m[0])
+    off = dataclasses.replace(made, state=State.UNSEEN, off_span=3.0, t_shape=2.0)
+    assert "b = 3 against 2: off the ADL's own directions" in off.explain()
+    along = dataclasses.replace(made, state=State.ATYPICAL, off_span=1.0, t_shape=2.0)
+    assert "b = 1 against 2: along the ADL's own directions" in along.explain()
+    # a class without a usable shape: b was not read, and the explanation must not
+    # say "along" of an unseen performance
+    shapeless = dataclasses.replace(made, state=State.UNSEEN, off_span=0.5, t_shape=np.inf)
+    assert "the population's range decided" in shapeless.explain()
+    assert "b =" not in shapeless.explain()
+    assert "b =" not in made.explain()  # b is stored only beyond t_unseen

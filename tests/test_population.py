@@ -232,27 +232,28 @@ def test_equal_error_split_with_more_alternatives_minimises_the_largest_error(
         assert (t, error) == equal_error_split(low, one)
 
 
-def test_other_class_offsets_are_drawn_outside_the_class_and_capped(rng) -> None:
-    members = np.concatenate([np.zeros((5, 3)), np.ones((7, 3)), np.full((4, 3), 2.0)])
-    shape = fit_shape(members_of(3, 40, 3, 1))
-    centre = np.zeros(3)
-    every = other_class_offset_scores(shape, centre, members, slice(5, 12), rng)
-    # the class's own rows (the ones) are never drawn: the 5 + 4 others are, once each
-    expected = np.sort(off_span_ratio(np.concatenate([members[:5], members[12:]]), shape))
-    np.testing.assert_array_equal(every, expected)
-    capped = other_class_offset_scores(shape, centre, members, slice(0, 5), rng, count=3)
-    assert capped.shape == (3,) and np.all(np.diff(capped) >= 0)
-    again = other_class_offset_scores(
-        shape, centre, members, slice(0, 5), np.random.default_rng(4), count=3
-    )
+def test_other_class_offsets_weigh_every_class_alike(rng) -> None:
+    # a class of one direction, and others each along a direction of their own: b
+    # tells them apart (b is scale-free, so directions, not lengths, must differ)
+    members = members_of(3, 80, 6, 1)
+    shape = fit_shape(members)
+    centre = members.mean(axis=0)
+    basis = np.eye(6)
+    big = centre + rng.normal(size=(900, 1)) * basis[1]  # one large class
+    small = centre + rng.normal(size=(3, 1)) * basis[2]  # and a small one
+    scores = other_class_offset_scores(shape, centre, [big, small], rng, count=512)
+    assert scores.shape == (512,) and np.all(np.diff(scores) >= 0)
+    from_big = off_span_ratio(big - centre, shape)
+    from_small = off_span_ratio(small - centre, shape)
+    # half the draws from each class, the small one's drawn with replacement
+    assert np.isin(scores, from_small).sum() == 256
+    assert np.isin(scores, from_big).sum() == 256
     np.testing.assert_array_equal(
-        again,
-        other_class_offset_scores(
-            shape, centre, members, slice(0, 5), np.random.default_rng(4), count=3
-        ),
+        other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
+        other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
     )
-    assert other_class_offset_scores(shape, centre, members[:5], slice(0, 5), rng).size == 0
-    assert np.all(other_class_offset_scores(None, centre, members, slice(0, 5), rng) == np.inf)
+    assert other_class_offset_scores(shape, centre, [], rng).size == 0
+    assert np.all(other_class_offset_scores(None, centre, [big], rng, 8) == np.inf)
 
 
 def test_shape_scores_are_one_sorted_score_per_member(rng) -> None:
