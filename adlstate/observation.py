@@ -147,12 +147,15 @@ class Observation:
             f"{self.t_unseen:.3g}, from {self.n_calibration} of {where} typical performances"
         )
         if self.off_span is not None and self.t_shape is not None:
-            if math.isinf(self.t_shape):
+            if self.t_shape == math.inf:
                 # no usable shape: b was not read, the population's range decided
                 text += (
                     "; the ADL has no directions of its own that tell a new ADL from an "
                     "unusual performance, so the population's range decided"
                 )
+            elif self.t_shape == -math.inf:
+                # an ADL of this user alone: no population's performances to compare with
+                text += "; an ADL of this user alone: beyond t_unseen, unlike any known ADL"
             else:
                 side = "off" if self.off_span > self.t_shape else "along"
                 text += (

@@ -70,4 +70,7 @@ def test_explain_says_which_number_split_a_far_performance(tracker) -> None:
     shapeless = dataclasses.replace(made, state=State.UNSEEN, off_span=0.5, t_shape=np.inf)
     assert "the population's range decided" in shapeless.explain()
     assert "b =" not in shapeless.explain()
+    alone = dataclasses.replace(made, state=State.UNSEEN, off_span=np.inf, t_shape=-np.inf)
+    assert "an ADL of this user alone" in alone.explain()
+    assert "population's range" not in alone.explain() and "b =" not in alone.explain()
     assert "b =" not in made.explain()  # b is stored only beyond t_unseen

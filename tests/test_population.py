@@ -233,21 +233,34 @@ def test_equal_error_split_with_more_alternatives_minimises_the_largest_error(
 
 
 def test_other_class_offsets_weigh_every_class_alike(rng) -> None:
-    # a class of one direction, and others each along a direction of their own: b
-    # tells them apart (b is scale-free, so directions, not lengths, must differ)
     members = members_of(3, 80, 6, 1)
     shape = fit_shape(members)
     centre = members.mean(axis=0)
-    basis = np.eye(6)
-    big = centre + rng.normal(size=(900, 1)) * basis[1]  # one large class
-    small = centre + rng.normal(size=(3, 1)) * basis[2]  # and a small one
-    scores = other_class_offset_scores(shape, centre, [big, small], rng, count=512)
-    assert scores.shape == (512,) and np.all(np.diff(scores) >= 0)
-    from_big = off_span_ratio(big - centre, shape)
-    from_small = off_span_ratio(small - centre, shape)
-    # half the draws from each class, the small one's drawn with replacement
-    assert np.isin(scores, from_small).sum() == 256
-    assert np.isin(scores, from_big).sum() == 256
+
+    def towards(size: int, axes: list[int]) -> np.ndarray:
+        # offsets in a plane of two axes, at random angles: each row its own b
+        plane = np.eye(6)[axes]
+        return centre + rng.normal(size=(size, 2)) @ plane
+
+    big, small, middle = towards(900, [1, 2]), towards(3, [3, 4]), towards(40, [4, 5])
+    scores = other_class_offset_scores(shape, centre, [big, small, middle], rng, count=100)
+    each = 34  # ceil(100 / 3): every class alike, whatever its size
+    assert scores.shape == (3 * each,) and np.all(np.diff(scores) >= 0)
+
+    def drawn(block: np.ndarray) -> np.ndarray:
+        values = off_span_ratio(block - centre, shape)
+        return np.isclose(scores[:, None], values[None, :], rtol=1e-12, atol=0.0)
+
+    # each score from exactly one class, each class's share alike
+    hits = np.stack([drawn(block).any(axis=1) for block in (big, small, middle)])
+    assert np.all(hits.sum(axis=0) == 1)
+    assert hits.sum(axis=1).tolist() == [each, each, each]
+    # a class of fewer rows is drawn with replacement, the others without
+    assert drawn(small).sum(axis=0).max() > 1
+    assert drawn(big).sum(axis=0).max() == 1 and drawn(middle).sum(axis=0).max() == 1
+    # the draw is random, not the first rows, and deterministic in the generator
+    first = off_span_ratio(big[:each] - centre, shape)
+    assert not np.isclose(np.sort(first)[:, None], scores[None, :], atol=0.0).any(axis=1).all()
     np.testing.assert_array_equal(
         other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
         other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
