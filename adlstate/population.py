@@ -72,7 +72,7 @@ SHAPE_FOLDS = 10
 SHAPE_REVISION = 1
 
 #: Random offset directions per class from which b's law for a new ADL is read (and
-#: the most offsets towards other classes' members, for one resembling known ADLs).
+#: about as many offsets towards the other classes, for one resembling known ADLs).
 RANDOM_OFFSETS = 512
 
 #: Above this equal error of b's split (:func:`equal_error_split`) b cannot tell a
