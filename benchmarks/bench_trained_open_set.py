@@ -1,7 +1,7 @@
 """New activities against a trained encoder's embedding: the open set of a model that
 knows more activities than the seed (issue 13).
 
-Run: python benchmarks/bench_trained_open_set.py      (needs torch; about 1 minute)
+Run: python benchmarks/bench_trained_open_set.py      (needs torch; about 2 minutes on 2 idle cores)
 
 A user of the shipped encoder seeds the tracker with its embeddings of
 some activities and meets others: the encoder was trained to tell them
