@@ -271,14 +271,14 @@ def other_class_offset_scores(
     if not others:
         return np.empty(0)
     each = -(-count // len(others))
+    if shape is None:
+        return np.full(each * len(others), np.inf)
     drawn = np.concatenate(
         [
             members[rng.choice(members.shape[0], each, replace=members.shape[0] < each)]
             for members in others
         ]
     )
-    if shape is None:
-        return np.full(drawn.shape[0], np.inf)
     return np.sort(off_span_ratio(drawn - centre, shape))
 
 
