@@ -42,10 +42,12 @@ from adlstate.policy import Policy
 from adlstate.population import (
     SHAPELESS_ERROR,
     Population,
+    directions_towards,
     equal_error_split,
+    lean_towards,
     needs_pool,
     off_span_ratio,
-    other_class_offset_scores,
+    other_class_offsets,
     random_offset_scores,
 )
 from adlstate.profile import UserProfile
@@ -102,6 +104,11 @@ class Decider:
         )
         #: Per population class, the threshold of b above which a performance is off its span.
         self.t_shape: dict[str, float] = {}
+        #: Per population class, the lean towards another ADL above which a performance is
+        #: unlike it (+inf where the lean cannot tell).
+        self.t_lean: dict[str, float] = {}
+        # Per population class: unit directions (K - 1, dim) to the other classes' centres.
+        self._towards: dict[str, NDArray[np.float64]] = {}
         # Per population class: (shapeless, D_k, the population's t_unseen).
         self._range: dict[str, tuple[bool, float, float]] = {}
         # Per (population class without a shape, few-shot key): the factor on both thresholds
@@ -115,27 +122,50 @@ class Decider:
         (call once the population is calibrated)."""
         alpha = self.policy.alpha_unseen
         population = self.population
+        centres = {label: shared.centroid() for label, shared in population.classes.items()}
         for index, (label, shared) in enumerate(population.classes.items()):
             shape = population.shapes[label]
+            others = [other for other in population.classes if other != label]
+            # offsets towards the other known ADLs, deterministic in the seed: the law
+            # of a blend's offset, for b and for the lean
+            towards = other_class_offsets(
+                centres[label],
+                [population.members[other] for other in others],
+                np.random.default_rng([population.seed_id, index, 13]),
+            )
             if shape is None:
                 t_shape, error = math.inf, 1.0
             else:
                 # b's law for an offset unrelated to the class (a new ADL's) and for one
-                # towards another known ADL, deterministic in the seed, against its law
-                # for a typical one (the cross-fitted scores)
+                # towards another known ADL, against its law for a typical one (the
+                # cross-fitted scores)
                 unrelated = random_offset_scores(
                     shape, np.random.default_rng([population.seed_id, index, 11])
                 )
-                towards = other_class_offset_scores(
-                    shape,
-                    shared.centroid(),
-                    [population.members[other] for other in population.classes if other != label],
-                    np.random.default_rng([population.seed_id, index, 13]),
+                t_shape, error = equal_error_split(
+                    population.b_scores(label), unrelated, np.sort(off_span_ratio(towards, shape))
                 )
-                t_shape, error = equal_error_split(population.b_scores(label), unrelated, towards)
             shapeless = error > SHAPELESS_ERROR
             # where b cannot tell, it does not decide: only the range does
             self.t_shape[label] = math.inf if shapeless else t_shape
+            self._towards[label] = directions_towards(
+                centres[label],
+                np.array([centres[other] for other in others]).reshape(len(others), population.dim),
+            )
+            t_lean = math.inf
+            if others:
+                # the lean's law for the class's own members against one towards another
+                # ADL; where the two overlap (classes that vary towards each other) it
+                # does not decide
+                typical = np.sort(
+                    lean_towards(population.members[label] - centres[label], self._towards[label])
+                )
+                found, lean_error = equal_error_split(
+                    typical, np.sort(lean_towards(towards, self._towards[label])), middle=True
+                )
+                if lean_error <= SHAPELESS_ERROR:
+                    t_lean = found
+            self.t_lean[label] = t_lean
             t_population = calibration.conformal_thresholds(
                 population.r_scores(label, calibration.size_bucket(shared.count)),
                 alpha,
@@ -201,15 +231,18 @@ class Decider:
         vectors: NDArray[np.float64],
         distances: NDArray[np.float64],
         scale: float = 1.0,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float, NDArray[np.float64] | None, float]:
         """Whether ``vectors`` (N, dim), at ``distances`` from the user's centre of
-        ``label``, are unlike that ADL; with their b and t_shape (step 2 of
-        :mod:`adlstate.decision`), the population's range at ``scale`` times its
-        threshold. A class of this user alone is unlike everything."""
+        ``label``, are unlike that ADL; with their b and t_shape, their lean and
+        t_lean (step 2 of :mod:`adlstate.decision`), the population's range at
+        ``scale`` times its threshold. A class of this user alone is unlike
+        everything (its lean None: it has no population's directions)."""
         shape = self.population.shapes.get(label)
-        off_span = off_span_ratio(vectors - profile.space.centroid(label), shape)
+        offsets = vectors - profile.space.centroid(label)
+        off_span = off_span_ratio(offsets, shape)
         if label not in self._range:
-            return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf
+            return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf, None, math.inf
+        lean = lean_towards(offsets, self._towards[label])
         shapeless, mean_distance, t_population = self._range[label]
         shared = self.population.classes[label]
         # The population's range around the population's centre: a performance that
@@ -228,10 +261,17 @@ class Decider:
                 population_ratio,
                 calibration.few_shot_ratio(distances, mean_distance, own.count),
             )
+        t_lean = self.t_lean[label]
         unlike = unlike_known(
-            off_span, self.t_shape[label], shapeless, population_ratio, scale * t_population
+            off_span,
+            self.t_shape[label],
+            shapeless,
+            population_ratio,
+            scale * t_population,
+            lean,
+            t_lean,
         )
-        return unlike, off_span, self.t_shape[label]
+        return unlike, off_span, self.t_shape[label], lean, t_lean
 
     def _rule_members(self, profile: UserProfile, label: str) -> NDArray[np.float64]:
         """The members the rule scores class ``label`` of the profile's space by: the
@@ -377,14 +417,19 @@ class Decider:
         unlike = np.zeros(g, dtype=bool)
         off_span: list[Any] = [None] * g
         t_shape: list[Any] = [None] * g
-        if far_rows:  # the second number is only read beyond t_unseen
+        lean: list[Any] = [None] * g
+        t_lean: list[Any] = [None] * g
+        if far_rows:  # the second number and the lean are only read beyond t_unseen
             far_vectors = vectors[far_rows if rows is None else rows[far_rows]]
-            found_unlike, found_off_span, shape_threshold = self._unlike(
-                profile, label, far_vectors, distances[far_rows], scale
+            found_unlike, found_off_span, shape_threshold, found_lean, lean_threshold = (
+                self._unlike(profile, label, far_vectors, distances[far_rows], scale)
             )
             unlike[far_rows] = found_unlike
             for row, value in zip(far_rows, found_off_span.tolist(), strict=True):
                 off_span[row], t_shape[row] = value, shape_threshold
+            if found_lean is not None:
+                for row, value in zip(far_rows, found_lean.tolist(), strict=True):
+                    lean[row], t_lean[row] = value, lean_threshold
         states = state_codes(ratio, tu, ta, take(unlike), take(high))
         columns = (
             listed(states),
@@ -396,5 +441,7 @@ class Decider:
             [own] * g,
             off_span,
             t_shape,
+            lean,
+            t_lean,
         )
         return dict(zip(_GROUP_COLUMNS, columns, strict=True))

@@ -16,10 +16,12 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 1. **non_adl** when M <= M_min (eq. 3);
 2. **unseen** when r > t_unseen and the performance is unlike the known
    ADL (:func:`unlike_known`): off the directions this ADL varies in
-   (b > t_shape), or, for a class with no directions of its own (nearly
-   isotropic, or varying towards the other ADLs, where b cannot tell),
-   beyond the population's range of the ADL (around the population's
-   centre); with M >= M_max as well, **non_adl** (movement unlike any ADL).
+   (b > t_shape), or leaning towards another known ADL as this ADL's
+   performances do not (lean > t_lean: a blend of the two), or, for a
+   class with no directions of its own (nearly isotropic, or varying
+   towards the other ADLs, where b cannot tell), beyond the population's
+   range of the ADL (around the population's centre); with M >= M_max as
+   well, **non_adl** (movement unlike any ADL).
    At a user's few-shot centre of a class without a shape, both thresholds
    are scaled by :func:`joint_scale`, so that the pair is one test at
    alpha_unseen;
@@ -30,12 +32,16 @@ The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 t_unseen and t_atypical are conformal thresholds of r at alpha_unseen and
 alpha_atypical; t_shape is the equal-error split of b between a typical
 offset's law and those of a random direction and of an offset towards another
-known ADL (:func:`adlstate.population.equal_error_split`). For a typical
-performance of k exchangeable with the calibration: P(unseen) <=
-P(r > t_unseen) <= alpha_unseen and P(atypical) <= P(r > t_atypical) +
-P(M >= M_max) <= alpha_atypical + the gate's rate. Equal alphas are fine:
-the split between atypical and unseen is made by b, not by a gap between
-the thresholds, and it needs no class of the user's own.
+known ADL (:func:`adlstate.population.equal_error_split`); t_lean the same
+split (at its middle) of the lean between the class's members' offsets and
+offsets towards the other classes' members. For a typical performance of k
+exchangeable with the calibration: P(unseen) <= P(r > t_unseen) <=
+alpha_unseen and P(atypical) <= P(r > t_atypical) + P(M >= M_max) <=
+alpha_atypical + the gate's rate (at a few-shot centre of a class without a
+shape, where both thresholds are scaled, the lean may add to P(unseen):
+measured in docs/decisions.md). Equal alphas are fine: the split between
+atypical and unseen is made by b and the lean, not by a gap between the
+thresholds, and it needs no class of the user's own.
 """
 
 from __future__ import annotations
@@ -52,7 +58,13 @@ __all__ = ["joint_scale", "state_codes", "unlike_known"]
 
 
 def unlike_known(
-    off_span: Any, t_shape: Any, shapeless: Any, population_ratio: Any, t_population: Any
+    off_span: Any,
+    t_shape: Any,
+    shapeless: Any,
+    population_ratio: Any,
+    t_population: Any,
+    lean: Any = -math.inf,
+    t_lean: Any = math.inf,
 ) -> Any:
     """Whether a far performance is unlike its nearest known ADL (step 2).
 
@@ -61,10 +73,12 @@ def unlike_known(
     :data:`adlstate.population.SHAPELESS_ERROR`);
     there ``population_ratio`` (r against the population's own class: the
     distance to the population's centre in its D_k) above
-    ``t_population`` (the population's own t_unseen) decides. Scalars or
-    arrays of one shape.
+    ``t_population`` (the population's own t_unseen) decides. Whatever the
+    class's shape, a ``lean`` towards another known ADL above ``t_lean``
+    (:func:`adlstate.population.lean_towards`; a blend of the two) is unlike
+    it too. Scalars or arrays of one shape.
     """
-    return (off_span > t_shape) | (shapeless & (population_ratio > t_population))
+    return (off_span > t_shape) | (lean > t_lean) | (shapeless & (population_ratio > t_population))
 
 
 def joint_scale(

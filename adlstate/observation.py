@@ -39,6 +39,8 @@ DECISION_COLUMNS = (
     "personal",
     "off_span",
     "t_shape",
+    "lean",
+    "t_lean",
 )
 
 
@@ -82,6 +84,12 @@ class Observation:
         of its nearest ADL, and the split above which it is unlike that
         ADL (its equal-error split, :mod:`adlstate.decision`); None where r <= t_unseen, as
         b is then not needed.
+    lean, t_lean:
+        The lean of the same offset towards another known ADL (the largest
+        cosine with the directions to the other ADLs' centres,
+        :func:`adlstate.population.lean_towards`) and the split above which
+        it is unlike the ADL (a blend); None where r <= t_unseen, and for an
+        ADL of this user alone; t_lean +inf where the lean cannot tell.
     mean_motion:
         Eq. 2, in the motion vector's unit.
     """
@@ -107,6 +115,8 @@ class Observation:
     mean_motion: float
     off_span: float | None = None
     t_shape: float | None = None
+    lean: float | None = None
+    t_lean: float | None = None
 
     @classmethod
     def from_row(cls, user: str, observation_id: int, row: Mapping[str, Any]) -> Observation:
@@ -134,6 +144,8 @@ class Observation:
             mean_motion=row["mean_motion"],
             off_span=row.get("off_span"),
             t_shape=row.get("t_shape"),
+            lean=row.get("lean"),
+            t_lean=row.get("t_lean"),
         )
 
     def explain(self) -> str:
@@ -146,22 +158,33 @@ class Observation:
             f"(p = {self.p_value:.3g}); atypical above {self.t_atypical:.3g}, unseen above "
             f"{self.t_unseen:.3g}, from {self.n_calibration} of {where} typical performances"
         )
+        lean, leaning = "", False
+        if self.lean is not None and self.t_lean is not None and self.t_lean < math.inf:
+            leaning = self.lean > self.t_lean
+            lean = (
+                f"; lean {self.lean:.3g} against {self.t_lean:.3g}: "
+                f"{'towards' if leaning else 'not towards'} another known ADL, as a blend "
+                "of the two would be"
+            )
         if self.off_span is not None and self.t_shape is not None:
             if self.t_shape == math.inf:
-                # no usable shape: b was not read, the population's range decided
+                # no usable shape: b was not read; the population's range decided, unless
+                # the lean did
                 text += (
                     "; the ADL has no directions of its own that tell a new ADL from an "
-                    "unusual performance, so the population's range decided"
+                    "unusual performance"
                 )
-            elif self.t_shape == -math.inf:
+                text += lean if leaning else ", so the population's range decided"
+                return text
+            if self.t_shape == -math.inf:
                 # an ADL of this user alone: no population's performances to compare with
-                text += "; an ADL of this user alone: beyond t_unseen, unlike any known ADL"
-            else:
-                side = "off" if self.off_span > self.t_shape else "along"
-                text += (
-                    f"; off-span ratio b = {self.off_span:.3g} against {self.t_shape:.3g}: "
-                    f"{side} the ADL's own directions of variation"
-                )
+                return text + "; an ADL of this user alone: beyond t_unseen, unlike any known ADL"
+            side = "off" if self.off_span > self.t_shape else "along"
+            text += (
+                f"; off-span ratio b = {self.off_span:.3g} against {self.t_shape:.3g}: "
+                f"{side} the ADL's own directions of variation"
+            )
+        text += lean
         return text
 
 

@@ -40,13 +40,15 @@ from adlstate.space import EmbeddingSpace
 __all__ = [
     "ClassShape",
     "Population",
+    "directions_towards",
     "equal_error_split",
     "fit_shape",
     "group_entries",
+    "lean_towards",
     "ledoit_wolf_shrinkage",
     "noise_edge",
     "off_span_ratio",
-    "other_class_offset_scores",
+    "other_class_offsets",
     "random_offset_scores",
     "shape_scores",
     "stored_groups",
@@ -246,44 +248,82 @@ def random_offset_scores(
     return np.sort(off_span_ratio(rng.standard_normal((count, shape.dim)), shape))
 
 
-def other_class_offset_scores(
-    shape: ClassShape | None,
+def other_class_offsets(
     centre: NDArray[np.float64],
     others: Sequence[NDArray[np.float64]],
     rng: np.random.Generator,
     count: int = RANDOM_OFFSETS,
 ) -> NDArray[np.float64]:
-    """b of offsets from ``centre`` towards the seed's other classes, sorted: what an
-    offset towards another activity does to b.
+    """Offsets from ``centre`` (dim,) towards the seed's other classes, (m, dim): what
+    an offset towards another activity looks like, the kind a new ADL that
+    resembles known ones (a blend of two) makes.
 
     ``others`` holds each other class's members (n_j, dim); each class gives
     ``ceil(count / len(others))`` of them, drawn without replacement (with,
     from a class of fewer), so that every activity weighs alike, whatever
     its size in the seed. Random directions (:func:`random_offset_scores`)
-    stand for a new ADL unrelated to every known one. An encoder trained to
-    tell activities apart places them all in a few shared directions, and a
-    class varies mostly towards the others (its confusions): there an
-    offset towards another activity, the kind a new ADL that resembles
-    known ones makes, lies along the class's own directions, and b cannot
-    tell it from a typical one. Empty without other classes; all +inf for
-    a class without a shape.
+    stand for a new ADL unrelated to every known one; these for one that
+    resembles known ones. An encoder trained to tell activities apart
+    places them all in a few shared directions, and a class varies mostly
+    towards the others (its confusions): there an offset towards another
+    activity lies along the class's own directions, and b cannot tell it
+    from a typical one. Empty (0, dim) without other classes.
     """
     if not others:
-        return np.empty(0)
+        return np.empty((0, centre.shape[0]))
     each = -(-count // len(others))
-    if shape is None:
-        return np.full(each * len(others), np.inf)
     drawn = np.concatenate(
         [
             members[rng.choice(members.shape[0], each, replace=members.shape[0] < each)]
             for members in others
         ]
     )
-    return np.sort(off_span_ratio(drawn - centre, shape))
+    return drawn - centre
+
+
+def directions_towards(
+    centre: NDArray[np.float64], other_centres: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Unit directions (m, dim) from ``centre`` (dim,) to each of ``other_centres``
+    (m, dim); a zero row where a centre coincides with ``centre``."""
+    towards = other_centres - centre
+    norms = np.linalg.norm(towards, axis=1, keepdims=True)
+    units: NDArray[np.float64] = np.divide(
+        towards, norms, out=np.zeros_like(towards), where=norms > 0.0
+    )
+    return units
+
+
+def lean_towards(
+    offsets: NDArray[np.float64], directions: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The lean of offsets (N, dim) from a class centre towards the other known ADLs:
+    the largest cosine between an offset and the unit ``directions`` (m, dim) from
+    the centre to the other classes' centres, (N,), in [-1, 1].
+
+    A blend of this ADL with another lies on the segment between their
+    centres, so its offset points at the other's centre (a lean near 1),
+    however much of it lies along this ADL's own directions of variation,
+    where b cannot tell it from an unusual performance. An unusual
+    performance is pushed along the ADL's own directions, which point at no
+    other ADL in particular. Scale-free; 0 for a zero offset; -inf for every
+    offset with no other class (it leans towards nothing).
+    """
+    if directions.shape[0] == 0:
+        return np.full(offsets.shape[0], -np.inf)
+    norms = np.sqrt(np.einsum("ij,ij->i", offsets, offsets))
+    largest = (offsets @ directions.T).max(axis=1)
+    lean: NDArray[np.float64] = np.divide(
+        largest, norms, out=np.zeros_like(largest), where=norms > 0.0
+    )
+    return lean
 
 
 def equal_error_split(
-    typical: NDArray[np.float64], alternative: NDArray[np.float64], *more: NDArray[np.float64]
+    typical: NDArray[np.float64],
+    alternative: NDArray[np.float64],
+    *more: NDArray[np.float64],
+    middle: bool = False,
 ) -> tuple[float, float]:
     """The threshold t of a statistic that is larger under ``alternative`` than under
     ``typical`` minimising the larger of the two errors, P_typical(x > t) and
@@ -293,7 +333,10 @@ def equal_error_split(
 
     The error is 0 for samples that do not overlap (t is then the largest
     typical value) and about 0.5 for samples of one law. Of equal errors the
-    smallest t is taken, so the result is deterministic.
+    smallest t is taken, so the result is deterministic. ``middle`` takes the
+    midpoint between it and the next larger value of any sample instead (the
+    errors are the same in between): where the samples do not overlap, a
+    margin from both, not the largest typical value of a small sample.
     """
     alternatives = [alternative, *(sample for sample in more if sample.shape[0])]
     candidates = np.concatenate([typical, *alternatives])
@@ -305,7 +348,12 @@ def equal_error_split(
         worse = np.maximum(worse, false_typical)
     best = np.flatnonzero(worse == worse.min())
     chosen = best[np.argmin(candidates[best])]
-    return float(candidates[chosen]), float(worse[chosen])
+    split = float(candidates[chosen])
+    if middle:
+        above = candidates[candidates > split]
+        if above.shape[0]:
+            split = (split + float(above.min())) / 2.0
+    return split, float(worse[chosen])
 
 
 def shape_scores(members: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:

@@ -66,7 +66,9 @@ def test_a_batch_decides_each_row_as_a_batch_of_one_would(tracker, seed, n) -> N
         alone = decider.decide(profile, e[i : i + 1], means[i : i + 1])
         assert alone["state"] == [together["state"][i]]
         assert alone["label"] == [together["label"][i]]
-        for key in ("d_min", "d_k", "score", "p_value", "t_unseen", "off_span"):
+        assert alone["t_shape"] == [together["t_shape"][i]]
+        assert alone["t_lean"] == [together["t_lean"][i]]
+        for key in ("d_min", "d_k", "score", "p_value", "t_unseen", "off_span", "lean"):
             a, b = alone[key][0], together[key][i]
             assert (a is None) == (b is None), key
             if a is not None:

@@ -69,6 +69,34 @@ def test_unlike_known_uses_the_population_range_only_for_shapeless_classes() -> 
     assert not unlike_known(1.0, 2.0, True, 0.5, 1.0)
 
 
+@given(
+    st.floats(0, 5),
+    st.floats(0, 5),
+    st.booleans(),
+    st.floats(0, 5),
+    st.floats(0, 5),
+    st.floats(-1, 1),
+    st.floats(-1, 1) | st.just(math.inf),
+)
+def test_a_lean_beyond_its_split_is_unlike_whatever_the_other_numbers(
+    off_span, t_shape, shapeless, reach, t_population, lean, t_lean
+) -> None:
+    without = unlike_known(off_span, t_shape, shapeless, reach, t_population)
+    found = unlike_known(off_span, t_shape, shapeless, reach, t_population, lean, t_lean)
+    # the lean only adds performances unlike the ADL, those beyond its split
+    assert found == (without or lean > t_lean)
+    batch = unlike_known(
+        np.array([off_span]),
+        t_shape,
+        np.array([shapeless]),
+        np.array([reach]),
+        t_population,
+        np.array([lean]),
+        t_lean,
+    )
+    assert batch[0] == found
+
+
 FAMILIES = SHAPES
 
 
@@ -474,3 +502,80 @@ def test_a_new_adl_among_classes_that_vary_towards_each_other_is_unseen() -> Non
     # alone: unseen 0.000, atypical 1.000)
     assert unseen / total >= 0.9
     assert typical_flagged / (3 * 20 * 5) <= 0.05 + 0.05  # alpha and four binomial deviations
+
+
+def blend_world(seed: int, dim: int = 64, k: int = 8, rank: int = 3):
+    """Low-rank classes (``rank`` directions of variance 1 over a floor of 0.15^2) whose
+    centres lie 6 spreads apart in random directions. A blend at mix 0.3 is 1.8
+    spreads out, partly along its class's directions (the performance's own
+    variation), so b sits between a typical offset's and a random direction's.
+    Returns the rng, the centres, the spread and a function drawing n performances
+    of class j."""
+    rng = np.random.default_rng(seed)
+    roots = [
+        np.hstack([np.linalg.qr(rng.normal(size=(dim, rank)))[0], np.eye(dim) * 0.15])
+        for _ in range(k)
+    ]
+    spread = math.sqrt(rank + dim * 0.15**2)
+    directions = rng.normal(size=(k, dim))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    centres = directions * 6.0 * spread / math.sqrt(2)
+
+    def performances(j: int, n: int) -> np.ndarray:
+        return centres[j] + rng.normal(size=(n, roots[j].shape[1])) @ roots[j].T
+
+    def push(j: int) -> np.ndarray:
+        along = rng.normal(size=roots[j].shape[1]) @ roots[j].T
+        return along / np.linalg.norm(along) * 3 * spread
+
+    return rng, centres, performances, push
+
+
+def test_a_blend_leaning_towards_another_adl_is_unseen_and_a_push_along_its_own_atypical() -> None:
+    """A blend of two ADLs points at the other's centre; a performance pushed out along
+    its ADL's own directions points at no other ADL. b alone left half the blends
+    atypical here; the lean (:func:`adlstate.population.lean_towards`) tells them
+    apart, and the unusual performances stay atypical."""
+    blends_unseen = pushes_atypical = typical_flagged = 0
+    worlds, k, each = 4, 8, 5
+    for seed in range(worlds):
+        rng, centres, performances, push = blend_world(seed, k=k)
+        labels = [f"adl_{j}" for j in range(k)]
+        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+        tracker.seed(
+            [label for label in labels for _ in range(80)],
+            np.concatenate([performances(j, 80) for j in range(k)]),
+            moving(rng, 80 * k),
+        )
+        tracker.observe_many(
+            "u",
+            np.concatenate([performances(j, 5) for j in range(k)]),
+            moving(rng, 5 * k),
+            labels=[label for label in labels for _ in range(5)],
+        )
+        typical = tracker.observe_many(
+            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
+        )
+        typical_flagged += sum(o.state is not State.SEEN for o in typical)
+        for j in range(k):
+            for _ in range(each):
+                other = (j + 1 + int(rng.integers(k - 1))) % k
+                blend = performances(j, 1)[0] + 0.3 * (centres[other] - centres[j])
+                made = tracker.observe("u", blend, moving(rng, 1)[0])
+                blends_unseen += made.state is State.UNSEEN
+                unusual = performances(j, 1)[0] + push(j)
+                made = tracker.observe("u", unusual, moving(rng, 1)[0])
+                pushes_atypical += made.state is State.ATYPICAL and made.label == labels[j]
+                if made.state is State.UNSEEN:
+                    assert made.lean is not None and made.t_lean is not None
+        tracker.close()
+    n = worlds * k * each
+    print(
+        f"\nblends unseen {blends_unseen / n:.3f}, pushes atypical {pushes_atypical / n:.3f}, "
+        f"typical flagged {typical_flagged / (worlds * k * 20):.3f}"
+    )
+    # measured: blends unseen 0.994 (b alone: 0.531), pushes atypical 0.963 (0.963),
+    # typical flagged 0.059
+    assert blends_unseen / n >= 0.9
+    assert pushes_atypical / n >= 0.9
+    assert typical_flagged / (worlds * k * 20) <= 0.05 + 0.05  # alpha and 5.8 binomial sds

@@ -74,3 +74,13 @@ def test_explain_says_which_number_split_a_far_performance(tracker) -> None:
     assert "an ADL of this user alone" in alone.explain()
     assert "population's range" not in alone.explain() and "b =" not in alone.explain()
     assert "b =" not in made.explain()  # b is stored only beyond t_unseen
+    # the lean: named where it can tell, and where it decided for a shapeless class
+    blend = dataclasses.replace(off, lean=0.9, t_lean=0.7)
+    assert "lean 0.9 against 0.7: towards another known ADL" in blend.explain()
+    unusual = dataclasses.replace(along, lean=0.2, t_lean=0.7)
+    assert "lean 0.2 against 0.7: not towards another known ADL" in unusual.explain()
+    leaning = dataclasses.replace(shapeless, lean=0.9, t_lean=0.7)
+    assert "towards another known ADL" in leaning.explain()
+    assert "the population's range decided" not in leaning.explain()
+    assert "lean" not in dataclasses.replace(off, lean=0.9, t_lean=np.inf).explain()
+    assert "lean" not in made.explain()

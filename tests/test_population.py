@@ -10,12 +10,14 @@ from hypothesis import strategies as st
 from adlstate import ParameterError, Tracker
 from adlstate.population import (
     SHAPELESS_ERROR,
+    directions_towards,
     equal_error_split,
     fit_shape,
+    lean_towards,
     ledoit_wolf_shrinkage,
     noise_edge,
     off_span_ratio,
-    other_class_offset_scores,
+    other_class_offsets,
     random_offset_scores,
     shape_scores,
     within_subject,
@@ -232,6 +234,72 @@ def test_equal_error_split_with_more_alternatives_minimises_the_largest_error(
         assert (t, error) == equal_error_split(low, one)
 
 
+@settings(max_examples=60)
+@given(
+    typical=st.lists(st.floats(0, 100), min_size=1, max_size=40),
+    alternative=st.lists(st.floats(0, 100), min_size=1, max_size=40),
+    gap=st.floats(0, 200),
+)
+def test_the_middle_of_a_split_keeps_its_error_and_a_margin_from_both_samples(
+    typical, alternative, gap
+) -> None:
+    low = np.sort(np.asarray(typical))
+    high = np.sort(np.asarray(alternative) + gap)
+    t, error = equal_error_split(low, high)
+    middle, same = equal_error_split(low, high, middle=True)
+    assert same == error
+    assert max(np.mean(low > middle), np.mean(high <= middle)) == error
+    above = np.concatenate([low, high])
+    above = above[above > t]
+    if above.size:  # halfway to the next value of either sample
+        assert middle == pytest.approx((t + above.min()) / 2)
+    else:
+        assert middle == t
+    if low[-1] < high[0]:  # apart: halfway between them, not at the typical's largest
+        assert middle == pytest.approx((low[-1] + high[0]) / 2)
+
+
+def test_lean_is_the_largest_cosine_with_the_directions_to_other_centres(rng) -> None:
+    centre = rng.normal(size=5)
+    others = centre + np.array([[3.0, 0, 0, 0, 0], [0, 0, -2.0, 0, 0], [0, 0, 0, 0, 0]])
+    directions = directions_towards(centre, others)
+    # unit rows, and a zero row for a centre on this one
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), [1.0, 1.0, 0.0])
+    offsets = np.array(
+        [
+            [0.3 * 3.0, 0.1, 0, 0, 0],  # a blend with the first, a little noise
+            [0, 5.0, 0, 0, 0],  # along no other ADL
+            [0, 0, -7.0, 0, 0],  # straight at the second
+            [0, 0, 0, 0, 0],  # no offset
+        ]
+    )
+    lean = lean_towards(offsets, directions)
+    expected = [0.9 / np.hypot(0.9, 0.1), 0.0, 1.0, 0.0]
+    np.testing.assert_allclose(lean, expected, atol=1e-12)
+    # scale-free, and the largest over the directions (not their sum)
+    np.testing.assert_allclose(lean_towards(offsets * 9.5, directions), lean, atol=1e-12)
+    assert lean_towards(np.array([[1.0, 0, -1.0, 0, 0]]), directions)[0] == pytest.approx(
+        1 / np.sqrt(2)
+    )
+    assert np.all(lean_towards(offsets, np.empty((0, 5))) == -np.inf)
+
+
+def test_other_class_offsets_are_offsets_from_the_centre_to_drawn_members(rng) -> None:
+    centre = np.zeros(6)
+    others = [members_of(s, n, 6, 2) for s, n in ((6, 50), (7, 4))]
+    offsets = other_class_offsets(centre + 1.0, others, np.random.default_rng(9), count=20)
+    assert offsets.shape == (20, 6)
+    rows = np.concatenate(others)
+    # every offset is a member's, less the centre
+    assert np.isclose(offsets[:, None, :] + 1.0, rows[None], atol=0.0).all(axis=2).any(axis=1).all()
+    assert other_class_offsets(centre, [], rng).shape == (0, 6)
+
+
+def b_towards(shape, centre, others, rng, count):
+    """b of the offsets towards other classes, sorted: the decider's second alternative."""
+    return np.sort(off_span_ratio(other_class_offsets(centre, others, rng, count), shape))
+
+
 def test_other_class_offsets_weigh_every_class_alike(rng) -> None:
     members = members_of(3, 80, 6, 1)
     shape = fit_shape(members)
@@ -243,7 +311,7 @@ def test_other_class_offsets_weigh_every_class_alike(rng) -> None:
         return centre + rng.normal(size=(size, 2)) @ plane
 
     big, small, middle = towards(900, [1, 2]), towards(3, [3, 4]), towards(40, [4, 5])
-    scores = other_class_offset_scores(shape, centre, [big, small, middle], rng, count=100)
+    scores = b_towards(shape, centre, [big, small, middle], rng, 100)
     each = 34  # ceil(100 / 3): every class alike, whatever its size
     assert scores.shape == (3 * each,) and np.all(np.diff(scores) >= 0)
 
@@ -262,11 +330,10 @@ def test_other_class_offsets_weigh_every_class_alike(rng) -> None:
     first = off_span_ratio(big[:each] - centre, shape)
     assert not np.isclose(np.sort(first)[:, None], scores[None, :], atol=0.0).any(axis=1).all()
     np.testing.assert_array_equal(
-        other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
-        other_class_offset_scores(shape, centre, [big, small], np.random.default_rng(4), 10),
+        b_towards(shape, centre, [big, small], np.random.default_rng(4), 10),
+        b_towards(shape, centre, [big, small], np.random.default_rng(4), 10),
     )
-    assert other_class_offset_scores(shape, centre, [], rng).size == 0
-    assert np.all(other_class_offset_scores(None, centre, [big], rng, 8) == np.inf)
+    assert b_towards(shape, centre, [], rng, 10).size == 0
 
 
 def test_shape_scores_are_one_sorted_score_per_member(rng) -> None:

@@ -115,6 +115,8 @@ observations = sa.Table(
     sa.Column("calibration_score", sa.Float),  # labelled: score against own class
     sa.Column("off_span", sa.Float),  # b, when r > t_unseen (adlstate.decision)
     sa.Column("t_shape", sa.Float),
+    sa.Column("lean", sa.Float),  # towards another ADL, when r > t_unseen
+    sa.Column("t_lean", sa.Float),
     sa.Index("ix_observations_user_id_id", "user_id", "id"),
     sa.Index("ix_observations_user_id_ts", "user_id", "ts"),
     # covers the per-user trend aggregates (adlstate.trends)
