@@ -1,14 +1,18 @@
 """The seen / atypical / unseen / non-ADL decision, as pure functions over batches.
 
 A performance (embedding e, mean motion M) is judged against its nearest
-class k of the user's space with two numbers, each calibrated on the
-population seed when the seed is made (:mod:`adlstate.population`):
+class k of the user's space with two numbers and a third for blends, each
+calibrated on the population seed when the seed is made
+(:mod:`adlstate.population`):
 
 * r, how far e is from the user's centre of k in units of the class's
   spread (:mod:`adlstate.calibration`): *is it unusual?*
 * b, the off-span ratio of e's offset from that centre
   (:func:`adlstate.population.off_span_ratio`): *is it unusual along the
   ADL's own directions of variation, or off them?*
+* the lean of that offset towards another known ADL
+  (:func:`adlstate.population.lean_towards`): *does it point at another
+  ADL, as a blend of the two does?*
 
 The rule (as the codes 0 non_adl, 1 seen, 2 unseen, 3 atypical of
 :class:`adlstate.State`):
