@@ -45,6 +45,7 @@ from adlstate.population import (
     directions_towards,
     equal_error_split,
     lean_towards,
+    nearest_others,
     needs_pool,
     off_span_ratio,
     other_class_offsets,
@@ -126,8 +127,11 @@ class Decider:
         for index, (label, shared) in enumerate(population.classes.items()):
             shape = population.shapes[label]
             others = [other for other in population.classes if other != label]
+            other_centres = np.array([centres[other] for other in others]).reshape(
+                len(others), population.dim
+            )
             # offsets towards the other known ADLs, deterministic in the seed: the law
-            # of a blend's offset, for b and for the lean
+            # of a blend's offset, for the lean (towards any of them) and for b
             towards = other_class_offsets(
                 centres[label],
                 [population.members[other] for other in others],
@@ -137,21 +141,28 @@ class Decider:
                 t_shape, error = math.inf, 1.0
             else:
                 # b's law for an offset unrelated to the class (a new ADL's) and for one
-                # towards another known ADL, against its law for a typical one (the
+                # towards a nearby known ADL, against its law for a typical one (the
                 # cross-fitted scores)
                 unrelated = random_offset_scores(
                     shape, np.random.default_rng([population.seed_id, index, 11])
                 )
+                nearest = nearest_others(centres[label], other_centres)
+                near = (
+                    towards
+                    if len(nearest) == len(others)
+                    else other_class_offsets(
+                        centres[label],
+                        [population.members[others[i]] for i in nearest],
+                        np.random.default_rng([population.seed_id, index, 17]),
+                    )
+                )
                 t_shape, error = equal_error_split(
-                    population.b_scores(label), unrelated, np.sort(off_span_ratio(towards, shape))
+                    population.b_scores(label), unrelated, np.sort(off_span_ratio(near, shape))
                 )
             shapeless = error > SHAPELESS_ERROR
             # where b cannot tell, it does not decide: only the range does
             self.t_shape[label] = math.inf if shapeless else t_shape
-            self._towards[label] = directions_towards(
-                centres[label],
-                np.array([centres[other] for other in others]).reshape(len(others), population.dim),
-            )
+            self._towards[label] = directions_towards(centres[label], other_centres)
             t_lean = math.inf
             if others:
                 # the lean's law for the class's own members against one towards another

@@ -46,6 +46,7 @@ __all__ = [
     "group_entries",
     "lean_towards",
     "ledoit_wolf_shrinkage",
+    "nearest_others",
     "noise_edge",
     "off_span_ratio",
     "other_class_offsets",
@@ -76,6 +77,12 @@ SHAPE_REVISION = 1
 #: Random offset directions per class from which b's law for a new ADL is read (and
 #: about as many offsets towards the other classes, for one resembling known ADLs).
 RANDOM_OFFSETS = 512
+
+#: b's law for an offset towards another known ADL is read off this many of the
+#: class's nearest other classes (by the distance between centres): a new ADL that
+#: resembles known ones lies nearest to them, and with every class weighing alike, a
+#: confusable neighbour among many unrelated classes would weigh next to nothing.
+NEAREST_OTHERS = 4
 
 #: Above this equal error of b's split (:func:`equal_error_split`) b cannot tell a
 #: performance out along the class's own directions from a new ADL's offset (0.5 for
@@ -279,6 +286,15 @@ def other_class_offsets(
         ]
     )
     return drawn - centre
+
+
+def nearest_others(centre: NDArray[np.float64], other_centres: NDArray[np.float64]) -> list[int]:
+    """The indices of the :data:`NEAREST_OTHERS` rows of ``other_centres`` (m, dim)
+    nearest to ``centre`` (dim,), in their order in ``other_centres`` (all m where
+    there are no more); ties broken by order."""
+    distances = np.linalg.norm(other_centres - centre, axis=1)
+    nearest = np.argsort(distances, kind="stable")[:NEAREST_OTHERS]
+    return sorted(int(i) for i in nearest)
 
 
 def directions_towards(

@@ -579,3 +579,38 @@ def test_a_blend_leaning_towards_another_adl_is_unseen_and_a_push_along_its_own_
     assert blends_unseen / n >= 0.9
     assert pushes_atypical / n >= 0.9
     assert typical_flagged / (worlds * k * 20) <= 0.05 + 0.05  # alpha and 5.8 binomial sds
+
+
+def test_a_new_adl_near_confusable_classes_is_unseen_among_many_unrelated_ones() -> None:
+    """The world above with 20 unrelated isotropic classes added far away: b's law for
+    an offset towards another ADL is read off each class's nearest few
+    (:data:`adlstate.population.NEAREST_OTHERS`), so the confusable neighbours still
+    take the classes' shapes away. With every class weighing alike they weighed 4 in
+    24, and the new ADL came out atypical."""
+    unseen = total = 0
+    extra, dim = 20, 24
+    for seed in range(3):
+        rng, labels, performances = confusable_world(seed, dim=dim)
+        k = len(labels)
+        far = rng.normal(size=(extra, dim)) * 4.0  # ~20 from the origin; the classes ~8
+        unrelated = [centre + rng.normal(size=(60, dim)) for centre in far]
+        names = labels + [f"other_{i}" for i in range(extra)]
+        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+        tracker.seed(
+            [name for name in names for _ in range(60)],
+            np.concatenate([performances(j, 60) for j in range(k)] + unrelated),
+            moving(rng, 60 * len(names)),
+        )
+        tracker.observe_many(
+            "u",
+            np.concatenate([performances(j, 5) for j in range(k)]),
+            moving(rng, 5 * k),
+            labels=[label for label in labels for _ in range(5)],
+        )
+        new = tracker.observe_many("u", performances(k, 30), moving(rng, 30))
+        unseen += list(new.states).count("unseen")
+        total += 30
+        tracker.close()
+    print(f"\nnew ADL unseen {unseen / total:.3f}")
+    # measured: 1.000 (every other class alike: 0.011)
+    assert unseen / total >= 0.9

@@ -15,6 +15,7 @@ from adlstate.population import (
     fit_shape,
     lean_towards,
     ledoit_wolf_shrinkage,
+    nearest_others,
     noise_edge,
     off_span_ratio,
     other_class_offsets,
@@ -590,3 +591,11 @@ def test_an_own_class_calibrates_on_its_repetitions_only_where_enough_members_re
             np.testing.assert_array_equal(
                 population.r_scores("b", size, own_class=True), population.scores[("o", "b", size)]
             )
+
+
+def test_nearest_others_are_the_nearest_centres_in_their_order() -> None:
+    centre = np.zeros(2)
+    others = np.array([[5.0, 0], [1.0, 0], [0, 3.0], [0, -2.0], [9.0, 9.0], [0, 1.5]])
+    assert nearest_others(centre, others) == [1, 2, 3, 5]  # NEAREST_OTHERS = 4
+    assert nearest_others(centre, others[:3]) == [0, 1, 2]  # no more than there are
+    assert nearest_others(centre, np.empty((0, 2))) == []
