@@ -2,9 +2,10 @@
 
 The rule is that of :mod:`adlstate.decision` (stated with its guarantee in
 ``docs/decisions.md``): r against the thresholds of the nearest class's
-calibration, then, beyond t_unseen only, the off-span ratio b. A
-:class:`Decider` holds what the rule needs of one population seed under one
-:class:`~adlstate.policy.Policy` (each class's t_shape and range), computed
+calibration, then, beyond t_unseen only, the off-span ratio b and the lean
+towards another ADL. A :class:`Decider` holds what the rule needs of one
+population seed under one :class:`~adlstate.policy.Policy` (each class's
+t_shape, t_lean, directions to the other classes and range), computed
 when the seed is loaded; a single observation is a batch of one (its
 rows go through the scalar paths of the same functions: Python floats, the
 same arithmetic; ``tests/test_decider.py`` holds a row alone equal to its
@@ -119,8 +120,9 @@ class Decider:
         self._rule_thresholds: dict[str | None, Thresholds] = {}
 
     def prepare(self) -> None:
-        """Derive each class's t_shape and range from the population's calibration
-        (call once the population is calibrated)."""
+        """Derive each class's t_shape, t_lean, directions to the other classes and
+        range from the population's calibration (call once the population is
+        calibrated)."""
         alpha = self.policy.alpha_unseen
         population = self.population
         centres = {label: shared.centroid() for label, shared in population.classes.items()}
@@ -130,11 +132,14 @@ class Decider:
             other_centres = np.array([centres[other] for other in others]).reshape(
                 len(others), population.dim
             )
-            # offsets towards the other known ADLs, deterministic in the seed: the law
-            # of a blend's offset, for the lean (towards any of them) and for b
+            # offsets towards the nearest other known ADLs, deterministic in the seed: the
+            # law of a blend's offset, for b and for the lean
             towards = other_class_offsets(
                 centres[label],
-                [population.members[other] for other in others],
+                [
+                    population.members[others[i]]
+                    for i in nearest_others(centres[label], other_centres)
+                ],
                 np.random.default_rng([population.seed_id, index, 13]),
             )
             if shape is None:
@@ -146,18 +151,8 @@ class Decider:
                 unrelated = random_offset_scores(
                     shape, np.random.default_rng([population.seed_id, index, 11])
                 )
-                nearest = nearest_others(centres[label], other_centres)
-                near = (
-                    towards
-                    if len(nearest) == len(others)
-                    else other_class_offsets(
-                        centres[label],
-                        [population.members[others[i]] for i in nearest],
-                        np.random.default_rng([population.seed_id, index, 17]),
-                    )
-                )
                 t_shape, error = equal_error_split(
-                    population.b_scores(label), unrelated, np.sort(off_span_ratio(near, shape))
+                    population.b_scores(label), unrelated, np.sort(off_span_ratio(towards, shape))
                 )
             shapeless = error > SHAPELESS_ERROR
             # where b cannot tell, it does not decide: only the range does
@@ -253,9 +248,15 @@ class Decider:
         off_span = off_span_ratio(offsets, shape)
         if label not in self._range:
             return np.ones(vectors.shape[0], dtype=bool), off_span, -math.inf, None, math.inf
-        lean = lean_towards(offsets, self._towards[label])
         shapeless, mean_distance, t_population = self._range[label]
         shared = self.population.classes[label]
+        # From the user's centre (a blend of their own habits) and from the population's
+        # (whose offsets t_lean was read off): a performance that points at another ADL
+        # only from the user's centre lies towards other people's habit of this ADL.
+        lean = np.minimum(
+            lean_towards(offsets, self._towards[label]),
+            lean_towards(vectors - shared.centroid(), self._towards[label]),
+        )
         # The population's range around the population's centre: a performance that
         # other people's performances of this ADL cover is this ADL, however far
         # from this user's own centre (then atypical, not unseen).

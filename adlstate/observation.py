@@ -85,11 +85,13 @@ class Observation:
         ADL (its equal-error split, :mod:`adlstate.decision`); None where r <= t_unseen, as
         b is then not needed.
     lean, t_lean:
-        The lean of the same offset towards another known ADL (the largest
-        cosine with the directions to the other ADLs' centres,
+        The lean towards another known ADL (the largest cosine between the
+        offset and the directions to the other ADLs' centres, the smaller of
+        those from the user's and from the population's centre,
         :func:`adlstate.population.lean_towards`) and the split above which
         it is unlike the ADL (a blend); None where r <= t_unseen, and for an
-        ADL of this user alone; t_lean +inf where the lean cannot tell.
+        ADL of this user alone; lean -inf where the seed has no other ADL;
+        t_lean +inf where the lean cannot tell.
     mean_motion:
         Eq. 2, in the motion vector's unit.
     """
@@ -161,10 +163,10 @@ class Observation:
         lean, leaning = "", False
         if self.lean is not None and self.t_lean is not None and self.t_lean < math.inf:
             leaning = self.lean > self.t_lean
-            lean = (
-                f"; lean {self.lean:.3g} against {self.t_lean:.3g}: "
-                f"{'towards' if leaning else 'not towards'} another known ADL, as a blend "
-                "of the two would be"
+            lean = f"; lean {self.lean:.3g} against {self.t_lean:.3g}: " + (
+                "towards another known ADL (as a blend of the two would be)"
+                if leaning
+                else "towards no other known ADL more than the ADL's own performances"
             )
         if self.off_span is not None and self.t_shape is not None:
             if self.t_shape == math.inf:
@@ -174,8 +176,7 @@ class Observation:
                     "; the ADL has no directions of its own that tell a new ADL from an "
                     "unusual performance"
                 )
-                text += lean if leaning else ", so the population's range decided"
-                return text
+                return text + lean + ("" if leaning else ", so the population's range decided")
             if self.t_shape == -math.inf:
                 # an ADL of this user alone: no population's performances to compare with
                 return text + "; an ADL of this user alone: beyond t_unseen, unlike any known ADL"

@@ -7,9 +7,11 @@ when the seed is made (or loaded), and never inside ``observe``:
 * each class's *shape*: the Ledoit-Wolf shrunk covariance, as its leading
   eigenvectors and eigenvalues (:class:`ClassShape`), which says along which
   directions the ADL varies;
-* the calibration scores of both numbers the decision uses
+* the calibration scores of both numbers the decision calibrates here
   (:mod:`adlstate.decision`): the distance ratio r at every class size a
-  user's class can have (few-shot sizes included), and the off-span ratio b.
+  user's class can have (few-shot sizes included), and the off-span ratio b
+  (the lean's split, and b's, are read off these laws by
+  :class:`adlstate.decider.Decider`).
 
 The shape statistic b (:func:`off_span_ratio`) is the mean squared whitened
 offset in the class's low-variance directions over the same in its
@@ -86,7 +88,8 @@ NEAREST_OTHERS = 4
 
 #: Above this equal error of b's split (:func:`equal_error_split`) b cannot tell a
 #: performance out along the class's own directions from a new ADL's offset (0.5 for
-#: an isotropic class), and the decision falls back on the population's range.
+#: an isotropic class), and the decision falls back on the population's range; above
+#: it for the lean's split, the lean does not decide.
 SHAPELESS_ERROR = 0.25
 
 
@@ -368,7 +371,10 @@ def equal_error_split(
     if middle:
         above = candidates[candidates > split]
         if above.shape[0]:
-            split = (split + float(above.min())) / 2.0
+            halfway = (split + float(above.min())) / 2.0
+            # strictly between the two (adjacent floats round onto the next value)
+            if split < halfway < float(above.min()):
+                split = halfway
     return split, float(worse[chosen])
 
 

@@ -187,3 +187,38 @@ def test_a_few_shot_centre_of_a_shapeless_class_tests_step_2_at_one_level(tmp_pa
         made = reopened.observe("bea", centres[0], np.ones(19), label="adl_0")
         made = reopened.observe("bea", centres[0] + rng.normal(size=dim), np.ones(19))
         assert made.t_unseen == pytest.approx(unscaled[made.label])
+
+
+def two_classes(spread_along: float, dim: int) -> Tracker:
+    """Class a at the origin varying along the direction to class b (sd
+    ``spread_along``, 0.3 across), class b 8 away along it (sd 1 in every direction)."""
+    rng = np.random.default_rng(8)
+    a = rng.normal(0, 0.3, (120, dim))
+    a[:, 0] = rng.normal(0, spread_along, 120)
+    b = rng.normal(0, 1.0, (120, dim))
+    b[:, 0] += 8.0
+    tracker = Tracker()
+    tracker.seed(
+        ["a"] * 120 + ["b"] * 120,
+        np.concatenate([a, b]),
+        np.exp(rng.normal(np.log(0.4), 0.1, (240, 19))),
+    )
+    return tracker
+
+
+def test_the_lean_decides_only_where_its_split_tells_members_from_offsets_to_others() -> None:
+    # a's members lean at b as much as offsets to b's members do: no usable split
+    varying = two_classes(spread_along=3.0, dim=16)
+    assert varying._require_decider().t_lean["a"] == np.inf
+    varying.close()
+    # a varies across, not towards b: the split lies between its members' leans and
+    # those of the offsets to b's members
+    across = two_classes(spread_along=0.3, dim=16)
+    decider = across._require_decider()
+    members = decider.population.members["a"]
+    offsets = members - members.mean(axis=0)
+    typical = (offsets / np.linalg.norm(offsets, axis=1, keepdims=True)) @ decider._towards["a"].T
+    b = decider.population.members["b"] - members.mean(axis=0)
+    towards = (b / np.linalg.norm(b, axis=1, keepdims=True)) @ decider._towards["a"].T
+    assert typical.max() < decider.t_lean["a"] < towards.min()
+    across.close()

@@ -509,8 +509,8 @@ def blend_world(seed: int, dim: int = 64, k: int = 8, rank: int = 3):
     centres lie 6 spreads apart in random directions. A blend at mix 0.3 is 1.8
     spreads out, partly along its class's directions (the performance's own
     variation), so b sits between a typical offset's and a random direction's.
-    Returns the rng, the centres, the spread and a function drawing n performances
-    of class j."""
+    Returns the rng, the centres, a function drawing n performances of class j, and
+    one drawing a push of 3 spreads along class j's own directions."""
     rng = np.random.default_rng(seed)
     roots = [
         np.hstack([np.linalg.qr(rng.normal(size=(dim, rank)))[0], np.eye(dim) * 0.15])
@@ -587,7 +587,7 @@ def test_a_new_adl_near_confusable_classes_is_unseen_among_many_unrelated_ones()
     (:data:`adlstate.population.NEAREST_OTHERS`), so the confusable neighbours still
     take the classes' shapes away. With every class weighing alike they weighed 4 in
     24, and the new ADL came out atypical."""
-    unseen = total = 0
+    unseen = total = typical_flagged = 0
     extra, dim = 20, 24
     for seed in range(3):
         rng, labels, performances = confusable_world(seed, dim=dim)
@@ -607,10 +607,45 @@ def test_a_new_adl_near_confusable_classes_is_unseen_among_many_unrelated_ones()
             moving(rng, 5 * k),
             labels=[label for label in labels for _ in range(5)],
         )
+        typical = tracker.observe_many(
+            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
+        )
+        typical_flagged += sum(o.state is not State.SEEN for o in typical)
         new = tracker.observe_many("u", performances(k, 30), moving(rng, 30))
         unseen += list(new.states).count("unseen")
         total += 30
         tracker.close()
-    print(f"\nnew ADL unseen {unseen / total:.3f}")
-    # measured: 1.000 (every other class alike: 0.011)
+    print(f"\nnew ADL unseen {unseen / total:.3f}; typical flagged {typical_flagged / 300:.3f}")
+    # measured: unseen 1.000, typical flagged 0.070 (every other class alike: 0.000, 0.070)
     assert unseen / total >= 0.9
+    assert typical_flagged / 300 <= 0.05 + 0.05  # alpha and four binomial deviations
+
+
+def test_other_peoples_habit_of_an_adl_is_not_a_blend_for_a_user_displaced_from_it() -> None:
+    """A user whose habit of an ADL lies away from a neighbouring ADL: from their centre,
+    other people's habit of it points at that neighbour. The lean is the smaller of
+    the leans from the user's and from the population's centre, so the population's
+    range still decides there (atypical, not unseen)."""
+    rng = np.random.default_rng(3)
+    dim, k = 16, 4
+    centres = rng.normal(size=(k, dim)) * 6.0 / math.sqrt(2)
+    labels = [f"adl_{j}" for j in range(k)]
+    tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+    tracker.seed(
+        [label for label in labels for _ in range(100)],
+        np.concatenate([centres[j] + rng.normal(size=(100, dim)) for j in range(k)]),
+        moving(rng, 100 * k),
+    )
+    away = (centres[0] - centres[1]) / np.linalg.norm(centres[0] - centres[1])
+    own = centres + away * 3.0 * math.sqrt(dim) * 0.5  # their habits, 1.5 spreads away
+    tracker.observe_many(
+        "u",
+        np.concatenate([own[j] + rng.normal(size=(5, dim)) * 0.5 for j in range(k)]),
+        moving(rng, 5 * k),
+        labels=[label for label in labels for _ in range(5)],
+    )
+    others = tracker.observe_many("u", centres[0] + rng.normal(size=(200, dim)), moving(rng, 200))
+    unseen = list(others.states).count("unseen") / 200
+    print(f"\nother people's habit unseen {unseen:.3f}")
+    # measured: 0.090, as without the lean (the lean from the user's centre alone: 0.825)
+    assert unseen <= 0.1
