@@ -462,6 +462,31 @@ def moving(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.exp(rng.normal(np.log(0.4), 0.1, size=(n, 19)))
 
 
+def seed_and_enrol(rng, labels, performances, seeded, more_labels=(), more_rows=()):
+    """A tracker seeded with ``seeded`` performances of each class (and ``more_rows``,
+    one array per label of ``more_labels``), user "u" enrolling 5 of each class, then
+    performing 20 typical ones of each; with how many of those were flagged."""
+    k = len(labels)
+    tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
+    names = [label for label in labels for _ in range(seeded)]
+    names += [label for label, rows in zip(more_labels, more_rows, strict=True) for _ in rows]
+    tracker.seed(
+        names,
+        np.concatenate([performances(j, seeded) for j in range(k)] + list(more_rows)),
+        moving(rng, len(names)),
+    )
+    tracker.observe_many(
+        "u",
+        np.concatenate([performances(j, 5) for j in range(k)]),
+        moving(rng, 5 * k),
+        labels=[label for label in labels for _ in range(5)],
+    )
+    typical = tracker.observe_many(
+        "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
+    )
+    return tracker, sum(o.state is not State.SEEN for o in typical)
+
+
 def test_a_new_adl_among_classes_that_vary_towards_each_other_is_unseen() -> None:
     """Where the classes vary towards one another, an offset towards an activity lies
     along a class's own directions, and b cannot tell a new ADL from an unusual
@@ -473,22 +498,8 @@ def test_a_new_adl_among_classes_that_vary_towards_each_other_is_unseen() -> Non
     for seed in range(3):
         rng, labels, performances = confusable_world(seed)
         k = len(labels)
-        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
-        tracker.seed(
-            [label for label in labels for _ in range(60)],
-            np.concatenate([performances(j, 60) for j in range(k)]),
-            moving(rng, 60 * k),
-        )
-        tracker.observe_many(
-            "u",
-            np.concatenate([performances(j, 5) for j in range(k)]),
-            moving(rng, 5 * k),
-            labels=[label for label in labels for _ in range(5)],
-        )
-        typical = tracker.observe_many(
-            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
-        )
-        typical_flagged += sum(o.state is not State.SEEN for o in typical)
+        tracker, flagged = seed_and_enrol(rng, labels, performances, 60)
+        typical_flagged += flagged
         new = tracker.observe_many("u", performances(k, 30), moving(rng, 30))
         unseen += list(new.states).count("unseen")
         atypical += list(new.states).count("atypical")
@@ -541,22 +552,8 @@ def test_a_blend_leaning_towards_another_adl_is_unseen_and_a_push_along_its_own_
     for seed in range(worlds):
         rng, centres, performances, push = blend_world(seed, k=k)
         labels = [f"adl_{j}" for j in range(k)]
-        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
-        tracker.seed(
-            [label for label in labels for _ in range(80)],
-            np.concatenate([performances(j, 80) for j in range(k)]),
-            moving(rng, 80 * k),
-        )
-        tracker.observe_many(
-            "u",
-            np.concatenate([performances(j, 5) for j in range(k)]),
-            moving(rng, 5 * k),
-            labels=[label for label in labels for _ in range(5)],
-        )
-        typical = tracker.observe_many(
-            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
-        )
-        typical_flagged += sum(o.state is not State.SEEN for o in typical)
+        tracker, flagged = seed_and_enrol(rng, labels, performances, 80)
+        typical_flagged += flagged
         for j in range(k):
             for _ in range(each):
                 other = (j + 1 + int(rng.integers(k - 1))) % k
@@ -594,23 +591,10 @@ def test_a_new_adl_near_confusable_classes_is_unseen_among_many_unrelated_ones()
         k = len(labels)
         far = rng.normal(size=(extra, dim)) * 4.0  # ~20 from the origin; the classes ~8
         unrelated = [centre + rng.normal(size=(60, dim)) for centre in far]
-        names = labels + [f"other_{i}" for i in range(extra)]
-        tracker = Tracker(alpha_unseen=0.05, alpha_atypical=0.05)
-        tracker.seed(
-            [name for name in names for _ in range(60)],
-            np.concatenate([performances(j, 60) for j in range(k)] + unrelated),
-            moving(rng, 60 * len(names)),
+        tracker, flagged = seed_and_enrol(
+            rng, labels, performances, 60, [f"other_{i}" for i in range(extra)], unrelated
         )
-        tracker.observe_many(
-            "u",
-            np.concatenate([performances(j, 5) for j in range(k)]),
-            moving(rng, 5 * k),
-            labels=[label for label in labels for _ in range(5)],
-        )
-        typical = tracker.observe_many(
-            "u", np.concatenate([performances(j, 20) for j in range(k)]), moving(rng, 20 * k)
-        )
-        typical_flagged += sum(o.state is not State.SEEN for o in typical)
+        typical_flagged += flagged
         new = tracker.observe_many("u", performances(k, 30), moving(rng, 30))
         unseen += list(new.states).count("unseen")
         total += 30
