@@ -161,8 +161,8 @@ class Decider:
             t_lean = math.inf
             if others:
                 # the lean's law for the class's own members against one towards another
-                # ADL; where the two overlap (classes that vary towards each other) it
-                # does not decide
+                # ADL; where the two overlap (a class varying mostly towards a neighbour)
+                # it does not decide
                 typical = np.sort(
                     lean_towards(population.members[label] - centres[label], self._towards[label])
                 )
