@@ -253,14 +253,15 @@ class Decider:
         # From the user's centre (a blend of their own habits) and from the population's
         # (whose offsets t_lean was read off): a performance that points at another ADL
         # only from the user's centre lies towards other people's habit of this ADL.
+        from_centre = vectors - shared.centroid()
         lean = np.minimum(
             lean_towards(offsets, self._towards[label]),
-            lean_towards(vectors - shared.centroid(), self._towards[label]),
+            lean_towards(from_centre, self._towards[label]),
         )
         # The population's range around the population's centre: a performance that
         # other people's performances of this ADL cover is this ADL, however far
         # from this user's own centre (then atypical, not unseen).
-        from_population = np.linalg.norm(vectors - shared.centroid(), axis=1)
+        from_population = np.linalg.norm(from_centre, axis=1)
         population_ratio = calibration.normalised_ratio(
             from_population, mean_distance, shared.count
         )
