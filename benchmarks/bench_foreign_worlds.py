@@ -1,6 +1,7 @@
 """The decisions on worlds of people drawn from scratch, under eight laws (issue 13).
 
 Run: python benchmarks/bench_foreign_worlds.py [worlds] [--variants V [V ...]]
+     [--by-dimension]
 (default 8 worlds of each of the eight variants; 2 processes, 124 s measured,
 189 s on 2 busy cores)
 
@@ -59,7 +60,8 @@ of 1/(m + 1) over them); pushes atypical with the right ADL, and what the rest
 came out as (imbalanced: also split by seed classes of 5 and of 300); new ADLs
 and blends unseen; each beside issue 13's target where it sets one (pushes of
 3 spreads atypical with the right ADL, new ADLs at 3 spreads and blends
-unseen, each >= 90%).
+unseen, each >= 90%). ``--by-dimension`` prints each variant again over its
+worlds of dimension 32 and over the larger ones.
 """
 
 from __future__ import annotations
@@ -475,15 +477,16 @@ def rest(decisions: Counter[Decision], counted: set[Decision]) -> str:
     return f"   rest: {named}"
 
 
-def print_variant(variant: str, results: list[WorldResult]) -> None:
-    """The variant's shares, pooled over its worlds, beside issue 13's targets."""
+def print_variant(variant: str, results: list[WorldResult], part: str = "") -> None:
+    """The variant's shares, pooled over its worlds (``part`` names which), beside
+    issue 13's targets."""
     outcomes: Counter[Outcome] = Counter()
     sizes: list[int] = []
     for result in results:
         outcomes.update(result.outcomes)
         sizes += [m for m in result.calibration_sizes if m is not None]
     laws = "; ".join(result.law.describe() for result in results)
-    print(f"\n== {variant}: {len(results)} worlds ({laws})")
+    print(f"\n== {variant}{part}: {len(results)} worlds ({laws})")
 
     def decisions(kind: str, level: float, seed_class: str | None = None) -> Counter[Decision]:
         """The decisions of one kind and level (of one seed class; None: any)."""
@@ -545,6 +548,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="adlstate's decisions on foreign worlds")
     parser.add_argument("worlds", nargs="?", type=int, default=WORLDS, help="worlds per variant")
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
+    parser.add_argument(
+        "--by-dimension",
+        action="store_true",
+        help="also print each variant's worlds of dimension 32 apart from the larger ones",
+    )
     arguments = parser.parse_args()
     variants = [v for v in VARIANTS if v in arguments.variants]
     tasks = [(variant, index) for variant in variants for index in range(arguments.worlds)]
@@ -564,7 +572,15 @@ def main() -> None:
         "(unseen and atypical); issue 13's targets in brackets"
     )
     for variant in variants:
-        print_variant(variant, sorted(results[variant], key=lambda result: result.index))
+        ordered = sorted(results[variant], key=lambda result: result.index)
+        print_variant(variant, ordered)
+        if arguments.by_dimension:
+            for part, chosen in (
+                (", dimension 32", [r for r in ordered if r.law.dim == 32]),
+                (", dimension 64-128", [r for r in ordered if r.law.dim > 32]),
+            ):
+                if chosen:
+                    print_variant(variant, chosen, part)
 
 
 if __name__ == "__main__":
