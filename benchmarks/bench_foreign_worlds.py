@@ -55,13 +55,16 @@ and atypical).
 Printed: the total run time, then per variant its worlds (D, K, G seed
 subjects, T trials each, spectrum, t's degrees of freedom) and: typical trials
 seen with the right ADL, unseen and atypical (n), beside the guarantee's bound
-alpha + 1/(m + 1), m the size of the calibration each was decided on (the mean
-of 1/(m + 1) over them); pushes atypical with the right ADL, and what the rest
-came out as (imbalanced: also split by seed classes of 5 and of 300); new ADLs
-and blends unseen; each beside issue 13's target where it sets one (pushes of
-3 spreads atypical with the right ADL, new ADLs at 3 spreads and blends
-unseen, each >= 90%). ``--by-dimension`` prints each variant again over its
-worlds of dimension 32 and over the larger ones.
+alpha + 1/(m + 1), m the number of calibration scores each was decided on (the
+mean of 1/(m + 1) over them; enrol1 also alpha + 1/(G + 1): at a few-shot
+centre calibrated within subjects the exchangeable units are the G seed
+subjects, not the draws, docs/decisions.md "Within subjects"); pushes atypical
+with the right ADL, and what the rest came out as (imbalanced: also split by
+seed classes of 5 and of 300); new ADLs and blends unseen; each beside issue
+13's target where it sets one (pushes of 3 spreads atypical with the right
+ADL, new ADLs at 3 spreads and blends unseen, each >= 90%).
+``--by-dimension`` prints each variant again over its worlds of dimension 32
+and over the larger ones.
 """
 
 from __future__ import annotations
@@ -123,9 +126,13 @@ TARGET = 0.9
 class Law:
     """How one world is drawn.
 
-    ``trials`` is per seed subject per ADL; ``separation`` the typical
-    distance between centres, in population spreads; ``tails`` Student-t's
-    degrees of freedom (None: Gaussian).
+    ``trials`` is per seed subject per ADL (not read where ``imbalanced``);
+    ``spectrum`` "power" or "spiked"; ``separation`` the typical distance
+    between centres, in population spreads; ``tails`` Student-t's degrees of
+    freedom (None: Gaussian); ``curved`` maps a latent space of each ADL
+    through a tanh layer; ``sphere`` L2-normalises every embedding;
+    ``imbalanced`` gives even ADLs seed classes of 5, odd ones 300;
+    ``enrol`` is the trials a user enrols per ADL.
     """
 
     dim: int
@@ -141,6 +148,8 @@ class Law:
     enrol: int = 5
 
     def describe(self) -> str:
+        """The law in a few characters: D dimension, K ADLs, G seed subjects, T
+        trials each, the spectrum, t and Student-t's degrees of freedom."""
         tails = f" t{self.tails:g}" if self.tails is not None else ""
         return f"D{self.dim} K{self.adls} G{self.subjects} T{self.trials} {self.spectrum}{tails}"
 
@@ -153,9 +162,9 @@ def world_seed(variant: str, index: int) -> int:
 def draw_law(variant: str, seed: int) -> Law:
     """The law of world ``seed`` of ``variant``, from its own generator.
 
-    The draws come in the earlier check's order, which fixes the worlds: the
-    spectrum is drawn even where the variant sets it, and heavy_t draws its
-    degrees of freedom first.
+    The draws come in a fixed order, which fixes the worlds (their first
+    figures were measured so): the spectrum is drawn even where the variant
+    sets it, and heavy_t draws its degrees of freedom first.
     """
     rng = np.random.default_rng([seed, 99])
     tails = float(rng.choice([3.0, 4.0, 5.0])) if variant == "heavy_t" else None
@@ -460,6 +469,7 @@ Decision = tuple[str, bool | None]
 
 
 def share(count: int, n: int) -> str:
+    """count / n as a percentage, "-" where n is 0."""
     return f"{count / n:6.1%}" if n else "     -"
 
 
@@ -503,15 +513,25 @@ def print_variant(variant: str, results: list[WorldResult], part: str = "") -> N
     n = typical.total()
     unseen = {d for d in typical if d[0] == "unseen"}
     atypical = {d for d in typical if d[0] == "atypical"}
-    # the guarantee's finite-sample term, 1/(m + 1), averaged over the trials' calibrations
-    bound = ALPHA + float(np.mean(1 / (np.array(sizes) + 1)))
-    m = f"{min(sizes)}" if min(sizes) == max(sizes) else f"{min(sizes)}-{max(sizes)}"
+    target = ""
+    if sizes:
+        # the guarantee's finite-sample term, 1/(m + 1), averaged over the trials'
+        # calibrations
+        bound = ALPHA + float(np.mean(1 / (np.array(sizes) + 1)))
+        m = f"{min(sizes)}" if min(sizes) == max(sizes) else f"{min(sizes)}-{max(sizes)}"
+        target = f"   (target: each <= {ALPHA} + 1/(m+1) = {bound:.1%}, m {m}"
+        if any(result.law.enrol == 1 for result in results):
+            # one trial: the draws are within-subject, so the subjects are the sample
+            subjects = np.array([result.law.subjects for result in results])
+            few_shot = ALPHA + float(np.mean(1 / (subjects + 1)))
+            target += f"; within subjects {ALPHA} + 1/(G+1) = {few_shot:.1%}"
+        target += ")"
     line(
         f"typical, n={n}",
         f"seen, right ADL {share(typical['seen', True], n)}"
         f"   unseen {share(sum(typical[d] for d in unseen), n)}"
         f"   atypical {share(sum(typical[d] for d in atypical), n)}"
-        f"   (target: each <= {ALPHA} + 1/(m+1) = {bound:.1%}, m {m})"
+        + target
         + rest(typical, {("seen", True)} | unseen | atypical),
     )
     splits: tuple[tuple[str, str | None], ...] = (("", None),)
