@@ -232,8 +232,8 @@ def test_unusual_performances_are_atypical_and_new_adls_unseen(family, enrol) ->
         f"\n{family}, {enrol} enrolled: atypical {right / total:.3f} (unseen "
         f"{unseen_pushed / total:.3f}), new ADLs unseen {unseen / total:.3f}"
     )
-    # measured: at 5 trials atypical 0.98 / 0.93, unseen 0.92 / 0.91 (anisotropic /
-    # low-rank); at 1 trial atypical 0.58 / 0.41, unseen 0.95 / 0.61
+    # measured: at 5 trials atypical 0.97 / 0.92, unseen 0.94 / 0.97 (anisotropic /
+    # low-rank); at 1 trial atypical 0.59 / 0.42, unseen 0.95 / 0.61
     assert right >= 8 * unseen_pushed
     assert unseen / total >= (0.85 if enrol == 5 else 0.5)
     if enrol == 5:
