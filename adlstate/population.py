@@ -371,9 +371,10 @@ def equal_error_split(
     if middle:
         above = candidates[candidates > split]
         if above.shape[0]:
-            halfway = (split + float(above.min())) / 2.0
+            following = float(above.min())
+            halfway = (split + following) / 2.0
             # strictly between the two (adjacent floats round onto the next value)
-            if split < halfway < float(above.min()):
+            if split < halfway < following:
                 split = halfway
     return split, float(worse[chosen])
 
