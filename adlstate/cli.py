@@ -46,7 +46,7 @@ from adlstate.errors import (
     UnknownUserError,
 )
 from adlstate.state import State
-from adlstate.store import Store, _normalise_url
+from adlstate.store import Store, _normalise_url, driver_message, shown_url
 from adlstate.store.integrity import rebuild, verify
 from adlstate.tracker import Observation, Tracker
 
@@ -58,7 +58,8 @@ OBSERVATION_COLUMNS = ("id", "user", "timestamp", "state", "label", "s", "score"
 
 
 def _fail(message: str) -> NoReturn:
-    click.echo(f"error: {message}", err=True)
+    # one line, whatever the message holds: a script reads the first line of stderr
+    click.echo(f"error: {' '.join(message.splitlines())}", err=True)
     sys.exit(2)
 
 
@@ -118,6 +119,7 @@ def _require_store(url: str) -> None:
     """Fail unless an adlstate store exists at ``url``; creates nothing."""
     if _is_server(url):
         engine_url, _ = _normalise_url(url)  # the schemes Store takes, named otherwise
+        shown = shown_url(url)  # never the password
         try:
             engine = sa.create_engine(engine_url)
             try:
@@ -126,11 +128,11 @@ def _require_store(url: str) -> None:
             finally:
                 engine.dispose()
         except sa.exc.SQLAlchemyError as exc:
-            _fail(f"cannot reach the store at {url!r}: {getattr(exc, 'orig', exc)}")
+            _fail(f"cannot reach the store at {shown!r}: {driver_message(exc)}")
         if not exists:
             _fail(
-                f"no adlstate store at {url!r}; create its tables with "
-                f"`adlstate db upgrade --db {url}`, then seed it"
+                f"no adlstate store at {shown!r}; create its tables with "
+                f"`adlstate db upgrade --db {shown}`, then seed it"
             )
         return
     path = _sqlite_path(url)

@@ -48,7 +48,7 @@ from adlstate.policy import NEW_CLASS_MIN, Policy
 from adlstate.population import Population, group_entries, stored_groups
 from adlstate.profile import UserProfile
 from adlstate.state import State
-from adlstate.store import ConcurrentWriteError, Store, Writer
+from adlstate.store import ConcurrentWriteError, Store, Writer, shown_url
 from adlstate.store.codec import encode
 from adlstate.validation import (
     as_float_array,
@@ -225,7 +225,7 @@ class Tracker:
             else check_positive_int(max_resident_users, "max_resident_users")
         )
         if isinstance(url, Store) and url.closed:
-            raise StoreError(f"The store {url!r} is closed; open a new one.", url.url)
+            raise StoreError(f"The store {url!r} is closed; open a new one.", shown_url(url.url))
         self.store = url if isinstance(url, Store) else Store(url, synchronous=synchronous)
         self._lock = threading.RLock()
         # Least recently used first; beyond max_resident_users the first are

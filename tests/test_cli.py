@@ -428,3 +428,21 @@ def test_json_lines_hold_no_nan_or_infinity() -> None:
     line = _json_line({"r": float("inf"), "s": [1.0, float("nan")], "t": {"u": (2, -float("inf"))}})
     assert json.loads(line) == {"r": None, "s": [1.0, None], "t": {"u": [2, None]}}
     assert "\n" not in line
+
+
+def _one_line_error(result, expected: str) -> None:
+    """The contract of a failure: exit 2, one line ``error: ...`` on stderr, no Python."""
+    assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
+    message = result.stderr.strip()
+    assert len(message.splitlines()) == 1 and message.startswith("error: "), message
+    assert expected in message, message
+    assert not any(word in message for word in PYTHONIC), message
+
+
+def test_a_server_url_is_shown_without_its_password(tmp_path) -> None:
+    # was: "cannot reach the store at 'postgresql://ann:s3cret-pw@...'" and the driver's
+    # hint on a second line
+    url = "postgresql://ann:s3cret-pw@127.0.0.1:1/adl"  # nothing listens on port 1
+    result = _invoke(["users", "--db", url])
+    _one_line_error(result, "cannot reach the store at 'postgresql://ann:***@127.0.0.1:1/adl'")
+    assert "s3cret-pw" not in result.output

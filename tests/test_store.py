@@ -725,3 +725,45 @@ def test_nothing_may_follow_a_final_insert(make_tracker, postgres_url) -> None:
     # the final insert is committed, as documented: an error after it cannot undo it
     assert len(tracker.history("ann")) == 2
     assert tracker.store.class_stats(user) == {}
+
+
+#: A password the server never checks (the test server trusts its clients):
+#: carried in the URL, it must reach no message and no error's value.
+PASSWORD = "s3cret-pw"
+
+
+def test_a_password_reaches_no_message_and_no_errors_value(postgres_url) -> None:
+    # was: a newer schema's SchemaError printed the URL with its password, and a
+    # closed store's StoreError kept it as its value
+    url = sa.engine.make_url(postgres_url).set(password=PASSWORD)
+    url = url.render_as_string(hide_password=False)
+    store = Store(url)
+    assert PASSWORD not in repr(store)
+    store.close()
+    caught = []
+    for call in (store.count, store.users, lambda: Tracker(store)):
+        with pytest.raises(StoreError, match="closed") as closed:
+            call()
+        caught.append(closed.value)
+    with Store(url) as store, store.engine.begin() as connection:
+        connection.exec_driver_sql("UPDATE alembic_version SET version_num = '9999'")
+    with pytest.raises(SchemaError, match="'9999'") as newer:
+        Store(url)
+    caught.append(newer.value)
+    for error in caught:
+        assert PASSWORD not in str(error) and PASSWORD not in repr(error.value), error
+        assert "***" in str(error) or "***" in repr(error.value), error
+
+
+def test_an_unreachable_or_unparsable_server_is_refused_in_one_line_without_its_password() -> None:
+    # was: the driver's hint on a second line ("Is the server running ...?"), and a
+    # raw ValueError from SQLAlchemy's URL parser
+    with pytest.raises(StoreError, match="Cannot open the store") as refused:
+        Store(f"postgresql://ann:{PASSWORD}@127.0.0.1:1/adl")  # nothing listens on port 1
+    message = str(refused.value)
+    assert len(message.splitlines()) == 1, message
+    assert PASSWORD not in message and PASSWORD not in refused.value.value
+    assert "ann:***@127.0.0.1:1" in message
+    with pytest.raises(ParameterError, match="not a PostgreSQL URL that can be parsed") as bad:
+        Store(f"postgresql://ann:{PASSWORD}@db.example:port/adl")
+    assert PASSWORD not in str(bad.value) and PASSWORD not in repr(bad.value.value)

@@ -83,6 +83,8 @@ __all__ = [
     "Store",
     "UserLog",
     "Writer",
+    "driver_message",
+    "shown_url",
 ]
 
 _T = TypeVar("_T")
@@ -148,6 +150,31 @@ class UserLog:
 LogColumns = dict[str, Any]
 
 
+def shown_url(url: str) -> str:
+    """``url`` as a message may show it: its password hidden (``***``).
+
+    A plain path is shown as it is; a URL that cannot be parsed shows only
+    its scheme, since any part of it may be the password.
+    """
+    if "://" not in url:
+        return url
+    try:
+        return sa.engine.make_url(url).render_as_string(hide_password=True)
+    except (sa.exc.ArgumentError, ValueError):
+        return url.split("://", 1)[0] + "://..."
+
+
+def driver_message(exc: BaseException) -> str:
+    """The first line of a database error's own message, for a one-line message.
+
+    A driver adds hints on further lines ("Is the server running ...?") and
+    SQLAlchemy adds the SQL and a link; the cause is the first line.
+    """
+    cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) and exc.orig is not None else exc
+    lines = str(cause).strip().splitlines()
+    return lines[0] if lines else type(cause).__name__
+
+
 def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
     keys, rows = list(result.keys()), result.all()
     values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
@@ -171,7 +198,18 @@ def _normalise_url(url: Any) -> tuple[str, bool]:
         return "sqlite:///" + str(Path(text).expanduser().resolve()), False
     scheme, rest = text.split("://", 1)
     if scheme in ("postgresql", "postgres", "postgresql+psycopg"):
-        return "postgresql+psycopg://" + rest, False
+        normalised = "postgresql+psycopg://" + rest
+        try:
+            sa.engine.make_url(normalised)
+        except (sa.exc.ArgumentError, ValueError):
+            # not the parser's message: it may quote part of the password
+            raise ParameterError(
+                "The 'url' parameter of Store is not a PostgreSQL URL that can be parsed (a "
+                "port that is not a number, or an @, : or / in the password that is not "
+                "percent-encoded).",
+                scheme,
+            ) from None
+        return normalised, False
     if scheme == "sqlite" and rest.startswith("/"):
         return text, False
     raise ParameterError(
@@ -254,7 +292,8 @@ class Store:
         except sa.exc.DBAPIError as exc:
             self.engine.dispose()
             raise StoreError(
-                f"Cannot open the store at {self._shown()!r}: {exc.orig}", self._shown()
+                f"Cannot open the store at {self._shown()!r}: {driver_message(exc)}",
+                self._shown(),
             ) from None
         except BaseException:
             self.engine.dispose()
@@ -275,8 +314,8 @@ class Store:
         self._trend_statements: dict[Any, tuple[str, dict[str, Any]]] = {}
 
     def _shown(self) -> str:
-        """The URL without its password, for messages."""
-        return sa.engine.make_url(self.url).render_as_string(hide_password=True)
+        """The URL without its password, for messages and errors' values."""
+        return shown_url(self.url)
 
     # -- opening -------------------------------------------------------------
 
@@ -312,7 +351,7 @@ class Store:
         revision = _migrate.current(connection)
         if revision is not None and revision not in _migrate.known_revisions():
             raise SchemaError(
-                f"The store at {self.url!r} has schema revision {revision!r}, unknown to this "
+                f"The store at {where!r} has schema revision {revision!r}, unknown to this "
                 f"adlstate (newest known: {_migrate.head()!r}); upgrade adlstate. The store "
                 "was left untouched.",
                 revision,
@@ -367,7 +406,8 @@ class Store:
                 yield reads
         except self._database_errors as exc:
             raise StoreError(
-                f"The store at {self._shown()!r} could not be read: {exc}", self._shown()
+                f"The store at {self._shown()!r} could not be read: {driver_message(exc)}",
+                self._shown(),
             ) from None
 
     @contextmanager
@@ -379,7 +419,8 @@ class Store:
                 yield connection
         except sa.exc.DBAPIError as exc:
             raise StoreError(
-                f"The store at {self._shown()!r} could not be read: {exc.orig}", self._shown()
+                f"The store at {self._shown()!r} could not be read: {driver_message(exc)}",
+                self._shown(),
             ) from None
 
     @contextmanager
@@ -422,9 +463,9 @@ class Store:
 
                 yield rows
         except self._database_errors as exc:
-            cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) else exc
             raise StoreError(
-                f"The store at {self._shown()!r} could not be read: {cause}", self._shown()
+                f"The store at {self._shown()!r} could not be read: {driver_message(exc)}",
+                self._shown(),
             ) from None
 
     def revision(self) -> str | None:
@@ -471,7 +512,7 @@ class Store:
     def _check_open(self) -> None:
         # a disposed engine would open new connections: a closed store stays closed
         if self._closed:
-            raise StoreError("The store is closed.", self.url)
+            raise StoreError("The store is closed.", self._shown())
 
     def close(self) -> None:
         """Release every connection."""
@@ -489,7 +530,7 @@ class Store:
         self.close()
 
     def __repr__(self) -> str:
-        return f"Store({self.engine.url.render_as_string(hide_password=True)!r})"
+        return f"Store({self._shown()!r})"
 
     # -- seeds ---------------------------------------------------------------
 
@@ -837,7 +878,8 @@ class Store:
             return self.dialect.checkpoint(self.engine, timeout)
         except sa.exc.DBAPIError as exc:
             raise StoreError(
-                f"The store at {self._shown()!r} could not be read: {exc.orig}", self._shown()
+                f"The store at {self._shown()!r} could not be read: {driver_message(exc)}",
+                self._shown(),
             ) from None
 
     def vacuum(self) -> None:
@@ -854,7 +896,8 @@ class Store:
             self.dialect.vacuum(self.engine, tables)
         except self._database_errors as exc:
             raise StoreError(
-                f"The store at {self._shown()!r} could not be vacuumed: {exc}", self._shown()
+                f"The store at {self._shown()!r} could not be vacuumed: {driver_message(exc)}",
+                self._shown(),
             ) from None
         self.checkpoint()
 
@@ -1087,9 +1130,8 @@ class _Write(Generic[_T]):
             raise self._refused(error) from None
 
     def _refused(self, exc: BaseException) -> StoreError:
-        cause = exc.orig if isinstance(exc, sa.exc.DBAPIError) else exc
         where = self._store._shown()
-        return StoreError(f"The store at {where!r} refused a write: {cause}", where)
+        return StoreError(f"The store at {where!r} refused a write: {driver_message(exc)}", where)
 
 
 class Writer:
