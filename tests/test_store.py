@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -732,6 +733,27 @@ def test_nothing_may_follow_a_final_insert(make_tracker, postgres_url) -> None:
 PASSWORD = "s3cret-pw"
 
 
+def _tamper(url: str, *statements: Any) -> dict[str, Any]:
+    """Run ``statements`` on the database at ``url`` behind the store's back; the dump after."""
+    engine = sa.create_engine(_url(url))
+    with engine.begin() as connection:
+        for statement in statements:
+            if isinstance(statement, str):
+                connection.exec_driver_sql(statement)
+            else:
+                connection.execute(statement)
+    dump = _dump(engine)
+    engine.dispose()
+    return dump
+
+
+def _dump_of(url: str) -> dict[str, Any]:
+    engine = sa.create_engine(_url(url))
+    dump = _dump(engine)
+    engine.dispose()
+    return dump
+
+
 def test_a_password_reaches_no_message_and_no_errors_value(postgres_url) -> None:
     # was: a newer schema's SchemaError printed the URL with its password, and a
     # closed store's StoreError kept it as its value
@@ -767,3 +789,35 @@ def test_an_unreachable_or_unparsable_server_is_refused_in_one_line_without_its_
     with pytest.raises(ParameterError, match="not a PostgreSQL URL that can be parsed") as bad:
         Store(f"postgresql://ann:{PASSWORD}@db.example:port/adl")
     assert PASSWORD not in str(bad.value) and PASSWORD not in repr(bad.value.value)
+
+
+def test_an_emptied_revision_table_is_refused_untouched(durable_url) -> None:
+    # was: the migrations ran again, a write that failed on "table adlstate_meta
+    # already exists"
+    Store(durable_url).close()
+    before = _tamper(durable_url, "DELETE FROM alembic_version")
+    with pytest.raises(SchemaError, match=r"no schema revision .*alembic_version table is empty"):
+        Store(durable_url)
+    assert _dump_of(durable_url) == before
+
+
+@pytest.mark.parametrize("table", ["observations", "class_stats", "seed_calibration"])
+def test_a_store_without_one_of_its_tables_is_refused_untouched(durable_url, table) -> None:
+    # was: it opened, and the first read of the table (verify's, history's) raised
+    # the driver's OperationalError
+    Store(durable_url).close()
+    before = _tamper(durable_url, f"DROP TABLE {table}")
+    with pytest.raises(SchemaError, match=rf"lacks its tables \['{table}'\]"):
+        Store(durable_url)
+    assert _dump_of(durable_url) == before
+
+
+def test_verify_of_a_table_dropped_while_open_is_a_store_error(make_tracker, durable_url) -> None:
+    # was: sqlalchemy's OperationalError, its SQL on the lines after
+    tracker = make_tracker(durable_url)
+    fill(tracker, n=8)
+    tracker.flush()
+    _tamper(durable_url, "DROP TABLE observations")
+    with pytest.raises(StoreError, match="could not be read") as caught:
+        verify(tracker.store)
+    assert len(str(caught.value).splitlines()) == 1

@@ -12,7 +12,8 @@ Opening applies the shipped Alembic migrations; a database that is not an
 adlstate store (another application's, even an empty one that carries an
 ``application_id``), a corrupt file (the whole ``PRAGMA quick_check``
 when it was not closed cleanly, cheap probes when it was; see
-:meth:`Store.check_file`), or one written by a newer adlstate, is refused with
+:meth:`Store.check_file`), one written by a newer adlstate, or a store whose
+schema revision or one of whose tables is gone, is refused with
 :class:`~adlstate.SchemaError`: it is read, never written, before it is
 known to be an adlstate store.
 
@@ -59,6 +60,7 @@ from adlstate.store.dialect import (
 from adlstate.store.schema import (
     class_stats,
     meta,
+    metadata,
     observations,
     seed_calibration,
     seed_embeddings,
@@ -250,8 +252,9 @@ class Store:
     Raises
     ------
     SchemaError
-        The database is not an adlstate store, is corrupt, or was written
-        by a newer adlstate. Nothing is written to it.
+        The database is not an adlstate store, is corrupt, was written by a
+        newer adlstate, or lacks its schema revision or one of its tables.
+        Nothing is written to it.
     StoreError
         The database cannot be reached.
     """
@@ -349,12 +352,28 @@ class Store:
                 where,
             )
         revision = _migrate.current(connection)
-        if revision is not None and revision not in _migrate.known_revisions():
+        if revision is None:
+            # The first migration writes its revision in its own transaction: a
+            # store without one was emptied by hand, and migrating it again would
+            # try to create tables it has.
+            raise SchemaError(
+                f"The store at {where!r} has no schema revision (the alembic_version table is "
+                "empty); it was left untouched.",
+                where,
+            )
+        if revision not in _migrate.known_revisions():
             raise SchemaError(
                 f"The store at {where!r} has schema revision {revision!r}, unknown to this "
                 f"adlstate (newest known: {_migrate.head()!r}); upgrade adlstate. The store "
                 "was left untouched.",
                 revision,
+            )
+        missing = sorted(set(metadata.tables) - names)
+        if revision == _migrate.head() and missing:
+            # at an older revision the migrations create what is missing
+            raise SchemaError(
+                f"The store at {where!r} lacks its tables {missing}; it was left untouched.",
+                missing,
             )
 
     def transaction(self) -> AbstractContextManager[sa.Connection]:
@@ -394,7 +413,7 @@ class Store:
         once); what it found wrong, empty when sound. Opening a store that was
         closed cleanly checks only what is cheap (see ``docs/store.md``).
         PostgreSQL: nothing to check here (empty)."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             return self.dialect.quick_check(connection)
 
     @contextmanager
@@ -411,8 +430,9 @@ class Store:
             ) from None
 
     @contextmanager
-    def _reading(self) -> Iterator[sa.Connection]:
-        """A connection for reads; a driver error becomes :class:`~adlstate.StoreError`."""
+    def reading(self) -> Iterator[sa.Connection]:
+        """A connection for SQLAlchemy reads; a driver error (a table that is not
+        there included) becomes :class:`~adlstate.StoreError`."""
         self._check_open()
         try:
             with self.engine.connect() as connection:
@@ -470,7 +490,7 @@ class Store:
 
     def revision(self) -> str | None:
         """The schema revision the store is at."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             return _migrate.current(connection)
 
     @staticmethod
@@ -589,14 +609,14 @@ class Store:
 
     def latest_seed(self) -> SeedRecord | None:
         """The newest seed version, None before the first."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             row = connection.execute(sa.select(seeds).order_by(seeds.c.id.desc()).limit(1)).first()
         return None if row is None else SeedRecord(**row._mapping)
 
     def seed_data(self, seed_id: int) -> tuple[list[str], NDArray[np.float32], NDArray[np.float32]]:
         """``(labels, embeddings (N, dim), motions (N, J))`` of one seed version."""
         seed_id = check_positive_int(seed_id, "seed_id")
-        with self._reading() as connection:
+        with self.reading() as connection:
             record = connection.execute(sa.select(seeds).where(seeds.c.id == seed_id)).first()
             rows = connection.execute(
                 sa.select(
@@ -630,7 +650,7 @@ class Store:
 
     def calibration(self, seed_id: int) -> dict[tuple[str, str | None, int], NDArray[np.float64]]:
         """The calibration scores stored for seed ``seed_id`` (see :meth:`put_calibration`)."""
-        with self.engine.connect() as connection:
+        with self.reading() as connection:
             rows = connection.execute(
                 sa.select(seed_calibration).where(seed_calibration.c.seed_id == seed_id)
             ).all()
@@ -674,7 +694,7 @@ class Store:
 
     def users(self) -> dict[str, int]:
         """Every user's name and id."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             return {
                 row.name: row.id for row in connection.execute(sa.select(users.c.name, users.c.id))
             }
@@ -748,7 +768,7 @@ class Store:
             check_positive_int(user_id, "user_id", minimum=0),
             check_positive_int(dim, "dim"),
         )
-        with self._reading() as connection:
+        with self.reading() as connection:
             rows = connection.execute(
                 sa.select(observations.c.id, observations.c.embedding)
                 .where(
@@ -764,7 +784,7 @@ class Store:
     def rows(self, ids: Sequence[int]) -> LogColumns:
         """Observations by id, in id order, as :data:`LogColumns`."""
         wanted = [check_positive_int(i, "ids") for i in check_sequence(ids, "ids")]
-        with self._reading() as connection:
+        with self.reading() as connection:
             return _log_columns(
                 connection.execute(
                     sa.select(observations)
@@ -778,7 +798,7 @@ class Store:
         as :data:`LogColumns`."""
         user_id = check_positive_int(user_id, "user_id", minimum=0)
         after = check_positive_int(after, "after", minimum=0)
-        with self._reading() as connection:
+        with self.reading() as connection:
             return _log_columns(
                 connection.execute(
                     sa.select(observations)
@@ -791,12 +811,12 @@ class Store:
         """A user's observations, oldest first (by timestamp, then id), as
         :data:`LogColumns`."""
         user_id = check_positive_int(user_id, "user_id", minimum=0)
-        with self._reading() as connection:
+        with self.reading() as connection:
             return _log_columns(connection.execute(_history(user_id)))
 
     def state_counts(self) -> dict[str, dict[State, int]]:
         """Each user's observations counted by decision, every state present (0 if none)."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             rows = connection.execute(
                 sa.select(users.c.name, observations.c.state, sa.func.count(observations.c.id))
                 .select_from(users.outerjoin(observations, observations.c.user_id == users.c.id))
@@ -811,7 +831,7 @@ class Store:
 
     def count(self) -> int:
         """Number of observations over all users."""
-        with self._reading() as connection:
+        with self.reading() as connection:
             return int(
                 connection.execute(
                     sa.select(sa.func.count()).select_from(observations)
@@ -912,7 +932,7 @@ class Store:
         where = check_path(path, "path")
         count = 0
         try:
-            with open(where, "w", encoding="utf-8") as handle, self._reading() as connection:
+            with open(where, "w", encoding="utf-8") as handle, self.reading() as connection:
                 header = {
                     "format": _export.FORMAT,
                     "version": _export.VERSION,

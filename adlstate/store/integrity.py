@@ -58,7 +58,7 @@ def verify(store: Store) -> list[Mismatch]:
     if dim is None:
         return []
     found = []
-    with store.engine.connect() as connection:
+    with store.reading() as connection:
         names = dict(connection.execute(sa.select(users.c.id, users.c.name)).all())
         for row in connection.execute(sa.select(class_stats)).all():
             members = _members(connection, row.user_id, row.label, row.last_observation, dim)
