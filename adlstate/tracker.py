@@ -294,6 +294,15 @@ class Tracker:
         record = self.store.latest_seed()
         assert record is not None
         labels, embeddings, _ = self.store.seed_data(seed_id)
+        counts = {label: labels.count(label) for label in dict.fromkeys(labels)}
+        small = {label: n for label, n in counts.items() if n < NEW_CLASS_MIN}
+        if small:
+            # seed() refuses such a class: its calibration was never computed
+            raise StoreError(
+                f"Seed {seed_id} is damaged: every seed class has at least {NEW_CLASS_MIN} "
+                f"members; the stored seed has {small}.",
+                small,
+            )
         wide = embeddings.astype(np.float64)
         keys = np.asarray(labels, dtype=object)
         classes: dict[str, ClassMembers] = {}

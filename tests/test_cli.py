@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -437,6 +438,31 @@ def _one_line_error(result, expected: str) -> None:
     assert len(message.splitlines()) == 1 and message.startswith("error: "), message
     assert expected in message, message
     assert not any(word in message for word in PYTHONIC), message
+
+
+def test_a_store_changed_outside_adlstate_is_one_line(seeded_db, tmp_path) -> None:
+    # was: IndexError (a state of 99) from users and history, TypeError (text in ts)
+    # from history, sqlalchemy's OperationalError from verify: tracebacks
+    db, world = seeded_db
+    e, m = world.performances("adl_00", 2)
+    assert _invoke(["observe", "--db", db], _lines(e, m)).exit_code == 0
+    cases = [
+        (
+            "UPDATE observations SET state = 99 WHERE id = 1",
+            ["users"],
+            "'state' of row 1 is int 99",
+        ),
+        ("UPDATE observations SET state = 99 WHERE id = 1", ["history", "ann"], "int 99"),
+        ("UPDATE observations SET ts = 'x' WHERE id = 2", ["history", "ann"], "is str 'x'"),
+        ("DROP TABLE observations", ["verify"], "lacks its tables ['observations']"),
+    ]
+    for number, (change, args, says) in enumerate(cases):
+        copy = tmp_path / f"changed{number}.db"
+        copy.write_bytes(Path(db).read_bytes())
+        with sqlite3.connect(copy) as connection:
+            connection.execute(change)
+        connection.close()
+        _one_line_error(_invoke([*args, "--db", str(copy)]), says)
 
 
 def test_a_server_url_is_shown_without_its_password(tmp_path) -> None:

@@ -17,9 +17,9 @@ from alembic.runtime.migration import MigrationContext
 from adlstate import ParameterError, SchemaError, StoreError, Tracker, UnknownUserError
 from adlstate.simulate import World
 from adlstate.store import Store, _migrate
-from adlstate.store.codec import decode, encode
+from adlstate.store.codec import CorruptDataError, decode, encode
 from adlstate.store.integrity import rebuild, verify
-from adlstate.store.schema import class_stats, metadata, observations
+from adlstate.store.schema import class_stats, metadata, observations, seed_embeddings
 
 WORKERS = Path(__file__).with_name("workers.py")
 
@@ -821,3 +821,78 @@ def test_verify_of_a_table_dropped_while_open_is_a_store_error(make_tracker, dur
     with pytest.raises(StoreError, match="could not be read") as caught:
         verify(tracker.store)
     assert len(str(caught.value).splitlines()) == 1
+
+
+#: Rows changed behind the store's back, what the error names, and whether both
+#: backends can hold the change (text in a number column, or a fraction in an
+#: integer one, only SQLite stores as given).
+TAMPERED_ROWS = [
+    ("state = 99", "'state' of row {id} is int 99", True),
+    ("state = -1", "'state' of row {id} is int -1", True),  # was: read as atypical
+    ("state = 'dancing'", "'state' of row {id} is str 'dancing'", False),
+    ("ts = 'yesterday'", "'ts' of row {id} is str 'yesterday'", False),
+    ("ts = 1e300", r"'ts' of row {id} is float 1e\+300", True),
+    ("ts = -5", "'ts' of row {id} is float -5.0", True),
+    ("d_min = 'far'", "'d_min' of row {id} is str 'far'", False),
+    ("n_k = 2.5", "'n_k' of row {id} is float 2.5", False),
+]
+
+
+@pytest.mark.parametrize(
+    ("change", "names", "both"), TAMPERED_ROWS, ids=[t[0] for t in TAMPERED_ROWS]
+)
+def test_a_row_changed_outside_adlstate_is_refused_when_read(
+    make_tracker, durable_url, change, names, both
+) -> None:
+    # was: IndexError (a state of 99), TypeError or ValueError (text where a number is
+    # stored) from history and state_counts, and a state of -1 read as atypical
+    if not both and "://" in durable_url:
+        pytest.skip("PostgreSQL's column types refuse or convert the value itself")
+    tracker = make_tracker(durable_url)
+    made = fill(tracker, n=6)
+    target = made[2].id  # ann's
+    before = _tamper(durable_url, f"UPDATE observations SET {change} WHERE id = {target}")
+    user = tracker.store.user_id("ann")
+    reads = [
+        lambda: tracker.history("ann"),
+        lambda: tracker.store.log(user),
+        lambda: tracker.store.rows([target]),
+    ]
+    if change.startswith("state"):
+        reads.append(tracker.store.state_counts)
+    for read in reads:
+        with pytest.raises(CorruptDataError, match=names.format(id=target)) as caught:
+            read()
+        assert "changed outside adlstate" in str(caught.value)
+        assert caught.value.value[:2] == (change.split()[0], target)
+        assert isinstance(caught.value, StoreError) and isinstance(caught.value, ValueError)
+    assert _dump_of(durable_url) == before
+
+
+@pytest.mark.parametrize("table", ["seed_embeddings", "observations"])
+def test_a_stored_vector_that_is_not_finite_is_refused_and_nothing_is_written(
+    make_tracker, durable_url, table
+) -> None:
+    # was: a NaN seed row opened, and the next observe stored NaN d_min and d_k;
+    # a NaN member of a class gave NaN class statistics
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 9)
+    # a class of the user's own, whose members its statistics are made of
+    made = tracker.observe_many("ann", e[:8], m[:8], labels=["adl_00"] * 4 + [None] * 4)
+    tracker.close()
+    nan = encode(np.full(16, np.nan))
+    if table == "seed_embeddings":
+        change = sa.update(seed_embeddings).where(seed_embeddings.c.position == 3)
+        names = "'embedding' of seed 1 position 3 holds nan"
+    else:
+        change = sa.update(observations).where(observations.c.id == made[2].id)
+        names = f"'embedding' of row {made[2].id} holds nan"
+    before = _tamper(durable_url, change.values(embedding=nan))
+    with pytest.raises(CorruptDataError, match=names):
+        reopened = Tracker(durable_url)
+        try:
+            reopened.observe("ann", e[8], m[8])  # loads ann's classes
+        finally:
+            reopened.close()
+    assert _dump_of(durable_url) == before

@@ -11,6 +11,8 @@ from hypothesis.extra import numpy as hnp
 from adlstate import StoreError
 from adlstate.store.codec import (
     CorruptBlobError,
+    CorruptDataError,
+    check_values,
     decode,
     decode_float64,
     decode_rows,
@@ -38,7 +40,13 @@ def test_float32_rows_round_trip_bit_for_bit(rows: np.ndarray) -> None:
     back = decode(blob, rows.shape[1], name="embedding")
     assert back.shape == rows.shape and back.dtype == np.float32
     assert back.tobytes() == rows.tobytes()
-    each = decode_rows([encode(row) for row in rows], rows.shape[1], name="embedding")
+    blobs = [encode(row) for row in rows]
+    if not np.isfinite(rows).all():
+        # rows read back from the store: what it never writes is refused (below)
+        with pytest.raises(CorruptDataError):
+            decode_rows(blobs, rows.shape[1], name="embedding")
+        return
+    each = decode_rows(blobs, rows.shape[1], name="embedding")
     assert each.shape == rows.shape and each.tobytes() == rows.tobytes()
 
 
@@ -148,3 +156,50 @@ def test_a_corrupt_blob_in_the_store_is_a_store_error(make_tracker, tmp_path) ->
         )
     with pytest.raises(CorruptBlobError, match="'embedding' holds 9 bytes"):
         tracker.store.members(tracker.store.user_id("ann"), "adl_00", 16)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_stored_rows_that_are_not_finite_are_refused_naming_the_row(bad) -> None:
+    # was: a NaN seed row or observation was decoded, and NaN distances, decisions
+    # and class statistics followed (and were stored in turn)
+    rows = np.ones((3, 4), dtype=np.float32)
+    rows[2, 1] = bad
+    blobs = [encode(row) for row in rows]
+    with pytest.raises(CorruptDataError) as caught:
+        decode_rows(blobs, 4, name="embedding", ids=[7, 8, 9])
+    assert f"'embedding' of row 9 holds {bad} at index 1" in str(caught.value)
+    assert caught.value.value[:2] == ("embedding", 9)
+    assert isinstance(caught.value, StoreError) and isinstance(caught.value, ValueError)
+    # no ids: the row's position in the read
+    with pytest.raises(CorruptDataError, match="row 2 of the read"):
+        decode_rows(blobs, 4, name="embedding")
+
+
+@pytest.mark.parametrize(
+    ("values", "types", "options", "fragment", "value"),
+    [
+        ([0, 3, 99], (int,), {"within": (0, 4)}, "is int 99", ("state", 30, 99)),
+        ([0, -1], (int,), {"within": (0, 4)}, "is int -1", ("state", 20, -1)),
+        ([0, "dancing"], (int,), {}, "is str 'dancing'", ("state", 20, "dancing")),
+        ([1, True], (int,), {}, "is bool True", ("state", 20, True)),
+        ([1.5, None], (float, int), {}, "is NoneType None", ("state", 20, None)),
+        ([1.0, np.nan], (float,), {"within": (0.0, 10.0)}, "is float nan", ("state", 20, None)),
+    ],
+)
+def test_stored_values_the_store_never_writes_are_refused(
+    values, types, options, fragment, value
+) -> None:
+    ids = [10, 20, 30][: len(values)]
+    with pytest.raises(CorruptDataError) as caught:
+        check_values(values, "state", types, ids=ids, **options)
+    assert fragment in str(caught.value) and "never stores" in str(caught.value)
+    if value[2] is not None:
+        assert caught.value.value == value
+    else:
+        assert caught.value.value[:2] == value[:2]
+
+
+def test_stored_values_the_store_writes_pass() -> None:
+    check_values([0, 1, 2, 3], "state", (int,), within=(0, 4))
+    check_values([None, 1.5, 2], "s", (float, int), nullable=True)
+    check_values([], "ts", (float,), within=(0.0, 1.0))

@@ -708,3 +708,37 @@ def test_decisions_do_not_depend_on_the_embeddings_unit_origin_or_orientation(se
         assert sum(a[0] != b[0] for a, b in zip(moved, base, strict=True)) <= 1
         scores = [(a[1], b[1]) for a, b in zip(moved, base, strict=True) if a[1] is not None]
         assert all(abs(a - b) <= 1e-4 * abs(b) for a, b in scores)
+
+
+@pytest.mark.parametrize(
+    ("label", "says"),
+    [
+        (
+            "adl_zz",
+            r"Seed 1 is damaged: .* at least 3 members; the stored seed has \{'adl_zz': 1\}",
+        ),
+        (
+            "adl_00\x00",
+            r"'label' of seed 1 position 0 is 'adl_00\\x00', which breaks the name rule",
+        ),
+    ],
+    ids=["a-class-of-one", "a-nul"],
+)
+def test_a_seed_changed_outside_adlstate_is_refused_at_open(tmp_path, world, label, says) -> None:
+    # was: KeyError ('b', label, 1) from the calibration, which seed() never made for
+    # a class it refuses
+    import sqlalchemy as sa
+
+    from adlstate.store.schema import seed_embeddings
+
+    path = tmp_path / "seed.db"
+    with Tracker(path) as tracker:
+        tracker.seed(*world.seed_set(per_class=20))
+    engine = sa.create_engine(f"sqlite:///{path}")
+    with engine.begin() as connection:
+        connection.execute(
+            sa.update(seed_embeddings).where(seed_embeddings.c.position == 0).values(label=label)
+        )
+    engine.dispose()
+    with pytest.raises(StoreError, match=says):
+        Tracker(path)

@@ -9,6 +9,7 @@ import pytest
 
 from adlstate import ParameterError, Tracker, UnknownLabelError, UnknownUserError, trends
 from adlstate.simulate import World, history
+from adlstate.store.codec import CorruptDataError
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
 
@@ -337,3 +338,39 @@ def test_to_dict_is_json_ready_and_holds_the_windows_and_changes(tmp_path) -> No
     assert payload["users"] == ["ann"] and payload["by"] == result.by
     assert payload["windows"] == result.to_records()
     assert len(payload["changes"]) == len(result.changes)
+
+
+@pytest.mark.parametrize(
+    ("ts", "says"),
+    [
+        ("1e300", r"is float 1e\+300"),
+        ("-1", r"is float -1\.0"),
+        ("'yesterday'", "is str 'yesterday'"),
+    ],
+)
+def test_a_stored_time_the_store_never_writes_is_named_not_blamed_on_the_period(
+    make_tracker, durable_url, ts, says
+) -> None:
+    # was: "The 'end' parameter must be ..." for 1e300, though no end was given, and
+    # float()'s ValueError for text
+    import sqlalchemy as sa
+
+    if ts.startswith("'") and "://" in durable_url:
+        pytest.skip("PostgreSQL's float column refuses the text itself")
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 3)
+    made = tracker.observe_many("ann", e, m, timestamps=[START.timestamp() + i for i in range(3)])
+    engine = sa.create_engine(durable_url if "://" in durable_url else f"sqlite:///{durable_url}")
+    with engine.begin() as connection:
+        connection.exec_driver_sql(f"UPDATE observations SET ts = {ts} WHERE id = {made[1].id}")
+    engine.dispose()
+    for call in (
+        lambda: trends.trend(tracker.store, "ann"),
+        lambda: trends.trend(tracker.store, None, adl="adl_00"),
+        lambda: trends.trend_per_user(tracker.store, ["ann"]),
+    ):
+        with pytest.raises(CorruptDataError, match=f"'ts' of the (oldest|newest) .* {says}"):
+            call()
+    with pytest.raises(CorruptDataError, match=f"'ts' of row {made[1].id} {says}"):
+        trends.similar_episodes(tracker.store, e[0], users="ann")

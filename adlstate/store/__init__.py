@@ -46,10 +46,23 @@ import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
 
-from adlstate.errors import ParameterError, SchemaError, StoreError, UnknownUserError
+from adlstate.errors import (
+    AdlStateError,
+    ParameterError,
+    SchemaError,
+    StoreError,
+    UnknownUserError,
+)
 from adlstate.state import STATES, State, code_of
 from adlstate.store import _export, _migrate
-from adlstate.store.codec import decode_float64, decode_rows, encode, encode_float64
+from adlstate.store.codec import (
+    CorruptDataError,
+    check_values,
+    decode_float64,
+    decode_rows,
+    encode,
+    encode_float64,
+)
 from adlstate.store.dialect import (
     ConcurrentWriteError,
     Dialect,
@@ -69,6 +82,8 @@ from adlstate.store.schema import (
 )
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import (
+    TIMESTAMP_MAX,
+    TIMESTAMP_MIN,
     check_choice,
     check_name,
     check_path,
@@ -177,12 +192,44 @@ def driver_message(exc: BaseException) -> str:
     return lines[0] if lines else type(cause).__name__
 
 
+#: What each kind of column of the log holds when read back, as the drivers
+#: return it; every value is checked (:func:`~adlstate.store.codec.check_values`),
+#: since a row changed outside adlstate would otherwise fail far from the read.
+_KINDS: dict[type[Any], tuple[type, ...]] = {
+    sa.Float: (float, int),
+    sa.Integer: (int,),
+    sa.Boolean: (bool,),
+    sa.String: (str,),
+}
+#: The range of the columns that have one: state codes and timestamps.
+_RANGES: dict[str, tuple[float, float]] = {
+    "state": (0, len(STATES)),
+    "ts": (TIMESTAMP_MIN, TIMESTAMP_MAX),
+}
+
+
+def _kind(column: sa.Column[Any]) -> tuple[type, ...]:
+    return next(types for kind, types in _KINDS.items() if isinstance(column.type, kind))
+
+
 def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
     keys, rows = list(result.keys()), result.all()
     values = list(zip(*rows, strict=True)) if rows else [()] * len(keys)
     columns: LogColumns = {key: list(column) for key, column in zip(keys, values, strict=True)}
-    for blob in ("embedding", "motion"):
-        columns[blob] = decode_rows(columns[blob], name=blob)
+    ids = columns["id"]
+    for key in keys:
+        column = observations.c[key]
+        if key in ("embedding", "motion"):
+            columns[key] = decode_rows(columns[key], name=key, ids=ids)
+        else:
+            check_values(
+                columns[key],
+                key,
+                _kind(column),
+                nullable=column.nullable,
+                within=_RANGES.get(key),
+                ids=ids,
+            )
     return columns
 
 
@@ -620,16 +667,34 @@ class Store:
             record = connection.execute(sa.select(seeds).where(seeds.c.id == seed_id)).first()
             rows = connection.execute(
                 sa.select(
-                    seed_embeddings.c.label, seed_embeddings.c.embedding, seed_embeddings.c.motion
+                    seed_embeddings.c.position,
+                    seed_embeddings.c.label,
+                    seed_embeddings.c.embedding,
+                    seed_embeddings.c.motion,
                 )
                 .where(seed_embeddings.c.seed_id == seed_id)
                 .order_by(seed_embeddings.c.position)
             ).all()
         if record is None:
             raise StoreError(f"No seed {seed_id!r} in the store.", seed_id)
+        names = [f"seed {seed_id} position {row.position}" for row in rows]
         labels = [row.label for row in rows]
-        embeddings = decode_rows([row.embedding for row in rows], record.dim, name="embedding")
-        motions = decode_rows([row.motion for row in rows], record.n_joints, name="motion")
+        for where, label in zip(names, labels, strict=True):
+            try:
+                check_name(label, "label")
+            except AdlStateError:
+                # a label no seed can be given would fail later as a missing class
+                raise CorruptDataError(
+                    f"The stored 'label' of {where} is {label!r}, which breaks the name rule; "
+                    "the store was changed outside adlstate.",
+                    ("label", where, label),
+                ) from None
+        embeddings = decode_rows(
+            [row.embedding for row in rows], record.dim, name="embedding", ids=names
+        )
+        motions = decode_rows(
+            [row.motion for row in rows], record.n_joints, name="motion", ids=names
+        )
         return labels, embeddings, motions
 
     def put_calibration(
@@ -724,7 +789,7 @@ class Store:
                 latest = dict(user_id=user_id, label=label, newest=newest, skip=0)
                 found = rows("newest_members", **latest)[::-1]
         ids = np.array([row[0] for row in found], dtype=np.intp)
-        return ids, decode_rows([row[1] for row in found], dim, name="embedding")
+        return ids, decode_rows([row[1] for row in found], dim, name="embedding", ids=ids)
 
     def class_counts(self, user_id: int) -> list[tuple[str, int, int]]:
         """``(label, members, newest id)`` of each class a user's observations joined."""
@@ -779,7 +844,7 @@ class Store:
                 .order_by(observations.c.id)
             ).all()
         ids = np.array([row.id for row in rows], dtype=np.intp)
-        return ids, decode_rows([row.embedding for row in rows], dim, name="embedding")
+        return ids, decode_rows([row.embedding for row in rows], dim, name="embedding", ids=ids)
 
     def rows(self, ids: Sequence[int]) -> LogColumns:
         """Observations by id, in id order, as :data:`LogColumns`."""
@@ -818,12 +883,21 @@ class Store:
         """Each user's observations counted by decision, every state present (0 if none)."""
         with self.reading() as connection:
             rows = connection.execute(
-                sa.select(users.c.name, observations.c.state, sa.func.count(observations.c.id))
+                sa.select(
+                    users.c.name,
+                    observations.c.state,
+                    sa.func.count(observations.c.id),
+                    # an observation of each count, to name in an error
+                    sa.func.min(observations.c.id),
+                )
                 .select_from(users.outerjoin(observations, observations.c.user_id == users.c.id))
                 .group_by(users.c.name, observations.c.state)
             ).all()
+        codes = [row[1] for row in rows]
+        ids = [row[3] for row in rows]
+        check_values(codes, "state", (int,), nullable=True, within=_RANGES["state"], ids=ids)
         counts: dict[str, dict[State, int]] = {}
-        for name, code, count in rows:
+        for name, code, count, _ in rows:
             found = counts.setdefault(name, dict.fromkeys(STATES, 0))
             if code is not None:
                 found[STATES[code]] = int(count)
@@ -1060,7 +1134,17 @@ def _newest(rows: Sequence[Any]) -> int:
     return 0 if found is None else int(found)
 
 
+#: The columns of the class_stats read (_user_statements) after the label, None
+#: for the centroid (a blob).
+_SNAPSHOT_NUMBERS = ("n", None, "mean_distance", "variance", "last_observation")
+
+
 def _snapshots(rows: Sequence[Any]) -> dict[str, ClassSnapshot]:
+    names = [f"the snapshot of class {row[0]!r}" for row in rows]
+    for position, column in enumerate(_SNAPSHOT_NUMBERS, start=1):
+        if column is not None:
+            kind = _kind(class_stats.c[column])
+            check_values([row[position] for row in rows], column, kind, ids=names)
     return {
         label: ClassSnapshot(
             label=label,
@@ -1079,6 +1163,9 @@ def _class_counts(rows: Sequence[Any]) -> list[tuple[str, int, int]]:
 
 
 def _labelled(rows: Sequence[Any]) -> list[tuple[str, float]]:
+    check_values(
+        [row[1] for row in rows], "calibration_score", _kind(observations.c.calibration_score)
+    )
     return [(label, float(score)) for label, score in rows]
 
 

@@ -12,7 +12,12 @@ Two formats, both little-endian whatever the machine:
 A blob that cannot be what it claims (a length that is not whole values,
 or whole rows of the width asked for) raises :class:`CorruptBlobError`
 naming the column and the lengths, instead of numpy's reshape error or a
-silently shorter array.
+silently shorter array. Rows read back from the store (:func:`decode_rows`)
+must also be finite, and the scalar columns read with them must be what
+the store writes (:func:`check_values`: state codes 0-3, numbers where
+numbers are stored, timestamps in the documented range): anything else
+raises :class:`CorruptDataError` naming the column, the row and the value,
+before it can reach a decision or a statistic.
 
 Example
 -------
@@ -38,6 +43,8 @@ from adlstate.errors import StoreError
 
 __all__ = [
     "CorruptBlobError",
+    "CorruptDataError",
+    "check_values",
     "decode",
     "decode_float64",
     "decode_rows",
@@ -49,7 +56,17 @@ _FLOAT32 = np.dtype("<f4")
 _FLOAT64 = np.dtype("<f8")
 
 
-class CorruptBlobError(StoreError, ValueError):
+class CorruptDataError(StoreError, ValueError):
+    """The store holds a value adlstate never writes: it was changed outside
+    adlstate, or damaged.
+
+    ``value`` is ``(column, row, the stored value)``; ``row`` is the row's id
+    where the read has one, what names it otherwise (a str), else its
+    position in the read.
+    """
+
+
+class CorruptBlobError(CorruptDataError):
     """A stored blob's length is not that of the array it should hold.
 
     ``value`` is ``(name, bytes in the blob, bytes of one row)``.
@@ -74,16 +91,25 @@ def decode(blob: Any, width: int | None = None, *, name: str = "blob") -> NDArra
 
 
 def decode_rows(
-    blobs: Sequence[Any], width: int | None = None, *, name: str = "blob"
+    blobs: Sequence[Any],
+    width: int | None = None,
+    *,
+    name: str = "blob",
+    ids: Sequence[Any] | NDArray[Any] | None = None,
 ) -> NDArray[np.float32]:
     """(n, width) float32 from n blobs of one row each (one per stored row,
     as a query returns them); ``width`` is taken from the first when None,
-    and (0, width or 0) comes back for no blobs.
+    and (0, width or 0) comes back for no blobs. ``ids`` (one per blob)
+    name a row in an error (an id, or a str that names it); its position in
+    ``blobs`` otherwise.
 
     Raises
     ------
     CorruptBlobError
         A blob is not one row of ``width`` values (naming ``name``).
+    CorruptDataError
+        A row holds NaN or infinity, which the store never writes (naming
+        ``name`` and the row).
     """
     if not blobs:
         return np.zeros((0, width or 0), dtype=np.float32)
@@ -100,7 +126,89 @@ def decode_rows(
             f"({row // _FLOAT32.itemsize} float32 values).",
             (name, wrong, row),
         )
-    return _decode(b"".join(blobs), _FLOAT32, row // _FLOAT32.itemsize, name)
+    array = _decode(b"".join(blobs), _FLOAT32, row // _FLOAT32.itemsize, name)
+    # Every stored vector was checked finite when written: one that is not
+    # would make NaN distances, decisions and statistics, stored in turn.
+    finite = np.isfinite(array)
+    if not finite.all():
+        position = int(np.flatnonzero(~finite.all(axis=1))[0])
+        column = int(np.flatnonzero(~finite[position])[0])
+        found = float(array[position, column])
+        raise CorruptDataError(
+            f"The stored {name!r} of {_row(ids, position)} holds {found} at index {column}, "
+            "which adlstate never stores (it stores finite values); the store was changed "
+            "outside adlstate.",
+            (name, _key(ids, position), found),
+        )
+    return array
+
+
+def check_values(
+    values: Sequence[Any],
+    column: str,
+    types: tuple[type, ...],
+    *,
+    nullable: bool = False,
+    within: tuple[float, float] | None = None,
+    ids: Sequence[Any] | NDArray[Any] | None = None,
+) -> None:
+    """Refuse a stored column whose values the store never writes.
+
+    Each of ``values`` (one column of rows, as the driver returns them) must
+    be of one of ``types`` exactly (``bool`` is not an ``int`` here), or
+    None when ``nullable``; with ``within`` ``(low, high)``, a number in
+    ``[low, high)``. ``ids`` name a row in the error, as in :func:`decode_rows`.
+
+    Raises
+    ------
+    CorruptDataError
+        Naming ``column``, the first offending row and its value.
+
+    Example
+    -------
+    >>> try:
+    ...     check_values([1, 2, 99], "state", (int,), within=(0, 4), ids=[7, 8, 9])
+    ... except CorruptDataError as error:
+    ...     print(error.value)
+    ('state', 9, 99)
+    """
+    allowed = {*types, type(None)} if nullable else set(types)
+    if set(map(type, values)) <= allowed and (within is None or _within(values, within)):
+        return
+    expected = " or ".join(kind.__name__ for kind in types)
+    if within is not None:
+        expected += f" in [{within[0]:.12g}, {within[1]:.12g})"
+    if nullable:
+        expected += " or null"
+    for position, value in enumerate(values):
+        if type(value) in allowed and (value is None or within is None or _within([value], within)):
+            continue
+        raise CorruptDataError(
+            f"The stored {column!r} of {_row(ids, position)} is {type(value).__name__} "
+            f"{value!r}, which adlstate never stores (it stores {expected}); the store was "
+            "changed outside adlstate.",
+            (column, _key(ids, position), value),
+        )
+
+
+def _within(values: Sequence[Any], bounds: tuple[float, float]) -> bool:
+    numbers = np.array([value for value in values if value is not None], dtype=np.float64)
+    # NaN fails both comparisons
+    return bool(np.all((numbers >= bounds[0]) & (numbers < bounds[1])))
+
+
+def _key(ids: Sequence[Any] | NDArray[Any] | None, position: int) -> Any:
+    if ids is None:
+        return position
+    key = ids[position]
+    return int(key) if isinstance(key, np.integer) else key
+
+
+def _row(ids: Sequence[Any] | NDArray[Any] | None, position: int) -> str:
+    if ids is None:
+        return f"row {position} of the read"
+    key = _key(ids, position)
+    return key if isinstance(key, str) else f"row {key!r}"
 
 
 def encode_float64(array: Any) -> bytes:

@@ -23,15 +23,18 @@ import sqlalchemy as sa
 from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
-from adlstate.store.codec import decode_rows
+from adlstate.store.codec import check_values, decode_rows
 from adlstate.store.dialect import Dialect
 from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
-from adlstate.validation import check_name
+from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name
 
 __all__ = ["Scope", "TrendReads", "Windows", "open_trend_reads"]
 
 #: The aggregate's columns, by name, in the order the statement selects them.
 AGGREGATE_COLUMNS = ("bucket", "count", *STATE_CODES, "s_mean", "mean_motion")
+#: What the store writes in observations.ts: epoch seconds in the documented range.
+_TIMES = (TIMESTAMP_MIN, TIMESTAMP_MAX)
+_ENDS = ("the oldest observation in scope", "the newest observation in scope")
 
 
 @dataclass(frozen=True)
@@ -207,7 +210,13 @@ class TrendReads:
             self._values(scope, None),
         )
         low, high = rows[0]
-        return None if low is None else (float(low), float(high))
+        if low is None:
+            return None
+        # The period's ends are every timestamp's bounds (text sorts after every
+        # number on SQLite): a value the store never writes is named here, not
+        # blamed on a period the caller did not give.
+        check_values([low, high], "ts", (float, int), within=_TIMES, ids=_ENDS)
+        return float(low), float(high)
 
     def aggregates(self, scope: Scope, windows: Windows) -> dict[str, NDArray[np.float64]]:
         """Per window with data: its index (``bucket``), ``count``, the count of
@@ -292,10 +301,13 @@ class TrendReads:
             )
 
         rows = self._run(("episodes", *n), build, self._values(scope, None))
+        ids = [r[0] for r in rows]
+        check_values([r[2] for r in rows], "ts", (float, int), within=_TIMES, ids=ids)
+        check_values([r[3] for r in rows], "label", (str,), nullable=True, ids=ids)
         records = [{"id": r[0], "user": r[1], "ts": r[2], "label": r[3]} for r in rows]
         if not rows:
             return records, np.zeros((0, 0), np.float32)
-        return records, decode_rows([r[4] for r in rows], name="embedding")
+        return records, decode_rows([r[4] for r in rows], name="embedding", ids=ids)
 
 
 @contextmanager
