@@ -49,6 +49,7 @@ from adlstate.state import State
 from adlstate.store import Store, _normalise_url, driver_message, shown_url
 from adlstate.store.integrity import rebuild, verify
 from adlstate.tracker import Observation, Tracker
+from adlstate.validation import TIMESTAMP_MAX
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -138,6 +139,16 @@ def _require_store(url: str) -> None:
     path = _sqlite_path(url)
     if path is not None and (not path.is_file() or path.stat().st_size == 0):
         _fail(f"no store at {str(path)!r}; only `adlstate seed` creates one (seed it first)")
+
+
+def _files_a_new_store_makes(url: str) -> list[Path]:
+    """The files opening a store at ``url`` would create (the database and SQLite's
+    side files), those not there yet; none where a database is there already."""
+    path = None if _is_server(url) else _sqlite_path(url)
+    if path is None or path.exists():
+        return []
+    candidates = [path, Path(f"{path}-wal"), Path(f"{path}-shm")]
+    return [candidate for candidate in candidates if not candidate.exists()]
 
 
 def _open_store(url: str, *, create: bool = False) -> Store:
@@ -303,13 +314,82 @@ def demo(folder: str, days: int, as_json: bool) -> None:
         click.echo(_json_line(summary))
 
 
-def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | None]:
-    try:
-        arrays = np.load(data, allow_pickle=False)
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        _fail(f"{data} is not a NumPy .npz file ({exc}); write one with numpy.savez")
-    if not hasattr(arrays, "files"):
+#: How a file starts: a .npz is a zip archive (numpy.savez), a .npy one array.
+_ZIP_STARTS = (b"PK\x03\x04", b"PK\x05\x06")
+_NPY_START = b"\x93NUMPY"
+#: The .npy header readers of numpy's public API, by format version.
+_NPY_HEADERS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+#: Errors of reading a damaged zip member, whose messages say what is wrong (numpy's
+#: ValueErrors are not quoted: some advise loading the file unsafely).
+_DAMAGED = (OSError, EOFError, zipfile.BadZipFile, zlib.error)
+
+
+def _open_npz(data: str) -> Any:
+    """The archive at ``data``, members unread; numpy's own dispatch on the first bytes,
+    so that nothing but an archive is read (a .npy would be loaded whole, and numpy's
+    message for other files advises loading them unsafely)."""
+    with open(data, "rb") as handle:
+        start = handle.read(len(_NPY_START))
+    if start.startswith(_NPY_START):
         _fail(f"{data} holds one array, not an .npz file with labels, embeddings and motions")
+    if not start.startswith(_ZIP_STARTS):
+        _fail(f"{data} is not a NumPy .npz file; write one with numpy.savez")
+    try:
+        return np.load(data, allow_pickle=False)
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        _fail(f"{data} is not a NumPy .npz file ({exc}); write one with numpy.savez")
+    except ValueError:
+        _fail(f"{data} is not a NumPy .npz file; write one with numpy.savez")
+
+
+def _check_member(arrays: Any, name: str, data: str) -> None:
+    """Refuse the array ``name`` of ``arrays`` from its header, before it is read: not
+    an array, Python objects, or more data claimed than the member holds (an
+    allocation of the claimed shape would fail, or take the memory)."""
+    archive = arrays.zip
+    member = name if name in archive.namelist() else f"{name}.npy"  # numpy's own lookup
+    try:
+        with archive.open(member) as handle:
+            try:
+                version = np.lib.format.read_magic(handle)
+            except ValueError:
+                _fail(
+                    f"the array {name!r} of {data} is not a NumPy array; write the file with "
+                    "numpy.savez"
+                )
+            read = _NPY_HEADERS.get(version)
+            if read is None:
+                _fail(
+                    f"the array {name!r} of {data} is in .npy format {version[0]}.{version[1]}, "
+                    "which is not read here; save it as plain numbers or strings"
+                )
+            shape, _, dtype = read(handle)
+            header = handle.tell()
+    except _DAMAGED as exc:
+        _fail(f"the array {name!r} of {data} cannot be read ({exc}): the file is damaged")
+    except ValueError:
+        _fail(f"the array {name!r} of {data} has a damaged header: the file is damaged")
+    text = name in ("labels", "groups")
+    if dtype.hasobject:
+        _fail(
+            f"the array {name!r} of {data} holds Python objects; save it as "
+            f"{'strings' if text else 'numbers'}, e.g. numpy.savez(path, {name}=numpy.array("
+            f"{name}, dtype={'str' if text else 'float'}))"
+        )
+    claimed = math.prod(shape) * dtype.itemsize
+    held = archive.getinfo(member).file_size - header
+    if claimed > held:
+        _fail(
+            f"the array {name!r} of {data} claims shape {shape} of {dtype} ({claimed:,} "
+            f"bytes) but holds {held:,} bytes: the file is damaged"
+        )
+
+
+def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | None]:
+    arrays = _open_npz(data)
     with arrays:
         missing = {"labels", "embeddings", "motions"} - set(arrays.files)
         if missing:
@@ -321,17 +401,27 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | N
         for name in ("labels", "embeddings", "motions", "groups"):
             if name not in arrays.files:  # only groups may be missing here
                 continue
+            _check_member(arrays, name, data)
             try:
                 loaded[name] = arrays[name]
-            except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # a damaged member
+            except _DAMAGED as exc:  # a damaged member's data
                 _fail(f"the array {name!r} of {data} cannot be read ({exc}): the file is damaged")
-            except ValueError:  # numpy refuses object arrays without pickle
-                _fail(
-                    f"the array {name!r} of {data} holds Python objects; save it as "
-                    f"{'strings' if name in ('labels', 'groups') else 'numbers'}, e.g. "
-                    f"numpy.savez(path, {name}=numpy.array({name}, dtype="
-                    f"{'str' if name in ('labels', 'groups') else 'float'}))"
-                )
+            except ValueError:
+                _fail(f"the array {name!r} of {data} cannot be read: the file is damaged")
+            except MemoryError:
+                _fail(f"the array {name!r} of {data} is too large to load into memory")
+    labels = loaded["labels"]
+    if labels.dtype.kind == "S":
+        # bytes are not text: str() of them would store "b'...'" as the label
+        _fail(
+            f"the array 'labels' of {data} holds bytes ({labels.dtype}), not strings; save "
+            "them as str, e.g. numpy.char.decode(labels, 'utf-8')"
+        )
+    if labels.ndim != 1 or labels.dtype.kind not in "iuU":
+        _fail(
+            f"the array 'labels' of {data} must name each row's ADL, as strings or integers "
+            f"in one dimension; got {labels.dtype} of shape {labels.shape}"
+        )
     groups = loaded.get("groups")
     named: list[str | int] | None = None
     if groups is not None:
@@ -342,12 +432,12 @@ def _load_seed_file(data: str) -> tuple[list[str], Any, Any, list[str | int] | N
                 f"integers in one dimension; got {groups.dtype} of shape {groups.shape}"
             )
         named = [str(x) if kind == "U" else int(x) for x in groups]
-        if len(named) != len(loaded["labels"]):  # before a store is made for it
+        if len(named) != len(labels):  # before a store is made for it
             _fail(
                 f"the array 'groups' of {data} names {len(named)} rows' subjects; the seed "
-                f"has {len(loaded['labels'])} rows"
+                f"has {len(labels)} rows"
             )
-    return [str(x) for x in loaded["labels"]], loaded["embeddings"], loaded["motions"], named
+    return [str(x) for x in labels], loaded["embeddings"], loaded["motions"], named
 
 
 def _gate_text(tracker: Tracker) -> str:
@@ -373,19 +463,26 @@ def seed(data: str, reseed: bool, url: str, as_json: bool) -> None:
     (see Tracker.seed). Creates the store at a path if there is none.
     """
     labels, embeddings, motions, groups = _load_seed_file(data)
-    with _open_tracker(url, create=True) as tracker:
-        try:
-            version = tracker.seed(labels, embeddings, motions, reseed=reseed, groups=groups)
-        except AlreadySeededError as error:
-            _fail(
-                f"the store already has seed version {error.value}; use --reseed to add a new "
-                "version"
+    made = _files_a_new_store_makes(url)
+    try:
+        with _open_tracker(url, create=True) as tracker:
+            try:
+                version = tracker.seed(labels, embeddings, motions, reseed=reseed, groups=groups)
+            except AlreadySeededError as error:
+                _fail(
+                    f"the store already has seed version {error.value}; use --reseed to add a "
+                    "new version"
+                )
+            text = (
+                f"seed version {version}: {len(labels)} embeddings of {len(set(labels))} ADLs; "
+                f"{_gate_text(tracker)}"
             )
-        text = (
-            f"seed version {version}: {len(labels)} embeddings of {len(set(labels))} ADLs; "
-            f"{_gate_text(tracker)}"
-        )
-        gate = tracker.gate
+            gate = tracker.gate
+    except BaseException:
+        # a store this command made and could not seed is no store: only `seed` makes one
+        for path in made:
+            path.unlink(missing_ok=True)
+        raise
     _emit(as_json, {"seed_version": version, "m_min": gate.m_min, "m_max": gate.m_max}, text)
 
 
@@ -619,12 +716,21 @@ def discover(
     )
 
 
+#: The longest window of N days: the span of time a store holds (1970 to 9999).
+MAX_WINDOW_DAYS = int(TIMESTAMP_MAX // 86400)
+
+
 def _window(value: str) -> str | timedelta:
     if value in ("day", "week", "month"):
         return value
-    if value.endswith("d") and value[:-1].isdigit() and int(value[:-1]) > 0:
-        return timedelta(days=int(value[:-1]))
-    raise click.BadParameter(f"use day, week, month or Nd (N days); got {value!r}")
+    # isdecimal: the digits int() reads as they look (isdigit takes superscripts too)
+    if value.endswith("d") and value[:-1].isdecimal() and value[:-1].isascii():
+        days = int(value[:-1])
+        if 1 <= days <= MAX_WINDOW_DAYS:
+            return timedelta(days=days)
+    raise click.BadParameter(
+        f"use day, week, month or Nd (N days, 1 to {MAX_WINDOW_DAYS}); got {value!r}"
+    )
 
 
 def _moment(option: str, value: str | None) -> datetime | None:

@@ -10,6 +10,7 @@ import json
 import sqlite3
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import click
@@ -438,6 +439,92 @@ def _one_line_error(result, expected: str) -> None:
     assert len(message.splitlines()) == 1 and message.startswith("error: "), message
     assert expected in message, message
     assert not any(word in message for word in PYTHONIC), message
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+def test_a_bad_seed_file_is_one_line_and_makes_no_store(tmp_path) -> None:
+    # was: tracebacks for 0-d labels (TypeError) and a header claiming a huge shape
+    # (MemoryError); byte-string labels stored as "b'adl_00'"; numpy's advice to load
+    # a text file "unsafely using allow_pickle" quoted
+    world = World(dim=8, n_adls=3, seed=4)
+    labels, embeddings, motions = world.seed_set(per_class=20)
+    huge = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        huge, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 8)}
+    )
+    members = {
+        "huge": {"embeddings.npy": huge.getvalue()},
+        "short": {"embeddings.npy": _npy(embeddings)[:-8]},
+        "raw": {"embeddings.npy": b"not an array"},
+        "empty-labels": {"labels.npy": b""},
+    }
+    cases = {
+        "scalar.npz": ({"labels": np.array("adl_00")}, "as strings or integers in one dimension"),
+        "bytes.npz": (
+            {"labels": np.array([label.encode() for label in labels])},
+            "holds bytes (|S6), not strings",
+        ),
+        "floats.npz": ({"labels": np.linspace(0, 1, 60)}, "got float64 of shape (60,)"),
+    }
+    for name, (arrays, _) in cases.items():
+        np.savez(tmp_path / name, **({"embeddings": embeddings, "motions": motions} | arrays))
+    expected = {
+        "huge": "claims shape (1000000000000, 8) of float64 (64,000,000,000,000 bytes) but "
+        "holds 0 bytes: the file is damaged",
+        "short": "claims shape (60, 8) of float64 (3,840 bytes) but holds 3,832 bytes",
+        "raw": "the array 'embeddings' of",
+        "empty-labels": "the array 'labels' of",
+    }
+    for name, replaced in members.items():
+        parts = {
+            "labels.npy": _npy(np.array(labels)),
+            "embeddings.npy": _npy(embeddings),
+            "motions.npy": _npy(motions),
+        } | replaced
+        with zipfile.ZipFile(tmp_path / f"{name}.npz", "w") as archive:
+            for member, data in parts.items():
+                archive.writestr(member, data)
+        cases[f"{name}.npz"] = ({}, expected[name])
+    (tmp_path / "text.npz").write_text("hello")
+    cases["text.npz"] = ({}, "is not a NumPy .npz file; write one with numpy.savez")
+    np.save(tmp_path / "one.npy", embeddings)
+    cases["one.npy"] = ({}, "holds one array, not an .npz file")
+    db = tmp_path / "new.db"
+    for name, (_, says) in cases.items():
+        result = _invoke(["seed", str(tmp_path / name), "--db", str(db)])
+        _one_line_error(result, says)
+        assert "allow_pickle" not in result.stderr and "unsafe" not in result.stderr, name
+        assert not db.exists(), name
+
+
+def test_a_seed_that_fails_removes_only_the_store_it_made(seeded_db, tmp_path) -> None:
+    # was: an empty, unseeded store left behind, which `adlstate users` then read
+    db, world = seeded_db
+    labels, embeddings, motions = world.seed_set(per_class=20)
+    data = tmp_path / "nan.npz"
+    embeddings[0, 0] = np.nan
+    np.savez(data, labels=np.array(labels), embeddings=embeddings, motions=motions)
+    new = tmp_path / "new.db"
+    _one_line_error(_invoke(["seed", str(data), "--db", str(new)]), "must be finite")
+    assert not [path for path in tmp_path.iterdir() if path.name.startswith("new.db")]
+    # a store that was there stays, seeded as it was
+    _one_line_error(_invoke(["seed", str(data), "--reseed", "--db", db]), "must be finite")
+    with Tracker(db) as tracker:
+        assert tracker.seed_version == 1
+
+
+def test_a_window_longer_than_a_store_holds_is_refused(seeded_db) -> None:
+    # was: OverflowError from timedelta, a traceback
+    db, _ = seeded_db
+    for window in ("99999999999d", "2932533d", "0d", "\u00b2d"):
+        result = _invoke(["trend", "ann", "--by", window, "--db", db])
+        assert result.exit_code == 2 and "Invalid value" in result.output, result.output
+        assert isinstance(result.exception, SystemExit), result.exception  # no traceback
 
 
 def test_a_store_changed_outside_adlstate_is_one_line(seeded_db, tmp_path) -> None:
