@@ -7,7 +7,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from adlstate import ParameterError, Tracker, UnknownLabelError, UnknownUserError, trends
+from adlstate import (
+    NonFiniteError,
+    ParameterError,
+    Tracker,
+    UnknownLabelError,
+    UnknownUserError,
+    trends,
+)
 from adlstate.simulate import World, history
 from adlstate.store.codec import CorruptDataError
 
@@ -338,6 +345,84 @@ def test_to_dict_is_json_ready_and_holds_the_windows_and_changes(tmp_path) -> No
     assert payload["users"] == ["ann"] and payload["by"] == result.by
     assert payload["windows"] == result.to_records()
     assert len(payload["changes"]) == len(result.changes)
+
+
+@pytest.fixture
+def small(make_tracker):
+    """A tracker with ten days of ann's adl_00, one performance a day from START."""
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(world=world)
+    e, m = world.performances("adl_00", 10)
+    stamps = [START.timestamp() + 86400 * day for day in range(10)]
+    tracker.observe_many("ann", e, m, timestamps=stamps, labels=["adl_00"] * 10)
+    return tracker, world
+
+
+def test_an_empty_list_of_users_is_refused_naming_the_parameter(small) -> None:
+    # was: the SQL compiler's "[POSTCOMPILE_name_1]" syntax error, as a StoreError
+    tracker, world = small
+    store, e = tracker.store, world.performances("adl_00", 1)[0][0]
+    for function, call in (
+        ("trend", lambda: trends.trend(store, [])),
+        ("trend", lambda: tracker.trend([])),
+        ("trend_per_user", lambda: trends.trend_per_user(store, [])),
+        ("similar_episodes", lambda: trends.similar_episodes(store, e, users=[])),
+        ("similar_episodes", lambda: trends.similar_episodes(store, e, users=iter([]))),
+    ):
+        with pytest.raises(ParameterError, match=f"'users' parameter of {function} must name"):
+            call()
+
+
+def test_similar_episodes_refuses_an_unknown_adl_as_trend_does(small) -> None:
+    # was: [] for an ADL nobody has, where trend raises UnknownLabelError
+    tracker, world = small
+    e = world.performances("adl_00", 1)[0][0]
+    for users in ("ann", ["ann"], None):
+        with pytest.raises(UnknownLabelError, match="Unknown ADL 'ghost'; the ADLs of ") as caught:
+            trends.similar_episodes(tracker.store, e, users=users, adl="ghost")
+        assert caught.value.value == "ghost"
+    with pytest.raises(ParameterError, match="'adl'"):
+        trends.similar_episodes(tracker.store, e, adl=7)
+    # a known ADL without episodes in scope: no typo, just nothing to show
+    tracker.register("newcomer")
+    assert trends.similar_episodes(tracker.store, e, users="newcomer", adl="adl_00") == []
+
+
+@pytest.mark.parametrize("days", [-5, 0])
+def test_a_baseline_that_is_not_start_before_end_is_refused(small, days) -> None:
+    # was: accepted, and every window's drift came out NaN
+    tracker, _ = small
+    baseline = (START + timedelta(days=5), START + timedelta(days=5 + days))
+    for call in (
+        lambda: trends.trend(tracker.store, "ann", adl="adl_00", baseline=baseline),
+        lambda: trends.trend_per_user(tracker.store, ["ann"], adl="adl_00", baseline=baseline),
+    ):
+        with pytest.raises(ParameterError, match="'baseline' parameter must have start < end"):
+            call()
+    kept = trends.trend(tracker.store, "ann", adl="adl_00", by="day", baseline=(START, baseline[0]))
+    assert np.isfinite(kept.values("drift")).any()
+
+
+@pytest.mark.parametrize(
+    ("options", "says"),
+    [
+        ({"cusum_k": -1.0}, "cusum_k >= 0"),
+        ({"cusum_h": 0.0}, "cusum_h > 0"),
+        ({"cusum_h": float("nan")}, "'cusum_h'"),
+        ({"cusum_k": "big"}, "'cusum_k'"),
+    ],
+)
+def test_cusum_parameters_are_checked_whether_or_not_a_metric_is_detected(
+    small, options, says
+) -> None:
+    # was: checked only when detect named a metric
+    tracker, _ = small
+    refused = (ParameterError, NonFiniteError)
+    for detect in ((), ("count",)):
+        with pytest.raises(refused, match=says):
+            trends.trend(tracker.store, "ann", detect=detect, **options)
+        with pytest.raises(refused, match=says):
+            trends.trend_per_user(tracker.store, ["ann"], detect=detect, **options)
 
 
 @pytest.mark.parametrize(

@@ -12,7 +12,7 @@ import numpy as np
 from adlstate.errors import ParameterError
 from adlstate.validation import as_float_array, check_finite_number, check_sequence
 
-__all__ = ["Change", "detect_changes"]
+__all__ = ["Change", "check_cusum", "detect_changes"]
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,20 @@ class Change:
     metric: str
     direction: str  # "up" or "down"
     statistic: float
+
+
+def check_cusum(k: Any, h: Any, names: tuple[str, str] = ("k", "h")) -> tuple[float, float]:
+    """CUSUM's allowance ``k`` (>= 0) and threshold ``h`` (> 0) as floats, else
+    :class:`~adlstate.ParameterError` naming them as ``names`` (the caller's
+    parameters)."""
+    k, h = check_finite_number(k, names[0]), check_finite_number(h, names[1])
+    if not (k >= 0 and h > 0):
+        raise ParameterError(
+            f"CUSUM needs {names[0]} >= 0 and {names[1]} > 0; got {names[0]}={k!r}, "
+            f"{names[1]}={h!r}.",
+            (k, h),
+        )
+    return k, h
 
 
 def detect_changes(
@@ -68,9 +82,7 @@ def detect_changes(
             "length.",
             (series.shape[0], len(moments)),
         )
-    k, h = check_finite_number(k, "k"), check_finite_number(h, "h")
-    if not (k >= 0 and h > 0):
-        raise ParameterError(f"CUSUM needs k >= 0 and h > 0; got k={k!r}, h={h!r}.", (k, h))
+    k, h = check_cusum(k, h)
     if baseline is None:
         mask = np.arange(series.shape[0]) < max(2, series.shape[0] // 4)
     else:

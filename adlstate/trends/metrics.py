@@ -23,7 +23,7 @@ from adlstate.errors import ParameterError, UnknownLabelError
 from adlstate.store import Store
 from adlstate.store.schema import STATE_CODES
 from adlstate.store.trend_reads import Scope, TrendReads, Windows
-from adlstate.trends.changes import Change, detect_changes
+from adlstate.trends.changes import Change, check_cusum, detect_changes
 from adlstate.trends.windows import (
     as_datetime,
     default_baseline,
@@ -33,7 +33,15 @@ from adlstate.trends.windows import (
 )
 from adlstate.validation import check_bool, check_name, check_sequence
 
-__all__ = ["METRICS", "Trend", "trend", "trend_per_user", "window_percentiles"]
+__all__ = [
+    "METRICS",
+    "Trend",
+    "check_adl",
+    "check_users",
+    "trend",
+    "trend_per_user",
+    "window_percentiles",
+]
 
 #: The series a :class:`Trend` holds.
 METRICS = (
@@ -235,8 +243,23 @@ def _aggregate_series(
     return series
 
 
-def _names(users: str | Sequence[str] | None) -> list[str] | None:
-    return [users] if isinstance(users, str) else (None if users is None else list(users))
+def check_users(users: Any, function: str) -> list[str] | None:
+    """The names of ``users``, a parameter of ``function``: one name or a non-empty
+    sequence of names (a list), or None for every user.
+
+    An empty sequence is refused: it would ask for nobody's trend, which is
+    no more than an error made elsewhere.
+    """
+    if users is None:
+        return None
+    names = [users] if isinstance(users, str) else check_sequence(users, "users")
+    if not names:
+        raise ParameterError(
+            f"The 'users' parameter of {function} must name at least one user, or be None for "
+            f"every user; got {users!r} instead.",
+            users,
+        )
+    return [check_name(name, "users") for name in names]
 
 
 def trend(
@@ -263,7 +286,7 @@ def trend(
     store:
         The store.
     users:
-        One user, several (a cohort), or None for every user.
+        One user, several (a cohort: not an empty list), or None for every user.
     adl:
         One ADL: observations decided nearest to it (seen, atypical or
         unseen); None for all observations, non-ADL included.
@@ -273,7 +296,8 @@ def trend(
     by:
         ``"day"``, ``"week"``, ``"month"`` or a timedelta.
     baseline:
-        The baseline period for drift and change detection, taken as given;
+        The baseline period for drift and change detection (start < end), taken
+        as given;
         by default the first ``baseline_windows`` windows, but never more
         than half of the windows (so a short series keeps windows to compare
         with its baseline).
@@ -288,6 +312,9 @@ def trend(
         every row in scope, from the index).
     detect:
         Metrics to run :func:`~adlstate.trends.detect_changes` on.
+    cusum_k, cusum_h:
+        Its ``k`` (>= 0) and ``h`` (> 0), checked whether or not ``detect``
+        names a metric.
 
     Raises
     ------
@@ -297,8 +324,8 @@ def trend(
         ``adl`` is none of the users' ADLs (the population's or their own,
         listed in the message), or a metric of ``detect`` is unknown.
     ParameterError
-        No observations to take the period from, or a bad period, window
-        or baseline.
+        No observations to take the period from, an empty list of users, or
+        a bad period, window, baseline or CUSUM parameter.
     """
     adl, checked = _checked_options(
         adl,
@@ -308,11 +335,14 @@ def trend(
             "per_joint": per_joint,
             "drift": drift,
             "percentiles": percentiles,
+            "cusum_k": cusum_k,
+            "cusum_h": cusum_h,
         },
     )
     baseline, detect = checked["baseline"], checked["detect"]
     per_joint, drift, percentiles = checked["per_joint"], checked["drift"], checked["percentiles"]
-    names = _names(users)
+    cusum_k, cusum_h = checked["cusum_k"], checked["cusum_h"]
+    names = check_users(users, "trend")
     # one connection and one read transaction (one snapshot) for every query
     with store.trend_reads() as reads:
         if names is None:
@@ -351,25 +381,37 @@ _OPTIONS = {
 
 def _checked_options(adl: Any, options: dict[str, Any]) -> tuple[str | None, dict[str, Any]]:
     """``adl`` and ``options`` (of :func:`trend`) with the ADL's name, the flags,
-    the metrics to detect and the baseline's pair checked; the rest as given."""
+    the metrics to detect, the CUSUM's parameters (whether or not a metric is
+    detected: a bad one is an error either way) and the baseline checked; the
+    rest as given."""
     checked = dict(options)
     for flag in ("per_joint", "drift", "percentiles"):
         checked[flag] = check_bool(checked[flag], flag)
     checked["detect"] = check_sequence(checked["detect"], "detect")
     _check_metrics(checked["detect"])
+    checked["cusum_k"], checked["cusum_h"] = check_cusum(
+        checked["cusum_k"], checked["cusum_h"], ("cusum_k", "cusum_h")
+    )
     if checked["baseline"] is not None:
         checked["baseline"] = _check_baseline(checked["baseline"])
     return (None if adl is None else check_name(adl, "adl")), checked
 
 
-def _check_baseline(baseline: Any) -> tuple[Any, Any]:
-    """``baseline`` as its (start, end) pair; its moments are read with the period's."""
+def _check_baseline(baseline: Any) -> tuple[datetime, datetime]:
+    """``baseline`` as its (start, end) pair of aware datetimes, start < end."""
     pair = check_sequence(baseline, "baseline")
     if len(pair) != 2:
         raise ParameterError(
             f"The 'baseline' parameter must be a (start, end) pair; got {baseline!r}.", baseline
         )
-    return pair[0], pair[1]
+    start, end = as_datetime(pair[0], "baseline"), as_datetime(pair[1], "baseline")
+    if not start < end:
+        # an empty or reversed baseline has no centroid: every drift would be NaN
+        raise ParameterError(
+            f"The 'baseline' parameter must have start < end; got {start} and {end}.",
+            (pair[0], pair[1]),
+        )
+    return start, end
 
 
 def _check_metrics(detect: Sequence[str]) -> None:
@@ -391,14 +433,24 @@ def _checked_period(
     found = reads.period(scope)
     if adl is None or found is not None:
         return found
+    check_adl(reads, scope, whose)
+    return None
+
+
+def check_adl(reads: TrendReads, scope: Scope, whose: str) -> None:
+    """Raise :class:`~adlstate.UnknownLabelError` unless the scope's ADL is one of its
+    users' (``whose``, for the message): the population's or one of their own.
+
+    For a scope without observations of the ADL: one with them knows it.
+    """
+    adl = scope.adl
     known = reads.seed_adls() | reads.own_adls(scope.user_ids)
-    if adl not in known:
+    if adl is not None and adl not in known:
         raise UnknownLabelError(
             f"Unknown ADL {adl!r}; the ADLs of {whose}: "
             f"{', '.join(repr(label) for label in sorted(known)) or 'none'}.",
             adl,
         )
-    return None
 
 
 def _trend(
@@ -410,7 +462,7 @@ def _trend(
     start: Any,
     end: Any,
     by: str | timedelta,
-    baseline: tuple[Any, Any] | None,
+    baseline: tuple[datetime, datetime] | None,
     baseline_windows: int,
     per_joint: bool,
     drift: bool,
@@ -443,10 +495,7 @@ def _trend(
         for q in _PERCENTILES:
             series[f"s_p{q}"] = window_percentiles(index, s, n, q)
     joint_motion = _per_joint(reads, scope, windows, n) if per_joint else None
-    if baseline is None:
-        base = default_baseline(starts, last, baseline_windows)
-    else:
-        base = (as_datetime(baseline[0], "baseline"), as_datetime(baseline[1], "baseline"))
+    base = default_baseline(starts, last, baseline_windows) if baseline is None else baseline
     baseline_distance = None
     if adl is not None and drift:
         series["drift"], baseline_distance = _drift(reads, scope, windows, n, base)
@@ -509,8 +558,7 @@ def trend_per_user(
     if unknown:
         raise TypeError(f"trend_per_user() got an unexpected keyword argument {unknown[0]!r}")
     adl, settings = _checked_options(adl, {**_OPTIONS, **options})
-    if users is not None:
-        users = [check_name(name, "users") for name in check_sequence(users, "users")]
+    users = check_users(users, "trend_per_user")
     start, end = settings.pop("start"), settings.pop("end")
     # one read transaction: every user's windows from one snapshot of the log
     with store.trend_reads() as reads:
