@@ -103,10 +103,10 @@ def _timestamps(values: Any, n: int) -> list[float]:
         return [time.time()] * n
     if isinstance(values, np.ndarray) and values.dtype.kind in "iuf" and values.ndim == 1:
         return check_timestamps(values).tolist()  # type: ignore[no-any-return]
-    check_sequence(values, "timestamps")
+    # the list, not ``values``: a generator is spent once read
     return [
         time.time() if value is None else check_timestamp(value, f"timestamps[{i}]")
-        for i, value in enumerate(values)
+        for i, value in enumerate(check_sequence(values, "timestamps"))
     ]
 
 

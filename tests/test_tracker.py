@@ -710,6 +710,22 @@ def test_decisions_do_not_depend_on_the_embeddings_unit_origin_or_orientation(se
         assert all(abs(a - b) <= 1e-4 * abs(b) for a, b in scores)
 
 
+def test_observe_many_reads_each_generator_once(tracker, world) -> None:
+    # was: the timestamps were checked from their generator, then read from it again,
+    # empty: "got 5, 5 and 0"
+    label = world.labels[0]
+    e, m = world.performances(label, 5)
+    made = tracker.observe_many(
+        (name for name in ["ann"] * 5),
+        e,
+        m,
+        timestamps=(1e9 + i for i in range(5)),
+        labels=(x for x in [label] * 5),
+    )
+    assert made.column("timestamp").tolist() == [1e9 + i for i in range(5)]
+    assert [(o.user, o.given_label) for o in made] == [("ann", label)] * 5
+
+
 @pytest.mark.parametrize(
     ("label", "says"),
     [
