@@ -459,3 +459,22 @@ def test_a_stored_time_the_store_never_writes_is_named_not_blamed_on_the_period(
             call()
     with pytest.raises(CorruptDataError, match=f"'ts' of row {made[1].id} {says}"):
         trends.similar_episodes(tracker.store, e[0], users="ann")
+
+
+@pytest.mark.parametrize("by", ["day", "month", timedelta(hours=1)])
+def test_a_period_of_the_data_holds_its_first_and_last_observation(make_tracker, store_url, by):
+    # was: the oldest observation left out when its time, between microseconds, rounded
+    # up in the period's start; the newest left out beyond the year 2255, where
+    # newest + 1e-6 is newest
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(store_url, world=world)
+    e, m = world.performances("adl_00", 4)
+    stamps = {"ann": [1798096346.4483938, 1798103546.4483938], "bob": [2.2e11, 2.2e11 + 3600.5]}
+    assert datetime.fromtimestamp(stamps["ann"][0], UTC).timestamp() > stamps["ann"][0]
+    assert stamps["bob"][1] + 1e-6 == stamps["bob"][1]
+    for name, times in stamps.items():
+        tracker.observe_many(name, e[:2], m[:2], timestamps=times)
+        counts = trends.trend(tracker.store, name, by=by, percentiles=False).values("count")
+        assert counts.sum() == 2 and counts[0] >= 1 and counts[-1] >= 1, (name, counts)
+        each = trends.trend_per_user(tracker.store, [name], by=by, percentiles=False)
+        assert each[name].values("count").sum() == 2

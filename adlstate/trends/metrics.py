@@ -26,12 +26,14 @@ from adlstate.store.trend_reads import Scope, TrendReads, Windows
 from adlstate.trends.changes import Change, check_cusum, detect_changes
 from adlstate.trends.windows import (
     as_datetime,
+    covering,
     default_baseline,
     in_period,
+    just_after,
     window_starts,
     windows_of,
 )
-from adlstate.validation import check_bool, check_name, check_sequence
+from adlstate.validation import check_bool, check_name, check_sequence, check_timestamp
 
 __all__ = [
     "METRICS",
@@ -480,14 +482,16 @@ def _trend(
         if period is None:
             raise ParameterError(f"No observations for users {user_names} and ADL {adl!r}.", adl)
         oldest, newest = period
-    first = as_datetime(oldest if start is None else start, "start")
-    last = as_datetime(newest + 1e-6 if end is None else end, "end")
-    if not first < last:
+    start = oldest if start is None else start
+    end = just_after(newest) if end is None else end
+    low, high = check_timestamp(start, "start"), check_timestamp(end, "end")
+    first, last = covering(low, high, start, end)
+    if not low < high:
         raise ParameterError(
             f"The period must have start < end; got {first} and {last}.", (first, last)
         )
     starts = window_starts(first, last, by)
-    windows = windows_of(starts, first, last, by)
+    windows = windows_of(starts, low, high, by)
     n = len(starts)
     series = _aggregate_series(reads, scope, windows, n)
     if percentiles:
@@ -581,7 +585,7 @@ def trend_per_user(
                     f"No observations for users {tuple(names)} and ADL {adl!r}.", adl
                 )
             start = found[0] if start is None else start
-            end = found[1] + 1e-6 if end is None else end
+            end = just_after(found[1]) if end is None else end
         return {
             name: _trend(
                 reads, (name,), Scope((uid,), adl), period=None, start=start, end=end, **settings

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -12,7 +13,15 @@ from adlstate.errors import ParameterError
 from adlstate.store.trend_reads import Windows
 from adlstate.validation import check_timestamp
 
-__all__ = ["as_datetime", "default_baseline", "in_period", "window_starts", "windows_of"]
+__all__ = [
+    "as_datetime",
+    "covering",
+    "default_baseline",
+    "in_period",
+    "just_after",
+    "window_starts",
+    "windows_of",
+]
 
 _FIXED = {"day": timedelta(days=1), "week": timedelta(days=7)}
 #: The most windows one trend computes: every day a store can hold a time of
@@ -68,19 +77,34 @@ def window_starts(start: datetime, end: datetime, by: str | timedelta) -> list[d
     return [first + i * step for i in range(count)]
 
 
-def windows_of(
-    starts: list[datetime], first: datetime, last: datetime, by: str | timedelta
-) -> Windows:
-    """The store's description of the windows ``starts`` over ``[first, last)``."""
+def windows_of(starts: list[datetime], low: float, high: float, by: str | timedelta) -> Windows:
+    """The store's description of the windows ``starts`` over ``[low, high)``, UTC
+    epoch seconds as asked (a datetime holds only microseconds: the period's own
+    bounds, not theirs, say which observations are in it)."""
     if by == "month":
-        return Windows(
-            first.timestamp(),
-            last.timestamp(),
-            first_year=starts[0].year,
-            first_month=starts[0].month,
-        )
+        return Windows(low, high, first_year=starts[0].year, first_month=starts[0].month)
     width = (_FIXED[by] if isinstance(by, str) else by).total_seconds()
-    return Windows(first.timestamp(), last.timestamp(), origin=starts[0].timestamp(), width=width)
+    return Windows(low, high, origin=starts[0].timestamp(), width=width)
+
+
+def covering(low: float, high: float, start: Any, end: Any) -> tuple[datetime, datetime]:
+    """``start`` and ``end`` (as :func:`as_datetime` reads them) moved out to the
+    microsecond that covers ``[low, high)``, their epoch seconds: a time between
+    microseconds rounds to the nearer, and rounded in it would leave the period's
+    first or last observation outside every window."""
+    first, last = as_datetime(start, "start"), as_datetime(end, "end")
+    if first.timestamp() > low:
+        first -= timedelta(microseconds=1)
+    if last.timestamp() < high:
+        last += timedelta(microseconds=1)
+    return first, last
+
+
+def just_after(newest: float) -> float:
+    """The end of a period whose newest time is ``newest``: the least float after it
+    by a microsecond or more (beyond a few thousand years a float's step is larger
+    than a microsecond, and ``newest + 1e-6`` would be ``newest``)."""
+    return max(newest + 1e-6, math.nextafter(newest, math.inf))
 
 
 def default_baseline(
