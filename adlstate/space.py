@@ -37,9 +37,9 @@ from adlstate.errors import (
 )
 from adlstate.scoring import ClassStatistics, ClassTable, PaperScore, ScoringRule
 from adlstate.validation import (
+    VALUE_MAX,
     as_float_array,
     check_choice,
-    check_finite,
     check_positive_int,
     check_sequence,
 )
@@ -157,6 +157,9 @@ class EmbeddingSpace:
         # Centroids relative to a space-wide anchor (the first embedding), so the
         # fast expanded distances lose precision with spread, not with offset.
         self._anchor: NDArray[np.float64] | None = None
+        # A query's squared distance to the anchor at most this proves every
+        # |x| <= VALUE_MAX (see _nearest_one); set with the anchor.
+        self._within_bound_sq = 0.0
         self._centroids = np.empty((0, self.dim))
         self._centroid_sq = np.empty(0)
         self._absolute = np.empty((0, self.dim))
@@ -228,10 +231,8 @@ class EmbeddingSpace:
 
     # -- updates ------------------------------------------------------------
 
-    def _check_embeddings(
-        self, embeddings: Any, name: str, ndim: int, *, finite: bool = True
-    ) -> NDArray[np.float64]:
-        array = as_float_array(embeddings, name, ndim=ndim, finite=finite)
+    def _check_embeddings(self, embeddings: Any, name: str, ndim: int) -> NDArray[np.float64]:
+        array = as_float_array(embeddings, name, ndim=ndim)
         if array.shape[-1] != self.dim:
             raise DimensionMismatchError(
                 f"The {name!r} parameter must have dimension {self.dim} (the space's); got "
@@ -242,7 +243,7 @@ class EmbeddingSpace:
 
     def _check_vector(self, embedding: Any) -> NDArray[np.float64]:
         # The hot path of score(): no conversion for a float64 vector of the
-        # right shape. Its finiteness is proved by the finite squared norm
+        # right shape. Its finiteness and bound are proved by the squared norm
         # that the search computes anyway (see _nearest_one).
         if (
             type(embedding) is np.ndarray
@@ -251,6 +252,12 @@ class EmbeddingSpace:
         ):
             return embedding
         return self._check_embeddings(embedding, "embedding", 1)
+
+    def _set_anchor(self, anchor: NDArray[np.float64]) -> None:
+        self._anchor = anchor.copy()
+        # |x - a| <= VALUE_MAX - max|a| in every coordinate gives |x| <= VALUE_MAX
+        margin = max(VALUE_MAX - float(np.abs(anchor).max()), 0.0)
+        self._within_bound_sq = margin * margin
 
     def _class_index(self, label: str) -> int:
         index = self._index_of.get(label)
@@ -294,7 +301,7 @@ class EmbeddingSpace:
                 members,
             )
         if self._anchor is None:
-            self._anchor = members.centroid().copy()
+            self._set_anchor(members.centroid())
         index = self._class_index(label)
         self._classes[index] = members
         self._views[index] = ClassStatistics(label, members)
@@ -344,6 +351,7 @@ class EmbeddingSpace:
         copied._labels = list(self._labels)
         copied._index_of = dict(self._index_of)
         copied._anchor = None if self._anchor is None else self._anchor.copy()
+        copied._within_bound_sq = self._within_bound_sq
         copied._centroids = self._centroids.copy()
         copied._centroid_sq = self._centroid_sq.copy()
         copied._absolute = self._absolute.copy()
@@ -369,7 +377,7 @@ class EmbeddingSpace:
         _check_label(label)
         vector = self._check_embeddings(embedding, "embedding", 1)
         if self._anchor is None:
-            self._anchor = vector.copy()
+            self._set_anchor(vector)
         index = self._class_index(label)
         self._classes[index].add(vector)
         self._refresh_centroid(index)
@@ -387,7 +395,7 @@ class EmbeddingSpace:
         if not label_list:
             return
         if self._anchor is None:
-            self._anchor = array[0].copy()
+            self._set_anchor(array[0])
         keys = np.asarray(label_list, dtype=object)
         unique, first = np.unique(keys, return_index=True)
         for label in unique[np.argsort(first)]:
@@ -425,8 +433,10 @@ class EmbeddingSpace:
         assert self._anchor is not None
         relative = vector - self._anchor
         query_sq = float(relative @ relative)
-        if not math.isfinite(query_sq):
-            self._check_embeddings(vector, "embedding", 1)  # raises unless it merely overflowed
+        # each coordinate's square is at most the sum: a sum within the bound
+        # proves the vector is (NaN fails the test too)
+        if not query_sq <= self._within_bound_sq:
+            self._check_embeddings(vector, "embedding", 1)  # raises unless it is within it
         winner, squared_one = _index.numpy_nearest_one(
             relative, query_sq, self._centroids, self._centroid_half_sq, self._centroid_sq_max
         )
@@ -457,7 +467,7 @@ class EmbeddingSpace:
         """
         if not self._labels:
             raise EmptySpaceError("Cannot score against an empty space: add embeddings first.")
-        array = self._check_embeddings(embeddings, "embeddings", 2, finite=False)
+        array = self._check_embeddings(embeddings, "embeddings", 2)
         n = array.shape[0]
         if n == 0:
             empty = np.empty(0)
@@ -473,11 +483,7 @@ class EmbeddingSpace:
                 np.array([one.n_k], dtype=np.int64),
                 np.array([one.s]),
             )
-        with np.errstate(invalid="ignore", over="ignore"):
-            winner, squared = self._nearest(array)
-        if not np.isfinite(squared).all():
-            # NaN and infinity propagate to the distances; find and name them.
-            check_finite(array, "embeddings")
+        winner, squared = self._nearest(array)
         distance = np.sqrt(squared)
         present = np.flatnonzero(np.bincount(winner, minlength=len(self._labels)))
         table = ClassTable(self._labels, self._classes, present)

@@ -24,6 +24,7 @@ __all__ = [
     "NAME_MAX",
     "TIMESTAMP_MAX",
     "TIMESTAMP_MIN",
+    "VALUE_MAX",
     "as_float_array",
     "as_stored",
     "check_choice",
@@ -39,10 +40,11 @@ __all__ = [
     "check_timestamps",
 ]
 
-# Finite float64 values above this round to inf in float32.
-_FLOAT32_MAX = float(np.finfo(np.float32).max)
-# A sum of squares at most this proves every |x| <= 1e38 < _FLOAT32_MAX.
-_SQUARED_BOUND = 1e76
+#: The largest magnitude of a value in any array adlstate takes (embeddings,
+#: motions, joints): see :func:`check_finite` for why.
+VALUE_MAX = 1e13
+# A sum of squares at most this proves every |x| <= VALUE_MAX.
+_SQUARED_BOUND = VALUE_MAX * VALUE_MAX
 # dtype kinds numpy would turn into floats that are not numbers: complex
 # (the imaginary part is dropped), str ("1.5" parses), bytes, dates, void.
 _NOT_REAL = {
@@ -97,27 +99,41 @@ def as_float_array(
 
 def check_finite(array: NDArray[Any], name: str) -> None:
     """Raise :class:`NonFiniteError` naming the first NaN, infinity or value
-    float32 cannot hold (``|x| > 3.4e38``): every array adlstate takes is stored,
-    or compared with what is stored, as float32, and such values would give
-    infinite distances."""
+    beyond :data:`VALUE_MAX` (``|x| > 1e13``) of ``array``, and its index.
+
+    Every array adlstate takes is stored, or compared with what is stored,
+    as float32 (largest value 3.4e38), and its squared distances are taken
+    in float32 too (faiss). With every ``|x| <= 1e13``, a squared distance
+    of two vectors of any dimension up to :data:`INT_MAX` is at most
+    ``16 * (2**31 - 1) * 1e26 = 3.4e36``, even in the expanded form
+    ``||a||^2 + ||b||^2 - 2 a.b`` of vectors taken relative to an anchor
+    (differences up to 2e13): a hundred times below float32's largest
+    value. The earlier bound, float32's own, let such distances overflow
+    once ``|x|`` passed about 1.8e19 (a search then silently found nothing,
+    and a class's statistics became infinite). Real encoders' embeddings
+    are O(1) to O(100), joints in millimetres O(1e4).
+    """
     with np.errstate(over="ignore", invalid="ignore"):
-        # One pass, no temporary: a small sum of squares proves every |x| <= 1e38.
+        # One pass, no temporary: a small sum of squares proves every |x| <= VALUE_MAX.
         if float(np.vdot(array, array)) <= _SQUARED_BOUND:
             return
     _raise_unstorable(array, name)
 
 
 def _raise_unstorable(array: NDArray[Any], name: str) -> None:
-    """Raise naming the first element of ``array`` beyond float32's range, if any."""
-    bad_mask = ~(np.abs(array) <= _FLOAT32_MAX)  # NaN fails <= too
+    """Raise naming the first element of ``array`` beyond :data:`VALUE_MAX`, if any."""
+    bad_mask = ~(np.abs(array) <= VALUE_MAX)  # NaN fails <= too
     if bad_mask.any():
-        bad = np.argwhere(bad_mask)[0]
-        value = array[tuple(bad)]
-        need = "be finite" if not np.isfinite(value) else "fit float32 storage (|x| <= 3.4e38)"
+        bad = tuple(int(i) for i in np.argwhere(bad_mask)[0])
+        value = array[bad]
+        need = (
+            "be finite"
+            if not np.isfinite(value)
+            else f"hold values of at most {VALUE_MAX:g} in magnitude (beyond, squared "
+            "distances overflow float32)"
+        )
         raise NonFiniteError(
-            f"The {name!r} parameter must {need}; got {value} at index "
-            f"{tuple(int(i) for i in bad)}.",
-            tuple(int(i) for i in bad),
+            f"The {name!r} parameter must {need}; got {value} at index {bad}.", bad
         )
 
 
@@ -125,12 +141,13 @@ def as_stored(array: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     """``array`` rounded to float32, the storage format, and widened back.
 
     Decisions are made on exactly what is stored. Raises
-    :class:`NonFiniteError` naming the first NaN, infinity or value float32
-    cannot hold, so the array needs no separate finiteness check.
+    :class:`NonFiniteError` as :func:`check_finite` does (NaN, infinity, a
+    value beyond :data:`VALUE_MAX`), so the array needs no separate
+    finiteness check.
     """
-    # One dot product proves every |x| <= 1e38 (each x^2 is at most the sum,
-    # and NaN or inf makes the sum fail the test): a single observation pays
-    # one call, not the four of two finiteness and two range reductions.
+    # One dot product proves every |x| <= VALUE_MAX (each x^2 is at most the
+    # sum, and NaN or inf makes the sum fail the test): a single observation
+    # pays one call, not the four of two finiteness and two range reductions.
     # vdot, unlike @, flattens and raises no overflow warning.
     if not float(np.vdot(array, array)) <= _SQUARED_BOUND:
         _raise_unstorable(array, name)

@@ -318,3 +318,30 @@ def test_removing_an_unknown_class_raises_and_changes_nothing() -> None:
         with pytest.raises(UnknownLabelError, match=repr(label)):
             space.remove_class(label)  # type: ignore[arg-type]
     assert space.labels == ("a", "b") and space.size == 3
+
+
+def test_values_beyond_the_bound_are_refused_on_every_path() -> None:
+    # was: the float64 fast path of score() and score_many's search took a 1e30
+    # vector, whose squared norm is finite in float64, though its float32
+    # squared distances overflow
+    space = EmbeddingSpace(2)
+    space.add_many(["a", "a", "b"], [[0.0, 0.0], [1.0, 0.0], [5.0, 5.0]])
+    for vector in (np.array([1e30, 0.0]), np.array([0.0, -2e13])):
+        with pytest.raises(NonFiniteError, match=r"1e\+13 in magnitude"):
+            space.score(vector)
+        with pytest.raises(NonFiniteError, match=r"1e\+13 in magnitude"):
+            space.nearest(vector)
+        with pytest.raises(NonFiniteError, match=r"index \(1, [01]\)"):
+            space.score_many(np.stack([np.zeros(2), vector]))
+    assert space.score(np.array([1e13, 1e13])).label == "b"
+
+
+def test_the_bound_holds_however_far_the_anchor_is() -> None:
+    # the fast path proves the bound from the distance to the anchor
+    space = EmbeddingSpace(1)
+    space.add("far", [9e12])
+    assert space.score(np.array([1e13])).label == "far"
+    with pytest.raises(NonFiniteError, match="1e\\+13"):
+        space.score(np.array([1.5e13]))
+    with pytest.raises(NonFiniteError, match="1e\\+13"):
+        space.score(np.array([-1.5e13]))

@@ -168,7 +168,7 @@ class TrackerMachine(RuleBasedStateMachine):
                 ({"label": "x" * 201}, ParameterError, "'label' parameter must have at most 200"),
                 ({"user": ""}, ParameterError, "'user' parameter must not be empty"),
                 ({"user": "n\x00"}, ParameterError, "'user' parameter must hold no control"),
-                ({"embedding": np.full(DIM, 1e39)}, NonFiniteError, "fit float32 storage"),
+                ({"embedding": np.full(DIM, 1e39)}, NonFiniteError, "overflow float32"),
                 ({"embedding": np.ones(DIM) * 1j}, ShapeError, "real numeric array"),
                 ({"embedding": 1.0}, ShapeError, "must be a 1-d array"),
                 ({"motion": -np.ones(19)}, ParameterError, "cannot be negative"),

@@ -9,13 +9,13 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from adlstate import NonFiniteError
-from adlstate.validation import as_stored
+from adlstate.validation import VALUE_MAX, as_stored
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def storable(array: np.ndarray) -> bool:
-    return bool((np.abs(array) <= FLOAT32_MAX).all())
+    return bool((np.abs(array) <= VALUE_MAX).all())
 
 
 @given(
@@ -24,11 +24,22 @@ def storable(array: np.ndarray) -> bool:
         hnp.array_shapes(min_dims=1, max_dims=2, max_side=6),
         elements=st.one_of(
             st.floats(allow_nan=True, allow_infinity=True),
-            st.sampled_from([FLOAT32_MAX, -FLOAT32_MAX, 3.5e38, 1e38, 1e155, -1e200]),
+            st.sampled_from(
+                [
+                    VALUE_MAX,
+                    -VALUE_MAX,
+                    float(np.nextafter(VALUE_MAX, np.inf)),
+                    2e19,
+                    FLOAT32_MAX,
+                    3.5e38,
+                    1e155,
+                    -1e200,
+                ]
+            ),
         ),
     )
 )
-def test_as_stored_takes_exactly_what_float32_holds(array):
+def test_as_stored_takes_exactly_the_values_within_the_bound(array):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow warning escapes either way
         if storable(array):
@@ -38,7 +49,7 @@ def test_as_stored_takes_exactly_what_float32_holds(array):
         else:
             with pytest.raises(NonFiniteError) as raised:
                 as_stored(array, "x")
-            first = tuple(np.argwhere(~(np.abs(array) <= FLOAT32_MAX))[0])
+            first = tuple(np.argwhere(~(np.abs(array) <= VALUE_MAX))[0])
             assert raised.value.args[0].count("'x'") == 1
             assert f"at index {tuple(int(i) for i in first)}" in str(raised.value)
 
@@ -48,7 +59,8 @@ def test_as_stored_takes_exactly_what_float32_holds(array):
     [
         (np.nan, "must be finite; got nan"),
         (-np.inf, "must be finite; got -inf"),
-        (1e39, "must fit float32 storage"),
+        (1e39, "at most 1e\\+13 in magnitude .*float32.*; got 1e\\+39"),
+        (2e13, "at most 1e\\+13 in magnitude .*float32.*; got 20000000000000.0"),
     ],
 )
 def test_as_stored_names_the_kind_of_value(value, says):
@@ -301,3 +313,37 @@ def test_every_public_function_refuses_bad_values_with_an_adlstate_error(
         with pytest.raises(AdlStateError):
             call(seeded_tracker, BAD[bad_key])
     assert seeded_tracker.store.count() == before
+
+
+def test_a_search_at_the_bound_finds_its_episodes_and_beyond_it_is_refused() -> None:
+    # was: |x| up to 3.4e38 was taken, but float32 squared distances overflow
+    # from |x| ~ 1.8e19 on: similar_episodes silently found nothing
+    with Tracker(":memory:") as tracker:
+        tracker.seed(*_SEED)
+        e, m = _WORLD.performances("adl_00", 3)
+        e[0, 0] = VALUE_MAX
+        tracker.observe_many("ann", e, m, timestamps=[1e9, 2e9, 3e9])
+        query = e[1].copy()
+        query[0] = -VALUE_MAX
+        assert len(trends.similar_episodes(tracker.store, query, users="ann", k=3)) == 3
+        query[0] = 2e19
+        with pytest.raises(
+            NonFiniteError, match=r"'embedding'.*1e\+13.*got 2e\+19 at index \(0,\)"
+        ):
+            trends.similar_episodes(tracker.store, query, users="ann", k=3)
+        e[1, 3] = -3e38
+        with pytest.raises(NonFiniteError, match=r"got -3e\+38 at index \(1, 3\)"):
+            tracker.observe_many("ann", e, m, timestamps=[4e9, 5e9, 6e9])
+        assert tracker.store.count() == 3
+
+
+@pytest.mark.parametrize("search", ["numpy", "faiss"])
+def test_a_class_at_the_bound_keeps_finite_statistics(search) -> None:
+    # was: enrolment values of +-3e38 gave a class D_k 1.2e39 and var_k 1.4e78
+    space = EmbeddingSpace(DIM, search=search)
+    space.add_many(["far"] * 2, [np.full(DIM, VALUE_MAX), np.full(DIM, -VALUE_MAX)])
+    score = space.score_many(np.stack([np.full(DIM, -VALUE_MAX), np.zeros(DIM)]))
+    assert np.isfinite(score.d_min).all() and np.isfinite(score.s).all()
+    assert math.isfinite(space.mean_distance("far")) and math.isfinite(space.variance("far"))
+    with pytest.raises(NonFiniteError, match="1e\\+13"):
+        space.add("far", np.full(DIM, 3e38))
