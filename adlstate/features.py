@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from adlstate.errors import AdlStateError, ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
 from adlstate.skeleton import JOINT_NAMES, N_JOINTS, prepare
-from adlstate.validation import check_path, check_sequence
+from adlstate.validation import as_float_array, check_path, check_sequence
 
 __all__ = ["LANDMARKS", "N_FEATURES", "FeatureEncoder", "clip_features"]
 
@@ -59,38 +59,35 @@ _STATE_KEYS = ("mean", "scale", "projection")
 _SPREAD_FLOOR = 1e-9
 
 
-def _windows(clips: Any) -> tuple[NDArray[np.float64], bool]:
+def _windows(clips: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
     """``clips`` (N, T, 19, 3) or one window (T, 19, 3), prepared, as (N, T, 19, 3);
     and whether it was one window."""
-    array = np.asarray(clips)
-    prepared = prepare(array)
-    batch = prepared if array.ndim == 4 else prepared[None]
+    prepared = prepare(clips)
+    batch = prepared if prepared.ndim == 4 else prepared[None]
     if batch.shape[1] < 2:
         raise ShapeError(
-            f"The 'clips' parameter needs windows of at least 2 frames; got shape {array.shape}.",
-            array.shape,
+            f"The 'clips' parameter needs windows of at least 2 frames; got shape "
+            f"{prepared.shape}.",
+            prepared.shape,
         )
-    return batch, array.ndim != 4
+    return batch, prepared.ndim != 4
 
 
-def _as_windows(clips: Any) -> NDArray[Any] | list[NDArray[Any]]:
+def _as_windows(clips: Any) -> NDArray[np.float64] | list[NDArray[np.float64]]:
     """``clips`` as one array, or as its windows (each (T_i, 19, 3)) when it is a
     sequence of windows of different lengths, which numpy cannot stack."""
     try:
-        return np.asarray(clips)
-    except ValueError:  # ragged: taken window by window
-        pass
-    if isinstance(clips, (str, bytes)) or not isinstance(clips, Sequence):
-        raise ShapeError(
-            f"The 'clips' parameter must be (N, T, 19, 3) or a sequence of windows "
-            f"(T, 19, 3); got {type(clips).__name__}.",
-            None,
-        )
+        return as_float_array(clips, "clips", ndim=None, finite=False)  # prepare names NaN
+    except ShapeError:
+        # ragged (windows of different lengths) is taken window by window; an
+        # array or anything else that is not a sequence of windows is refused
+        if isinstance(clips, (str, bytes, np.ndarray)) or not isinstance(clips, Sequence):
+            raise
     windows = []
     for index, window in enumerate(clips):
         try:
-            array = np.asarray(window)
-        except ValueError as error:
+            array = as_float_array(window, "clips", ndim=None, finite=False)
+        except ShapeError as error:
             raise ShapeError(
                 f"Window {index} of the 'clips' parameter is not an array: {error}", index
             ) from None
@@ -355,7 +352,7 @@ class FeatureEncoder:
     def encode(self, joints: Any, **inputs: Any) -> NDArray[np.float32]:
         """The (embedding_dim,) float32 embedding of one window (T, 19, 3); other
         inputs (video, objects) are ignored."""
-        window = np.asarray(joints)
+        window = as_float_array(joints, "joints", ndim=None, finite=False)  # prepare names NaN
         if window.ndim != 3:
             raise ShapeError(
                 f"The 'joints' parameter of FeatureEncoder.encode must be one window "

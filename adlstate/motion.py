@@ -80,8 +80,7 @@ def motion_embedding(joints: Any) -> NDArray[np.float64]:
 
 
 def _as_motion(motion: Any, name: str = "motion") -> NDArray[np.float64]:
-    array = np.asarray(motion)
-    array = as_float_array(motion, name, ndim=2 if array.ndim == 2 else 1)
+    array = as_float_array(motion, name, ndim=(1, 2))
     if array.shape[-1] < 1:
         raise ShapeError(
             f"The {name!r} parameter must have at least one joint; got shape {array.shape}.",

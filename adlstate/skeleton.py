@@ -328,9 +328,7 @@ def convert(joints: Any, *, layout: str, mirrored: bool | None = None) -> NDArra
     spec = _layout_named(layout)
     if mirrored is not None:
         mirrored = check_bool(mirrored, "mirrored")
-    array = np.asarray(joints)
-    ndim = array.ndim if array.ndim in (2, 3) else 3
-    array = as_float_array(joints, "joints", ndim=ndim)
+    array = as_float_array(joints, "joints", ndim=(2, 3))
     count = len(spec.joints)
     if array.shape[-2:] != (count, 3):
         raise ShapeError(
@@ -529,8 +527,7 @@ def prepare(joints: Any, *, centring: str = "frame") -> NDArray[np.float64]:
             f"{centring!r} instead.",
             centring,
         )
-    array = np.asarray(joints)
-    array = as_float_array(joints, "joints", ndim=4 if array.ndim == 4 else 3)
+    array = as_float_array(joints, "joints", ndim=(3, 4))
     if array.shape[-2:] != (N_JOINTS, 3) or array.shape[-3] < 1:
         raise ShapeError(
             f"The 'joints' parameter must be (T, 19, 3) or (N, T, 19, 3) with T >= 1; got "
@@ -645,9 +642,8 @@ def _fill_missing(window: NDArray[np.float64], index: int | None) -> None:
 def _checked_window(
     joints: Any, spread: Any, span: Any, where: str
 ) -> tuple[NDArray[np.float64], float, int]:
-    array = np.asarray(joints)
     # a missing joint (NaN or infinite) is filled below, not refused
-    array = as_float_array(joints, "joints", ndim=4 if array.ndim == 4 else 3, finite=False)
+    array = as_float_array(joints, "joints", ndim=(3, 4), finite=False)
     if array.shape[-2:] != (N_JOINTS, 3):
         raise ShapeError(
             f"The 'joints' parameter of {where} must be (T, 19, 3) or (N, T, 19, 3); got "

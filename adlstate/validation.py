@@ -46,8 +46,11 @@ VALUE_MAX = 1e13
 # A sum of squares at most this proves every |x| <= VALUE_MAX.
 _SQUARED_BOUND = VALUE_MAX * VALUE_MAX
 # dtype kinds numpy would turn into floats that are not numbers: complex
-# (the imaginary part is dropped), str ("1.5" parses), bytes, dates, void.
+# (the imaginary part is dropped), str ("1.5" parses), bytes, dates, void;
+# and bool, which converts to 0 and 1 but is almost surely a mask passed
+# where values were meant.
 _NOT_REAL = {
+    "b": "bool",
     "c": "complex",
     "U": "str",
     "S": "bytes",
@@ -66,32 +69,68 @@ TIMESTAMP_MAX = 253370764800.0
 
 
 def as_float_array(
-    value: Any, name: str, *, ndim: int, dtype: type = np.float64, finite: bool = True
+    value: Any,
+    name: str,
+    *,
+    ndim: int | tuple[int, ...] | None,
+    dtype: type = np.float64,
+    finite: bool = True,
 ) -> NDArray[Any]:
     """Return ``value`` as a C-contiguous array of ``dtype`` with ``ndim`` dims.
 
-    Raises :class:`ShapeError` for the wrong number of dimensions and, with
-    ``finite``, :class:`NonFiniteError` for NaN or infinity, naming ``name``.
-    Callers that pass ``finite=False`` must prove finiteness themselves.
+    ``ndim`` is the number of dimensions, a tuple of the numbers allowed, or
+    None for any (the caller checks the shape itself). Raises
+    :class:`ShapeError`, naming ``name``, for a value that is not a real
+    numeric array (ragged nested lists, complex, str, bool or datetime
+    values, a masked array that masks some value) or has the wrong number of
+    dimensions, and, with ``finite``, :class:`NonFiniteError` as
+    :func:`check_finite` does. Callers that pass ``finite=False`` must prove
+    finiteness themselves.
     """
     try:
+        # ragged nested lists raise ValueError here: refused below, by name
         given = value if isinstance(value, np.ndarray) else np.asarray(value)
-        kind = _NOT_REAL.get(given.dtype.kind)
-        if kind is not None:
-            raise TypeError(f"{kind} values are not real numbers")
-        array: NDArray[Any] = np.ascontiguousarray(given, dtype=dtype)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ShapeError(
             f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
             f"that numpy cannot convert ({exc}).",
             value,
         ) from None
-    # ascontiguousarray makes a 0-d value 1-d: compare the given shape.
-    if given.ndim != ndim or array.ndim != ndim:
+    kind = _NOT_REAL.get(given.dtype.kind)
+    if kind is not None:
         raise ShapeError(
-            f"The {name!r} parameter must be a {ndim}-d array; got shape {given.shape} instead.",
+            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
+            f"of {kind} values (dtype {given.dtype}), which are not real numbers.",
+            value,
+        )
+    try:
+        array: NDArray[Any] = np.ascontiguousarray(given, dtype=dtype)
+    except (TypeError, ValueError, OverflowError) as exc:  # objects that are not numbers
+        raise ShapeError(
+            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
+            f"that numpy cannot convert ({exc}).",
+            value,
+        ) from None
+    if isinstance(given, np.ma.MaskedArray) and np.ma.is_masked(given):
+        # numpy would drop the mask and take the values under it as data
+        masked = np.ma.getmaskarray(given)
+        first = tuple(int(i) for i in np.argwhere(masked)[0])
+        raise ShapeError(
+            f"The {name!r} parameter must be a real numeric array; got a masked array with "
+            f"{int(masked.sum())} masked value(s), the first at index {first}, whose mask "
+            "would be dropped. Fill them first (numpy.ma.filled), with NaN where the "
+            "parameter takes NaN for a missing value.",
+            first,
+        )
+    allowed = (ndim,) if isinstance(ndim, int) else ndim
+    if allowed is not None and given.ndim not in allowed:
+        dims = " or ".join(f"{n}-d" for n in allowed)
+        raise ShapeError(
+            f"The {name!r} parameter must be a {dims} array; got shape {given.shape} instead.",
             given.shape,
         )
+    if given.ndim == 0:  # ascontiguousarray makes a 0-d value 1-d
+        array = array.reshape(())
     if finite:
         check_finite(array, name)
     return array

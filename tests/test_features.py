@@ -311,3 +311,29 @@ def test_citi_held_out_subjects_are_recognised(citi_clips) -> None:
     centres = np.stack([embedded[seed & (actions == a)].mean(axis=0) for a in names])
     nearest = names[np.linalg.norm(embedded[~seed][:, None] - centres[None], axis=2).argmin(axis=1)]
     assert np.mean(nearest == actions[~seed]) >= 0.85
+
+
+def _state() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(4)
+    return {
+        "mean": rng.normal(size=N_FEATURES),
+        "scale": rng.uniform(0.5, 2.0, size=N_FEATURES),
+        "projection": rng.normal(size=(N_FEATURES, 3)),
+    }
+
+
+def test_ragged_or_masked_clips_are_refused_by_name() -> None:
+    # was: encode raised a raw numpy ValueError for ragged nested lists, and a
+    # masked window had its mask dropped
+    encoder = FeatureEncoder(**_state())
+    ragged = [np.zeros((19, 3)).tolist(), np.zeros((5, 3)).tolist()]
+    with pytest.raises(ShapeError, match="'joints' parameter must be a real numeric array"):
+        encoder.encode(ragged)
+    window = np.ma.masked_array(np.zeros((FRAMES, 19, 3)))
+    window[2, 4, 0] = np.ma.masked
+    with pytest.raises(ShapeError, match=r"masked value\(s\), the first at index \(2, 4, 0\)"):
+        encoder.encode(window)
+    with pytest.raises(ShapeError, match=r"Window 1 of the 'clips' parameter .* masked"):
+        encoder.encode_many([np.zeros((FRAMES - 1, 19, 3)), window])
+    with pytest.raises(ShapeError, match="masked"):
+        clip_features(np.ma.stack([window, window]))

@@ -160,3 +160,21 @@ def test_explain_names_the_joints_that_drove_the_decision() -> None:
     inside = gate.explain(np.full(4, 0.5))
     assert inside.is_adl and inside.drivers[0][0] == "joint_0"
     assert inside.margin == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda bad: mean_motion(bad), "motion"),
+        (lambda bad: MotionGate(0.1, 1.0).is_adl(bad), "motion"),
+        (lambda bad: MotionGate(0.1, 1.0).explain(bad), "motion"),
+        (lambda bad: MotionGate.fit(bad), "motions"),
+    ],
+    ids=["mean_motion", "is_adl", "explain", "fit"],
+)
+def test_ragged_motion_is_refused_by_name(call, name) -> None:
+    # was: a raw numpy ValueError from np.asarray, before the motion was validated
+    with pytest.raises(ShapeError, match=f"'{name}' parameter must be a real numeric array"):
+        call([[1.0, 2.0], [1.0]])
+    with pytest.raises(ShapeError, match="bool values"):
+        call(np.ones((3, 19), dtype=bool))

@@ -98,3 +98,12 @@ def test_citi_is_turned_to_put_the_hips_across_x_and_z_is_up(citi_clips) -> None
 def test_unknown_joint_names_the_choices() -> None:
     with pytest.raises(UnknownLabelError, match="left_hand"):
         skeleton.joint_index("tail")
+
+
+def test_convert_refuses_ragged_joints_by_name() -> None:
+    # was: a raw numpy ValueError, before the joints were validated
+    ragged = [np.zeros((19, 3)).tolist(), np.zeros((5, 3)).tolist()]
+    with pytest.raises(ShapeError, match="'joints' parameter must be a real numeric array"):
+        skeleton.convert(ragged, layout="nuitrack")
+    with pytest.raises(ShapeError, match="2-d or 3-d array; got shape \\(19,\\)"):
+        skeleton.convert(np.zeros(19), layout="nuitrack")

@@ -305,3 +305,17 @@ def test_a_lost_frame_of_zeros_is_named_by_prepare_and_replaced_by_repair() -> N
     repaired = skeleton.repair(window)
     np.testing.assert_allclose(repaired[7], (truth[6] + truth[8]) / 2.0)
     assert np.isfinite(skeleton.prepare(repaired)).all()
+
+
+@pytest.mark.parametrize("function", [skeleton.outlier_frames, skeleton.repair, skeleton.prepare])
+def test_ragged_or_masked_windows_are_refused_by_name(function) -> None:
+    # was: a raw numpy ValueError for ragged nested lists; a mask silently dropped
+    ragged = [walk(0, frames=5).tolist(), walk(1, frames=4).tolist()]
+    with pytest.raises(ShapeError, match="'joints' parameter must be a real numeric array"):
+        function(ragged)
+    window = np.ma.masked_array(walk(0), mask=np.zeros((60, 19, 3), dtype=bool))
+    window.mask[7, 4, 1] = True
+    with pytest.raises(ShapeError, match=r"masked value\(s\), the first at index \(7, 4, 1\)"):
+        function(window)
+    with pytest.raises(ShapeError, match="bool values"):
+        function(walk(0) > 0)
