@@ -55,6 +55,7 @@ from adlstate.errors import NonFiniteError, ParameterError, ShapeError, UnknownL
 from adlstate.validation import (
     as_float_array,
     check_bool,
+    check_finite,
     check_finite_number,
     check_positive_int,
 )
@@ -415,14 +416,40 @@ def _unit(vectors: NDArray[np.float64]) -> NDArray[np.float64]:
     return result
 
 
-def body_unit(joints: NDArray[np.float64]) -> float:
+def body_unit(joints: Any) -> float:
     """One body unit of a window (T, 19, 3): the unit of :func:`prepare`.
 
     The median over frames of the mean length of nine segments that every
     layout measures: both upper arms, forearms, thighs and shanks, and the
     trunk (mid-hips to mid-shoulders). The median ignores frames where
-    tracking failed.
+    tracking failed; 0.0 when no segment has a length.
+
+    Raises
+    ------
+    ShapeError
+        For another shape than (T, 19, 3) with T >= 1.
+    NonFiniteError
+        For NaN, infinite or huge positions (:func:`adlstate.validation.check_finite`).
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> frame = np.zeros((1, 19, 3)); frame[0, joint_index("left_elbow")] = [0.0, 0.0, 3.0]
+    >>> round(body_unit(frame), 4)  # the left upper arm and forearm 3 long, 7 segments 0
+    0.6667
     """
+    array = as_float_array(joints, "joints", ndim=3)
+    if array.shape[1:] != (N_JOINTS, 3) or array.shape[0] < 1:
+        raise ShapeError(
+            f"The 'joints' parameter of body_unit must be (T, 19, 3) with T >= 1; got "
+            f"{array.shape}.",
+            array.shape,
+        )
+    return _body_unit(array)
+
+
+def _body_unit(joints: NDArray[np.float64]) -> float:
+    """:func:`body_unit` of a checked window."""
     segments = joints[:, _SEGMENTS[:, 1]] - joints[:, _SEGMENTS[:, 0]]
     trunk = (joints[:, [_LEFT_SHOULDER, _RIGHT_SHOULDER]] - joints[:, [_LEFT_HIP, _RIGHT_HIP]]).sum(
         axis=1
@@ -436,7 +463,7 @@ def body_unit(joints: NDArray[np.float64]) -> float:
 def _prepare_window(joints: NDArray[np.float64], centring: str) -> NDArray[np.float64]:
     hips = (joints[:, _LEFT_HIP] + joints[:, _RIGHT_HIP]) / 2.0
     shoulders = (joints[:, _LEFT_SHOULDER] + joints[:, _RIGHT_SHOULDER]) / 2.0
-    unit = body_unit(joints)
+    unit = _body_unit(joints)
     up = _unit(_unit(shoulders - hips).mean(axis=0))
     across = joints[:, _RIGHT_HIP] - joints[:, _LEFT_HIP]
     across = across - (across @ up)[:, None] * up
@@ -580,7 +607,7 @@ def _twist(joints: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _outliers(joints: NDArray[np.float64], spread: float, span: int) -> NDArray[np.bool_]:
     """:func:`outlier_frames` of one checked window (T, 19, 3), T >= 3."""
-    unit = body_unit(joints)
+    unit = _body_unit(joints)
     if not unit > 0:  # no limb length: nothing to measure against
         return np.zeros(joints.shape[0], dtype=bool)
     bones = np.array(BONES)
@@ -655,6 +682,8 @@ def _checked_window(
         for index, window in enumerate(batch):
             _fill_missing(window, index if array.ndim == 4 else None)
         array = batch if array.ndim == 4 else batch[0]
+    # finite now, but a value beyond what prepare takes is refused as prepare refuses it
+    check_finite(array, "joints")
     threshold = check_finite_number(spread, "spread")
     if not threshold > 0:
         raise ParameterError(
@@ -665,6 +694,16 @@ def _checked_window(
         raise ParameterError(
             f"The 'span' parameter of {where} must be odd (a window centred on its frame); got "
             f"{span!r} instead.",
+            span,
+        )
+    length = array.shape[-3]
+    # From every frame a running median of 2T - 1 frames reaches across the
+    # whole window; a longer one only adds copies of the end frames, and its
+    # buffer once took a MemoryError. Windows under 3 frames are not judged.
+    if length >= 3 and frames > 2 * length - 1:
+        raise ParameterError(
+            f"The 'span' parameter of {where} must be at most 2T - 1 = {2 * length - 1} for "
+            f"windows of T = {length} frames; got {span!r} instead.",
             span,
         )
     return array, threshold, frames
@@ -719,7 +758,8 @@ def outlier_frames(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArra
         gives once in a million).
     span:
         The running median's length in frames, odd, >= 3 (5 at 30 Hz is a
-        sixth of a second).
+        sixth of a second), and at most 2T - 1 for windows of T >= 3 frames
+        (from every frame it then reaches across the whole window).
 
     Returns
     -------
@@ -737,10 +777,11 @@ def outlier_frames(joints: Any, *, spread: float = 5.0, span: int = 5) -> NDArra
         joint missing in some frames (an untracked joint, as MediaPipe's or
         a Kinect's) is first filled from the frames that have it, by
         linear interpolation in time, held at the ends; the tests then
-        judge the filled window.
+        judge the filled window. Also, as :func:`prepare`, for a position
+        beyond :data:`adlstate.validation.VALUE_MAX` in magnitude.
     ParameterError
         For a ``spread`` that is not positive, or a ``span`` that is not an
-        odd int >= 3.
+        odd int >= 3 (and <= 2T - 1 for windows of T >= 3 frames).
 
     Example
     -------

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from adlstate import ParameterError, ShapeError, motion_embedding, skeleton
+from adlstate import NonFiniteError, ParameterError, ShapeError, motion_embedding, skeleton
 
 J = skeleton.joint_index
 # A standing body, right-handed, z up, facing +y, in metres.
@@ -136,3 +136,19 @@ def test_citi_left_is_left(citi_clips) -> None:
 
 def test_an_empty_batch_prepares_to_an_empty_batch() -> None:
     assert skeleton.prepare(np.empty((0, 5, 19, 3))).shape == (0, 5, 19, 3)
+
+
+def test_body_unit_refuses_what_prepare_refuses() -> None:
+    # was: no validation: IndexError for (4, 5, 3), TypeError for a list, NaN for NaN
+    window = body_window(0)
+    assert skeleton.body_unit(window.tolist()) == skeleton.body_unit(window)
+    with pytest.raises(ShapeError, match=r"body_unit must be \(T, 19, 3\).*\(4, 5, 3\)"):
+        skeleton.body_unit(np.zeros((4, 5, 3)))
+    with pytest.raises(ShapeError, match=r"\(0, 19, 3\)"):
+        skeleton.body_unit(np.zeros((0, 19, 3)))
+    with pytest.raises(ShapeError, match="3-d array"):
+        skeleton.body_unit(np.zeros((19, 3)))
+    with pytest.raises(NonFiniteError, match="'joints' parameter must be finite; got nan"):
+        skeleton.body_unit(np.full((4, 19, 3), np.nan))
+    with pytest.raises(ShapeError, match="real numeric array"):
+        skeleton.body_unit([window[0].tolist(), window[1, :5].tolist()])

@@ -307,6 +307,28 @@ def test_a_lost_frame_of_zeros_is_named_by_prepare_and_replaced_by_repair() -> N
     assert np.isfinite(skeleton.prepare(repaired)).all()
 
 
+def test_a_span_longer_than_the_window_reaches_is_refused() -> None:
+    # was: span=10**9 + 1 (under the 2**31 - 1 cap) raised a raw MemoryError
+    for function in (skeleton.outlier_frames, skeleton.repair):
+        with pytest.raises(ParameterError, match=r"'span'.*at most 2T - 1 = 31 .* T = 16"):
+            function(walk(0, frames=16), span=10**9 + 1)
+        with pytest.raises(ParameterError, match="2T - 1 = 31"):
+            function(np.stack([walk(0, frames=16)] * 2), span=33)
+    assert skeleton.outlier_frames(walk(0, frames=16), span=31).shape == (16,)
+    # the default span still judges the shortest windows it can
+    assert skeleton.outlier_frames(walk(0, frames=3)).shape == (3,)
+    assert skeleton.repair(walk(0, frames=2), span=10**9 + 1).shape == (2, 19, 3)
+
+
+def test_values_prepare_refuses_are_refused_here_too() -> None:
+    # was: outlier_frames took values above 3.4e38 (and up to float64's
+    # largest) that prepare refuses
+    huge = walk(0) * 1e300
+    for function in (skeleton.prepare, skeleton.outlier_frames, skeleton.repair):
+        with pytest.raises(NonFiniteError, match=r"'joints'.*at most 1e\+13.*index \(0, 0, 0\)"):
+            function(huge)
+
+
 @pytest.mark.parametrize("function", [skeleton.outlier_frames, skeleton.repair, skeleton.prepare])
 def test_ragged_or_masked_windows_are_refused_by_name(function) -> None:
     # was: a raw numpy ValueError for ragged nested lists; a mask silently dropped
