@@ -170,6 +170,11 @@ class MotionGate:
 
     #: Default width of the band in robust standard deviations of log motion.
     DEFAULT_WIDTH = 3.0
+    #: The widest band :meth:`fit` takes. For normal log motion, 20 robust
+    #: standard deviations leave out less than 1e-88 of instances on each
+    #: side: a wider band gates nothing more, and only pushes m_max towards
+    #: float64's largest value.
+    MAX_WIDTH = 20.0
 
     def __init__(self, m_min: float, m_max: float) -> None:
         low = check_finite_number(m_min, "m_min")
@@ -221,7 +226,8 @@ class MotionGate:
             Shape (N, J), N >= 2, the motion vectors of ADL instances; every
             mean motion must be > 0.
         width:
-            Half-width of the band in robust standard deviations, > 0.
+            Half-width of the band in robust standard deviations, in
+            (0, :attr:`MAX_WIDTH`] (20).
 
         Raises
         ------
@@ -238,9 +244,10 @@ class MotionGate:
                 array.shape,
             )
         band = check_finite_number(width, "width")
-        if band <= 0:
+        if not 0 < band <= cls.MAX_WIDTH:
             raise ParameterError(
-                f"The 'width' parameter of MotionGate.fit must be > 0; got {width!r} instead.",
+                f"The 'width' parameter of MotionGate.fit must be > 0 and <= {cls.MAX_WIDTH} "
+                f"(robust standard deviations); got {width!r} instead.",
                 width,
             )
         means = array.mean(axis=1)

@@ -178,3 +178,13 @@ def test_ragged_motion_is_refused_by_name(call, name) -> None:
         call([[1.0, 2.0], [1.0]])
     with pytest.raises(ShapeError, match="bool values"):
         call(np.ones((3, 19), dtype=bool))
+
+
+def test_fit_refuses_a_band_wider_than_its_maximum() -> None:
+    # was: width=1e308 gave m_max = 1.8e308
+    motions = np.random.default_rng(0).random((5, 19)) + 0.1
+    for width in (1e308, MotionGate.MAX_WIDTH * 1.01):
+        with pytest.raises(ParameterError, match=r"'width'.*<= 20\.0"):
+            MotionGate.fit(motions, width=width)
+    widest = MotionGate.fit(motions, width=MotionGate.MAX_WIDTH)
+    assert widest.m_max < 1e300 and widest.m_min > 0
