@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from adlstate.errors import AdlStateError, ParameterError, ShapeError
 from adlstate.population import ledoit_wolf_shrinkage
 from adlstate.skeleton import JOINT_NAMES, N_JOINTS, prepare
-from adlstate.validation import as_float_array, check_path, check_sequence
+from adlstate.validation import VALUE_MAX, as_float_array, check_path, check_sequence
 
 __all__ = ["LANDMARKS", "N_FEATURES", "FeatureEncoder", "clip_features"]
 
@@ -246,8 +246,10 @@ class FeatureEncoder:
     """Standardised :func:`clip_features` projected on a seed's discriminant directions.
 
     Made by :meth:`fit` (or :meth:`fit_seed`, or :meth:`load`); the
-    constructor takes the learned arrays. ``embedding_dim`` is K - 1 for a
-    seed of K activities.
+    constructor takes the learned arrays, and raises :class:`ParameterError`
+    for arrays that are not real numbers of their shapes and bounds (a
+    ``scale`` under 1e-9, a value beyond 1e13). ``embedding_dim`` is K - 1
+    for a seed of K activities.
 
     Example
     -------
@@ -368,9 +370,23 @@ class FeatureEncoder:
         return self._embed(features).astype(np.float32)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the learned arrays to ``path`` (a ``.npz`` file, no pickled objects)."""
-        with open(path, "wb") as file:
-            np.savez(file, mean=self.mean, scale=self.scale, projection=self.projection)
+        """Write the learned arrays to ``path`` (a ``.npz`` file, no pickled objects).
+
+        Raises
+        ------
+        ParameterError
+            For a ``path`` that is not a file path (an int would be taken for
+            an open file descriptor, written into and closed), or a file that
+            cannot be written (a folder, a missing folder, no permission).
+        """
+        path = check_path(path, "path")
+        try:
+            with open(path, "wb") as file:
+                np.savez(file, mean=self.mean, scale=self.scale, projection=self.projection)
+        except OSError as error:
+            raise ParameterError(
+                f"Cannot save the FeatureEncoder to {path!r}: {error}", path
+            ) from error
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FeatureEncoder:
@@ -411,7 +427,15 @@ class FeatureEncoder:
 def _checked_state(
     state: dict[str, Any], where: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """mean (F,), scale (F,) > 0 and projection (F, D >= 1), finite float64, or a named error."""
+    """mean (F,), scale (F,) >= 1e-9 and projection (F, D >= 1), real float64 values of at
+    most :data:`~adlstate.validation.VALUE_MAX` (1e13) in magnitude, or a named error.
+
+    The bounds keep what :meth:`FeatureEncoder.encode` computes finite: each
+    standardised feature is at most ``(|f| + 1e13) * 1e9``, so an embedding
+    entry at most about ``295 * 1e22 * (|f| + 1e13)``, far inside float64 (and
+    inside float32 for features of body size). :meth:`FeatureEncoder.fit`
+    gives a scale of at least 1e-9 (the floor it adds to every spread).
+    """
     if sorted(state) != sorted(_STATE_KEYS):
         raise ParameterError(
             f"{where} must hold exactly the arrays {', '.join(_STATE_KEYS)}; got "
@@ -421,11 +445,20 @@ def _checked_state(
     arrays = []
     for key in _STATE_KEYS:
         try:
-            array = np.array(state[key], dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise ParameterError(f"{where}: {key!r} is not numeric ({error}).", key) from error
+            # a copy: the encoder's arrays are its own
+            array = np.array(as_float_array(state[key], key, ndim=None, finite=False))
+        except ShapeError as error:  # complex, str, bool, masked: not real numbers
+            raise ParameterError(f"{where}: {key!r} is not numeric ({error}).", key) from None
         if not np.isfinite(array).all():
             raise ParameterError(f"{where}: {key!r} holds NaN or infinity.", key)
+        beyond = np.flatnonzero(np.abs(array) > VALUE_MAX)
+        if beyond.size:
+            index = tuple(int(i) for i in np.unravel_index(beyond[0], array.shape))
+            raise ParameterError(
+                f"{where}: {key!r} holds {float(array[index])!r} at index {index}, beyond "
+                f"{VALUE_MAX:g} in magnitude.",
+                key,
+            )
         arrays.append(array)
     mean, scale, projection = arrays
     features = N_FEATURES
@@ -435,8 +468,13 @@ def _checked_state(
             f"{scale.shape}.",
             (mean.shape, scale.shape),
         )
-    if (scale <= 0).any():
-        raise ParameterError(f"{where}: 'scale' must be positive.", "scale")
+    if (scale < _SPREAD_FLOOR).any():
+        low = int(np.argmax(scale < _SPREAD_FLOOR))
+        raise ParameterError(
+            f"{where}: 'scale' must be at least {_SPREAD_FLOOR:g} (the floor fit adds to every "
+            f"spread); got {float(scale[low])!r} at index {low}.",
+            "scale",
+        )
     if projection.ndim != 2 or projection.shape[0] != features or projection.shape[1] < 1:
         raise ParameterError(
             f"{where}: 'projection' must have shape ({features}, D) with D >= 1; got "

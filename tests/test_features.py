@@ -322,6 +322,66 @@ def _state() -> dict[str, np.ndarray]:
     }
 
 
+def test_save_refuses_what_is_not_a_file_path_and_names_what_cannot_be_written(tmp_path) -> None:
+    # was: an int was taken for a file descriptor, written into and closed (an
+    # application's open log); a folder or a missing folder raised a raw OSError
+    encoder = FeatureEncoder(**_state())
+    log = tmp_path / "app.log"
+    with open(log, "w") as file:
+        file.write("app log\n")
+        file.flush()
+        with pytest.raises(ParameterError, match="'path' parameter must be a file path"):
+            encoder.save(file.fileno())
+        file.write("still open\n")
+    assert log.read_text() == "app log\nstill open\n"
+    for path in (tmp_path, tmp_path / "no" / "such" / "encoder.npz"):
+        with pytest.raises(ParameterError, match="Cannot save the FeatureEncoder to"):
+            encoder.save(path)
+    encoder.save(str(tmp_path / "ok.npz"))
+    assert repr(FeatureEncoder.load(tmp_path / "ok.npz")) == repr(encoder)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "says"),
+    [
+        ("mean", np.zeros(N_FEATURES) + 1j, "complex values"),
+        ("mean", np.array(["0.5"] * N_FEATURES), "str values"),
+        ("scale", np.ones(N_FEATURES, dtype=bool), "bool values"),
+        (
+            "projection",
+            np.full((N_FEATURES, 3), 1e300),
+            r"1e\+300 at index \(0, 0\), beyond 1e\+13",
+        ),
+        (
+            "scale",
+            np.full(N_FEATURES, 1e-300),
+            r"'scale' must be at least 1e-09 .*; got 1e-300 at index 0",
+        ),
+        ("scale", np.zeros(N_FEATURES), "'scale' must be at least 1e-09"),
+    ],
+    ids=["complex", "str", "bool", "huge", "tiny-scale", "zero-scale"],
+)
+def test_load_refuses_arrays_that_are_not_an_encoders(tmp_path, key, value, says) -> None:
+    # was: complex lost its imaginary part, "0.5" was parsed, bools taken as
+    # 0 and 1, and scale 1e-300 with projection 1e300 made every embedding NaN
+    state = _state()
+    state[key] = value
+    path = tmp_path / "tampered.npz"
+    np.savez(path, **state)
+    with pytest.raises(ParameterError, match=says):
+        FeatureEncoder.load(path)
+    with pytest.raises(ParameterError, match=says):
+        FeatureEncoder(**state)
+
+
+def test_an_encoder_within_the_bounds_gives_finite_embeddings() -> None:
+    state = _state()
+    state["scale"][:] = 1e-9
+    state["projection"][:] = 1e13
+    window = skeleton.prepare(standing()[None].repeat(FRAMES, axis=0))
+    assert np.isfinite(FeatureEncoder(**state).encode(window)).all()
+
+
 def test_ragged_or_masked_clips_are_refused_by_name() -> None:
     # was: encode raised a raw numpy ValueError for ragged nested lists, and a
     # masked window had its mask dropped
