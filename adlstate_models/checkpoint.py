@@ -5,7 +5,8 @@ A checkpoint is a dict of plain values and tensors, loaded with
 Every other way a file can be malformed (keys missing or extra, a config
 out of :data:`~adlstate_models.config.LIMITS` or building a model of more
 than :data:`MAX_PARAMETERS` parameters, counted before any is allocated,
-weights of other names or shapes) is a :class:`CheckpointError` too.
+weights of other names, shapes or kinds, or holding NaN or infinity) is a
+:class:`CheckpointError` too.
 """
 
 from __future__ import annotations
@@ -183,7 +184,17 @@ def build_model(name: Any, config: Any, state: Any, where: str) -> POVNet:
 
 def check_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
     """Raise :class:`CheckpointError` unless ``state`` has exactly ``model``'s
-    weight names and shapes (``model`` may live on the meta device)."""
+    weight names and shapes, and values it can take (``model`` may live on the
+    meta device).
+
+    Each tensor must be a dense CPU tensor; where the model's is
+    floating-point, a floating-point one (float16 pretrained files included)
+    whose values are finite once cast to the model's dtype (NaN or infinite
+    weights give NaN embeddings); elsewhere (counters such as BatchNorm's
+    ``num_batches_tracked``) a real one. A complex tensor would lose its
+    imaginary part and a bool or integer one would be read as weights; each
+    is refused, naming the tensor.
+    """
     if not isinstance(state, dict) or not all(
         isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
     ):
@@ -216,3 +227,30 @@ def load_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
         raise CheckpointError(
             f"{where!r} holds weights that cannot be loaded ({str(exc).splitlines()[0]}).", where
         ) from None
+    expected_dtypes = {name: t.dtype for name, t in model.state_dict().items()}
+    for name, tensor in state.items():
+        problem = _weight_problem(tensor, expected_dtypes[name])
+        if problem is not None:
+            raise CheckpointError(
+                f"{where!r} holds weight {name!r} that the model cannot take: {problem}.", name
+            )
+
+
+def _weight_problem(tensor: torch.Tensor, expected: torch.dtype) -> str | None:
+    """Why ``tensor`` cannot be copied into a model tensor of dtype ``expected``, or None."""
+    if tensor.layout != torch.strided or tensor.device.type != "cpu":
+        return f"a {tensor.layout} tensor on {tensor.device}, not a dense CPU tensor"
+    if tensor.is_complex() or tensor.dtype == torch.bool:
+        return f"{tensor.dtype} values are not real numbers"
+    if expected.is_floating_point:
+        if not tensor.is_floating_point():
+            return f"{tensor.dtype} values where the model holds {expected} weights"
+        # cast first: a float64 value beyond float32's range becomes inf when copied
+        finite = torch.isfinite(tensor.to(expected))
+        if not bool(finite.all()):
+            index = tuple(int(i) for i in torch.nonzero(~finite)[0])
+            value = tensor[index].item() if index else tensor.item()
+            return f"{value} at index {index}: weights must be finite"
+    elif tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+        return "NaN or infinity"
+    return None

@@ -32,7 +32,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from adlstate.errors import UnknownLabelError
+from adlstate.errors import AdlStateError, UnknownLabelError
+from adlstate.validation import check_path
 from adlstate_models.checkpoint import CheckpointError, build_model
 from adlstate_models.config import POVNetConfig
 from adlstate_models.encoder import POVNetEncoder
@@ -102,6 +103,18 @@ def _read(path: Path) -> dict[str, Any]:
         raise CheckpointError(f"{str(path)!r} holds no list of members.", type(members).__name__)
     if not isinstance(labels, list) or not all(isinstance(label, str) for label in labels):
         raise CheckpointError(f"{str(path)!r} holds no list of activity names.", labels)
+    config: Any = payload.get("config")
+    try:
+        classes = POVNetConfig.from_dict(config).classes
+    except (AdlStateError, TypeError) as exc:
+        raise CheckpointError(f"{str(path)!r} holds an invalid config ({exc}).", config) from None
+    # the names are the head's classes, one each: a mismatch only shows later, as
+    # a head_rule refused or a class named wrongly
+    if len(labels) != classes:
+        raise CheckpointError(
+            f"{str(path)!r} names {len(labels)} activities for a head of {classes} classes.",
+            len(labels),
+        )
     return payload
 
 
@@ -116,8 +129,13 @@ def load_pretrained(name: str, *, path: str | os.PathLike[str] | None = None) ->
     ------
     UnknownLabelError
         For an unknown name, listing the available ones.
+    ParameterError
+        For a ``path`` that is not a file path.
     CheckpointError
-        For a file that is not a pretrained file of this version.
+        For a file that is not a pretrained file of this version, or whose
+        activity names, config or weights (as
+        :func:`~adlstate_models.checkpoint.check_weights` checks them) do
+        not fit each other.
 
     Example
     -------
@@ -135,7 +153,7 @@ def load_pretrained(name: str, *, path: str | os.PathLike[str] | None = None) ->
         with resources.as_file(resources.files("adlstate_models") / "weights" / filename) as file:
             payload = _read(Path(file))
     else:
-        payload = _read(Path(path))
+        payload = _read(Path(check_path(path, "path")))
     where = str(path) if path is not None else filename
     # fp16 weights are cast to the model's float32 as they are copied in
     members = [

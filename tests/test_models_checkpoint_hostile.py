@@ -26,6 +26,20 @@ def _first(state):
     return next(iter(state))
 
 
+def _change_first(payload, change) -> None:
+    """Replace the first floating-point weight by ``change`` of it."""
+    state = payload["state_dict"]
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    state[name] = change(state[name])
+
+
+def _change_counter(payload, change) -> None:
+    """Replace the first integer buffer (a BatchNorm counter) by ``change`` of it."""
+    state = payload["state_dict"]
+    name = next(k for k, v in state.items() if not v.is_floating_point())
+    state[name] = change(state[name])
+
+
 CASES = {
     "missing-config": lambda p: p.pop("config"),
     "config-None": lambda p: p.__setitem__("config", None),
@@ -45,6 +59,20 @@ CASES = {
     "state-wrong-shape": lambda p: p["state_dict"].__setitem__(
         _first(p["state_dict"]), torch.zeros(3, 3, 3)
     ),
+    # was: loaded (NaN weights give NaN embeddings; complex lost its imaginary
+    # part; integers and bools were copied in as weights)
+    "state-nan": lambda p: _change_first(p, lambda t: torch.full_like(t, float("nan"))),
+    "state-inf": lambda p: _change_first(p, lambda t: torch.full_like(t, float("-inf"))),
+    "state-float64-beyond-float32": lambda p: _change_first(
+        p, lambda t: torch.full(t.shape, 1e300, dtype=torch.float64)
+    ),
+    "state-complex": lambda p: _change_first(p, lambda t: t.to(torch.complex64)),
+    "state-int64": lambda p: _change_first(p, lambda t: t.to(torch.int64)),
+    "state-bool": lambda p: _change_first(p, lambda t: t > 0),
+    "state-sparse": lambda p: _change_first(p, lambda t: t.to_sparse()),
+    "state-meta": lambda p: _change_first(p, lambda t: torch.empty(t.shape, device="meta")),
+    "state-counter-complex": lambda p: _change_counter(p, lambda t: t.to(torch.complex64)),
+    "state-counter-nan": lambda p: _change_counter(p, lambda t: t.double() * float("nan")),
     "extra-key": lambda p: p.__setitem__("payload", 1),
     "model-unknown": lambda p: p.__setitem__("model", "resnet"),
     "model-list": lambda p: p.__setitem__("model", ["povnet_plus"]),
@@ -111,3 +139,22 @@ def test_load_weights_refuses_what_resuming_would_choke_on(payload) -> None:
     with pytest.raises(CheckpointError, match="other shapes"):
         load_weights(model, state, "resume.pt")
     load_weights(model, payload["state_dict"], "resume.pt")
+
+
+def test_weights_of_the_wrong_kind_are_named(payload, tmp_path) -> None:
+    changed = dict(payload, state_dict=dict(payload["state_dict"]))
+    _change_first(changed, lambda t: torch.full_like(t, float("nan")))
+    path = tmp_path / "nan.pt"
+    torch.save(changed, path)
+    name = next(k for k, v in payload["state_dict"].items() if v.is_floating_point())
+    with pytest.raises(CheckpointError, match=f"weight '{name}'.*nan at index \\(0,"):
+        am.load_model(path)
+
+
+def test_a_half_precision_state_still_loads(payload) -> None:
+    # pretrained files hold float16 weights; counters may come as floats too
+    from adlstate_models.checkpoint import load_weights
+
+    model = am.create_model("povnet_plus_tiny", classes=4)
+    state = {k: v.half() for k, v in payload["state_dict"].items()}
+    load_weights(model, state, "half.pt")

@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import UnknownLabelError, skeleton  # noqa: E402
+from adlstate import ParameterError, UnknownLabelError, skeleton  # noqa: E402
 from adlstate_models.checkpoint import CheckpointError  # noqa: E402
 from adlstate_models.data import CITI_ACTIONS  # noqa: E402
 
@@ -72,6 +72,13 @@ def _shipped_payload() -> dict:
         return torch.load(file, map_location="cpu", weights_only=True)
 
 
+def _change_first(payload: dict, change) -> None:
+    """Replace the first member's first tensor by ``change`` of it."""
+    member = payload["members"][0]
+    name = next(iter(member))
+    member[name] = change(member[name])
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
@@ -83,6 +90,15 @@ def _shipped_payload() -> dict:
         (lambda p: p.update(config=None), "invalid config"),
         (lambda p: p["config"].update(embedding_dim=2**28), "invalid config"),
         (lambda p: p.update(model="resnet"), "unknown model"),
+        # was: loaded, and failed only later (head_rule), or named classes wrongly
+        (lambda p: p.update(labels=p["labels"][:3]), "names 3 activities for a head of 15"),
+        (lambda p: p.update(labels=[]), "names 0 activities"),
+        # was: loaded; every embedding NaN
+        (lambda p: _change_first(p, lambda t: torch.full_like(t, float("nan"))), "finite"),
+        (lambda p: _change_first(p, lambda t: t.float() * float("inf")), "finite"),
+        (lambda p: _change_first(p, lambda t: t.to(torch.complex64)), "not real numbers"),
+        (lambda p: _change_first(p, lambda t: t > 0), "not real numbers"),
+        (lambda p: _change_first(p, lambda t: t.to(torch.int64)), "int64 values where"),
     ],
 )
 def test_every_malformed_pretrained_file_is_a_checkpoint_error(tmp_path, change, message) -> None:
@@ -91,4 +107,11 @@ def test_every_malformed_pretrained_file_is_a_checkpoint_error(tmp_path, change,
     path = tmp_path / "bad.pt"
     torch.save(payload, path)
     with pytest.raises(CheckpointError, match=message):
+        am.load_pretrained("citi_pose", path=path)
+
+
+@pytest.mark.parametrize("path", [5, b"weights.pt", "", "a\x00b"])
+def test_a_path_that_is_not_a_file_path_is_refused(path) -> None:
+    # was: a raw TypeError from pathlib for an int
+    with pytest.raises(ParameterError, match="'path' parameter must be a file path"):
         am.load_pretrained("citi_pose", path=path)
