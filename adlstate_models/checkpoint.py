@@ -12,6 +12,8 @@ weights of other names, shapes or kinds, or holding NaN or infinity) is a
 from __future__ import annotations
 
 import os
+import pickle
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -29,6 +31,7 @@ __all__ = [
     "load_checkpoint",
     "load_model",
     "load_weights",
+    "read_trusted",
     "save_checkpoint",
 ]
 
@@ -70,25 +73,47 @@ def save_checkpoint(
     os.replace(temporary, path)
 
 
+def read_trusted(path: str | Path, what: str) -> Any:
+    """What ``torch.load(path, weights_only=True)`` gives: tensors and plain values only.
+
+    Every failure is a :class:`CheckpointError` naming ``path`` and ``what``
+    the file should be. A file holding other Python objects is refused as
+    not trusted; torch's own message, which suggests loading it again with
+    ``weights_only=False`` (which would run whatever code the file holds), is
+    not passed on.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise CheckpointError(
+            f"{str(path)!r} is not a trusted {what}: torch's safe loader refused it (it holds "
+            "Python objects other than tensors and plain values, or is damaged), and "
+            "adlstate_models loads files no other way.",
+            str(path),
+        ) from None
+    except Exception as exc:  # torch raises many kinds for foreign or unreadable files
+        first = str(exc).splitlines()[0] if str(exc) else repr(exc)
+        if "weights_only" in str(exc):  # advice to load unsafely, whatever the kind
+            first = "it is not a file of tensors and plain values"
+        raise CheckpointError(
+            f"{str(path)!r} is not a loadable {what} ({type(exc).__name__}: {first}).",
+            str(path),
+        ) from None
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The checkpoint's dict, loaded with ``weights_only=True``.
 
     Raises :class:`CheckpointError` for a file that is not one (including a
-    pickle that would run code, which ``weights_only`` refuses).
+    pickle that would run code, which ``weights_only`` refuses: it is not a
+    trusted checkpoint).
     """
     if not isinstance(path, (str, os.PathLike)):
         raise CheckpointError(
             f"The 'path' parameter must be a file path; got {type(path).__name__} {path!r}.",
             path,
         )
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for foreign or unsafe files
-        raise CheckpointError(
-            f"{os.fspath(path)!r} is not a loadable checkpoint ({type(exc).__name__}: "
-            f"{str(exc).splitlines()[0] if str(exc) else exc!r}).",
-            os.fspath(path),
-        ) from None
+    payload = read_trusted(os.fspath(path), "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(
             f"{os.fspath(path)!r} is not an adlstate_models checkpoint.", os.fspath(path)
@@ -213,20 +238,6 @@ def check_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
             f"{[(k, given[k], expected[k]) for k in shapes[:5]]}.",
             (missing, unknown, shapes),
         )
-
-
-def load_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
-    """``model.load_state_dict(state)``, every failure a :class:`CheckpointError`.
-
-    For a checkpoint read with :func:`load_checkpoint` (resuming training, say).
-    """
-    check_weights(model, state, where)
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError) as exc:  # e.g. a dtype that cannot be copied
-        raise CheckpointError(
-            f"{where!r} holds weights that cannot be loaded ({str(exc).splitlines()[0]}).", where
-        ) from None
     expected_dtypes = {name: t.dtype for name, t in model.state_dict().items()}
     for name, tensor in state.items():
         problem = _weight_problem(tensor, expected_dtypes[name])
@@ -254,3 +265,17 @@ def _weight_problem(tensor: torch.Tensor, expected: torch.dtype) -> str | None:
     elif tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
         return "NaN or infinity"
     return None
+
+
+def load_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
+    """``model.load_state_dict(state)``, every failure a :class:`CheckpointError`.
+
+    For a checkpoint read with :func:`load_checkpoint` (resuming training, say).
+    """
+    check_weights(model, state, where)
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, TypeError) as exc:  # e.g. a dtype that cannot be copied
+        raise CheckpointError(
+            f"{where!r} holds weights that cannot be loaded ({str(exc).splitlines()[0]}).", where
+        ) from None

@@ -34,7 +34,7 @@ from torch import nn
 
 from adlstate.errors import AdlStateError, UnknownLabelError
 from adlstate.validation import check_path
-from adlstate_models.checkpoint import CheckpointError, build_model
+from adlstate_models.checkpoint import CheckpointError, build_model, read_trusted
 from adlstate_models.config import POVNetConfig
 from adlstate_models.encoder import POVNetEncoder
 from adlstate_models.ensemble import Ensemble
@@ -84,12 +84,7 @@ def save_pretrained(
 
 
 def _read(path: Path) -> dict[str, Any]:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for foreign or unsafe files
-        raise CheckpointError(
-            f"{str(path)!r} is not a loadable pretrained file ({type(exc).__name__}).", str(path)
-        ) from None
+    payload = read_trusted(path, "pretrained file")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not an adlstate_models pretrained file.", path)
     if payload.get("version") != VERSION:

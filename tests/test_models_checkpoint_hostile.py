@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import tracemalloc
 
 import pytest
@@ -158,3 +159,19 @@ def test_a_half_precision_state_still_loads(payload) -> None:
     model = am.create_model("povnet_plus_tiny", classes=4)
     state = {k: v.half() for k, v in payload["state_dict"].items()}
     load_weights(model, state, "half.pt")
+
+
+@pytest.mark.parametrize("text", [b"hello", b"", b"PK\x03\x04not a zip"])
+def test_a_foreign_file_is_refused_without_advice_to_load_it_unsafely(tmp_path, text) -> None:
+    # was: torch's message, quoted, suggested weights_only=False (which runs
+    # whatever code the file holds)
+    path = tmp_path / "foreign.pt"
+    path.write_bytes(text)
+    with pytest.raises(CheckpointError, match=r"foreign\.pt") as refused:
+        am.load_checkpoint(path)
+    assert "weights_only" not in str(refused.value)
+    payload = {"format": "adlstate-models-checkpoint", "run": print}
+    path.write_bytes(pickle.dumps(payload, protocol=2))
+    with pytest.raises(CheckpointError, match="is not a trusted checkpoint") as refused:
+        am.load_checkpoint(path)
+    assert "weights_only" not in str(refused.value)

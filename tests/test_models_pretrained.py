@@ -59,8 +59,9 @@ def test_unknown_names_and_foreign_files_are_refused(tmp_path) -> None:
         am.load_pretrained("imagenet")
     path = tmp_path / "evil.pt"
     torch.save({"format": am.pretrained.FORMAT, "version": 1, "run": os.system}, path)
-    with pytest.raises(CheckpointError, match="not a loadable"):
+    with pytest.raises(CheckpointError, match="not a trusted pretrained file") as refused:
         am.load_pretrained("citi_pose", path=path)
+    assert "weights_only" not in str(refused.value)  # no advice to load it unsafely
     torch.save({"format": "something else"}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not an adlstate_models pretrained"):
         am.load_pretrained("citi_pose", path=tmp_path / "other.pt")

@@ -178,7 +178,7 @@ def test_a_malicious_pickle_is_refused_without_running(tmp_path) -> None:
         os.remove(marker)
     path = tmp_path / "evil.pt"
     torch.save({"format": "adlstate-models-checkpoint", "version": 1, "payload": _Exploit()}, path)
-    with pytest.raises(CheckpointError, match="not a loadable checkpoint"):
+    with pytest.raises(CheckpointError, match="not a trusted checkpoint"):
         am.load_checkpoint(path)
     assert not os.path.exists(marker)
     raw = tmp_path / "raw.pkl"
