@@ -124,13 +124,19 @@ class POVNetEncoder:
     def logits(self, embeddings: NDArray[np.float64]) -> NDArray[np.float64]:
         """The classifier head's logits (N, classes) of embeddings (N, output_dim)
         that this encoder made (:meth:`encode`); the motion part of e_o, where the
-        config includes it, is not the head's input and is dropped."""
-        values = np.asarray(embeddings, dtype=np.float32)
-        if values.ndim != 2 or values.shape[1] != self.embedding_dim:
+        config includes it, is not the head's input and is dropped.
+
+        Raises :class:`~adlstate.ShapeError` for embeddings of another shape or
+        that are not real numbers, :class:`~adlstate.NonFiniteError` for NaN,
+        infinity or values beyond :data:`adlstate.validation.VALUE_MAX`, which
+        no encoder makes (the head would give NaN logits)."""
+        checked = as_float_array(embeddings, "embeddings", ndim=2)
+        if checked.shape[1] != self.embedding_dim:
             raise ShapeError(
-                f"The 'embeddings' must be (N, {self.embedding_dim}); got {values.shape}.",
-                values.shape,
+                f"The 'embeddings' must be (N, {self.embedding_dim}); got {checked.shape}.",
+                checked.shape,
             )
+        values = checked.astype(np.float32)
         features = values[:, self.config.joints :] if self.config.include_motion else values
         with torch.inference_mode():
             logits = self.model.forward_head(torch.from_numpy(np.ascontiguousarray(features)))

@@ -10,6 +10,7 @@ torch = pytest.importorskip("torch", exc_type=ImportError)
 import adlstate_models as am  # noqa: E402
 from adlstate import (  # noqa: E402
     Encoder,
+    NonFiniteError,
     ParameterError,
     ShapeError,
     Tracker,
@@ -118,3 +119,26 @@ def test_the_head_rule_scores_the_models_own_logits(include_motion) -> None:
     )
     with pytest.raises(ShapeError, match=r"\(N, \d+\)"):
         encoder.logits(embeddings[:, :5])
+
+
+@pytest.mark.parametrize(
+    ("embeddings", "error", "says"),
+    [
+        (lambda d: np.array([["a"] * d]), ShapeError, "str values"),
+        (lambda d: np.ones((1, d)) + 1j, ShapeError, "complex values"),
+        (lambda d: np.ones((1, d), dtype=bool), ShapeError, "bool values"),
+        (lambda d: [[1.0] * d, [1.0]], ShapeError, "real numeric array"),
+        (lambda d: np.full((1, d), np.nan), NonFiniteError, "finite; got nan"),
+        (lambda d: np.full((1, d), 1e300), NonFiniteError, r"1e\+13 in magnitude"),
+        (lambda d: np.ones(d), ShapeError, "2-d array"),
+    ],
+    ids=["str", "complex", "bool", "ragged", "nan", "1e300", "1-d"],
+)
+def test_logits_validates_embeddings_as_encode_does_joints(embeddings, error, says) -> None:
+    # was: a raw ValueError for strings, NaN logits for NaN or 1e300, complex
+    # silently truncated
+    model = am.create_model("povnet_plus_pose", classes=4)
+    encoder = am.POVNetEncoder(model)
+    with pytest.raises(error, match=says):
+        encoder.logits(embeddings(encoder.embedding_dim))
+    assert np.isfinite(encoder.logits(np.full((2, encoder.embedding_dim), 1e13))).all()
