@@ -5,12 +5,15 @@ A checkpoint is a dict of plain values and tensors, loaded with
 Every other way a file can be malformed (keys missing or extra, a config
 out of :data:`~adlstate_models.config.LIMITS` or building a model of more
 than :data:`MAX_PARAMETERS` parameters, counted before any is allocated,
-weights of other names or shapes) is a :class:`CheckpointError` too.
+weights of other names, shapes or kinds, or holding NaN or infinity) is a
+:class:`CheckpointError` too.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -28,6 +31,7 @@ __all__ = [
     "load_checkpoint",
     "load_model",
     "load_weights",
+    "read_trusted",
     "save_checkpoint",
 ]
 
@@ -69,25 +73,47 @@ def save_checkpoint(
     os.replace(temporary, path)
 
 
+def read_trusted(path: str | Path, what: str) -> Any:
+    """What ``torch.load(path, weights_only=True)`` gives: tensors and plain values only.
+
+    Every failure is a :class:`CheckpointError` naming ``path`` and ``what``
+    the file should be. A file holding other Python objects is refused as
+    not trusted; torch's own message, which suggests loading it again with
+    ``weights_only=False`` (which would run whatever code the file holds), is
+    not passed on.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise CheckpointError(
+            f"{str(path)!r} is not a trusted {what}: torch's safe loader refused it (it holds "
+            "Python objects other than tensors and plain values, or is damaged), and "
+            "adlstate_models loads files no other way.",
+            str(path),
+        ) from None
+    except Exception as exc:  # torch raises many kinds for foreign or unreadable files
+        first = str(exc).splitlines()[0] if str(exc) else repr(exc)
+        if "weights_only" in str(exc):  # advice to load unsafely, whatever the kind
+            first = "it is not a file of tensors and plain values"
+        raise CheckpointError(
+            f"{str(path)!r} is not a loadable {what} ({type(exc).__name__}: {first}).",
+            str(path),
+        ) from None
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The checkpoint's dict, loaded with ``weights_only=True``.
 
     Raises :class:`CheckpointError` for a file that is not one (including a
-    pickle that would run code, which ``weights_only`` refuses).
+    pickle that would run code, which ``weights_only`` refuses: it is not a
+    trusted checkpoint).
     """
     if not isinstance(path, (str, os.PathLike)):
         raise CheckpointError(
             f"The 'path' parameter must be a file path; got {type(path).__name__} {path!r}.",
             path,
         )
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for foreign or unsafe files
-        raise CheckpointError(
-            f"{os.fspath(path)!r} is not a loadable checkpoint ({type(exc).__name__}: "
-            f"{str(exc).splitlines()[0] if str(exc) else exc!r}).",
-            os.fspath(path),
-        ) from None
+    payload = read_trusted(os.fspath(path), "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(
             f"{os.fspath(path)!r} is not an adlstate_models checkpoint.", os.fspath(path)
@@ -183,7 +209,17 @@ def build_model(name: Any, config: Any, state: Any, where: str) -> POVNet:
 
 def check_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
     """Raise :class:`CheckpointError` unless ``state`` has exactly ``model``'s
-    weight names and shapes (``model`` may live on the meta device)."""
+    weight names and shapes, and values it can take (``model`` may live on the
+    meta device).
+
+    Each tensor must be a dense CPU tensor; where the model's is
+    floating-point, a floating-point one (float16 pretrained files included)
+    whose values are finite once cast to the model's dtype (NaN or infinite
+    weights give NaN embeddings); elsewhere (counters such as BatchNorm's
+    ``num_batches_tracked``) a real one. A complex tensor would lose its
+    imaginary part and a bool or integer one would be read as weights; each
+    is refused, naming the tensor.
+    """
     if not isinstance(state, dict) or not all(
         isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
     ):
@@ -202,6 +238,33 @@ def check_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:
             f"{[(k, given[k], expected[k]) for k in shapes[:5]]}.",
             (missing, unknown, shapes),
         )
+    expected_dtypes = {name: t.dtype for name, t in model.state_dict().items()}
+    for name, tensor in state.items():
+        problem = _weight_problem(tensor, expected_dtypes[name])
+        if problem is not None:
+            raise CheckpointError(
+                f"{where!r} holds weight {name!r} that the model cannot take: {problem}.", name
+            )
+
+
+def _weight_problem(tensor: torch.Tensor, expected: torch.dtype) -> str | None:
+    """Why ``tensor`` cannot be copied into a model tensor of dtype ``expected``, or None."""
+    if tensor.layout != torch.strided or tensor.device.type != "cpu":
+        return f"a {tensor.layout} tensor on {tensor.device}, not a dense CPU tensor"
+    if tensor.is_complex() or tensor.dtype == torch.bool:
+        return f"{tensor.dtype} values are not real numbers"
+    if expected.is_floating_point:
+        if not tensor.is_floating_point():
+            return f"{tensor.dtype} values where the model holds {expected} weights"
+        # cast first: a float64 value beyond float32's range becomes inf when copied
+        finite = torch.isfinite(tensor.to(expected))
+        if not bool(finite.all()):
+            index = tuple(int(i) for i in torch.nonzero(~finite)[0])
+            value = tensor[index].item() if index else tensor.item()
+            return f"{value} at index {index}: weights must be finite"
+    elif tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+        return "NaN or infinity"
+    return None
 
 
 def load_weights(model: nn.Module, state: dict[str, Any], where: str) -> None:

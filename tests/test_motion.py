@@ -160,3 +160,31 @@ def test_explain_names_the_joints_that_drove_the_decision() -> None:
     inside = gate.explain(np.full(4, 0.5))
     assert inside.is_adl and inside.drivers[0][0] == "joint_0"
     assert inside.margin == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda bad: mean_motion(bad), "motion"),
+        (lambda bad: MotionGate(0.1, 1.0).is_adl(bad), "motion"),
+        (lambda bad: MotionGate(0.1, 1.0).explain(bad), "motion"),
+        (lambda bad: MotionGate.fit(bad), "motions"),
+    ],
+    ids=["mean_motion", "is_adl", "explain", "fit"],
+)
+def test_ragged_motion_is_refused_by_name(call, name) -> None:
+    # was: a raw numpy ValueError from np.asarray, before the motion was validated
+    with pytest.raises(ShapeError, match=f"'{name}' parameter must be a real numeric array"):
+        call([[1.0, 2.0], [1.0]])
+    with pytest.raises(ShapeError, match="bool values"):
+        call(np.ones((3, 19), dtype=bool))
+
+
+def test_fit_refuses_a_band_wider_than_its_maximum() -> None:
+    # was: width=1e308 gave m_max = 1.8e308
+    motions = np.random.default_rng(0).random((5, 19)) + 0.1
+    for width in (1e308, MotionGate.MAX_WIDTH * 1.01):
+        with pytest.raises(ParameterError, match=r"'width'.*<= 20\.0"):
+            MotionGate.fit(motions, width=width)
+    widest = MotionGate.fit(motions, width=MotionGate.MAX_WIDTH)
+    assert widest.m_max < 1e300 and widest.m_min > 0
