@@ -537,6 +537,8 @@ def _corpus() -> list[tuple[str, object]]:
         ("embedding-spaces", record("embedding", ("00 " * 64)[: 8 * DIM])),
         ("embedding-nan", record("embedding", np.full(DIM, np.nan, "<f4").tobytes().hex())),
         ("embedding-number", record("embedding", 12)),
+        # finite in float32, but beyond the bound within which squared distances stay finite
+        ("embedding-1e20", record("embedding", np.full(DIM, 1e20, "<f4").tobytes().hex())),
         ("motion-negative", record("motion", np.full(19, -1.0, "<f4").tobytes().hex())),
         ("missing-field", drop("ts")),
         ("missing-original-id", drop("original_id")),

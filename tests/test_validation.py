@@ -328,14 +328,8 @@ CALLS = [
     ("FeatureEncoder.save(path)", {"str"}, lambda t, bad: _ENCODER.save(bad)),
 ]
 
+
 #: (call, bad value) pairs known to escape, fixed outside this module's reach.
-KNOWN = {
-    ("detect_changes(baseline)", "ragged"): (
-        "adlstate/trends/changes.py takes np.asarray(baseline) before validating it"
-    ),
-}
-
-
 @pytest.mark.parametrize("bad_key", sorted(BAD))
 @pytest.mark.parametrize(("name", "valid", "call"), CALLS, ids=[c[0] for c in CALLS])
 def test_every_public_function_refuses_bad_values_with_an_adlstate_error(
@@ -343,8 +337,6 @@ def test_every_public_function_refuses_bad_values_with_an_adlstate_error(
 ) -> None:
     if bad_key in valid:
         pytest.skip(f"{bad_key} is a valid value of {name}")
-    if (name, bad_key) in KNOWN:
-        pytest.xfail(KNOWN[name, bad_key])
     before = seeded_tracker.store.count()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the refusal is what is tested, not warnings

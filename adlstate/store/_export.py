@@ -25,7 +25,13 @@ from adlstate.errors import AdlStateError, StoreError
 from adlstate.state import STATES
 from adlstate.store.codec import decode
 from adlstate.store.schema import observations
-from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name, check_path
+from adlstate.validation import (
+    TIMESTAMP_MAX,
+    TIMESTAMP_MIN,
+    VALUE_MAX,
+    check_name,
+    check_path,
+)
 
 FORMAT = "adlstate-user-export"
 VERSION = 1
@@ -75,8 +81,11 @@ def _blob(value: Any, column: str, width: int, *, nonnegative: bool) -> bytes:
     if len(blob) != 4 * width:  # fromhex skips spaces
         raise ValueError(f"{column!r} must be {8 * width} hex digits without spaces")
     array = decode(blob, width, name=column)
-    if not np.isfinite(array).all():
-        raise ValueError(f"{column!r} holds NaN or infinity")
+    if not (np.abs(array) <= VALUE_MAX).all():  # NaN fails too
+        raise ValueError(
+            f"{column!r} holds NaN, infinity or a value beyond {VALUE_MAX:g} in magnitude, "
+            "which adlstate never stores"
+        )
     if nonnegative and (array < 0).any():
         raise ValueError(f"{column!r} holds negative path lengths")
     return blob

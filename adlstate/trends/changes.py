@@ -86,7 +86,10 @@ def detect_changes(
     if baseline is None:
         mask = np.arange(series.shape[0]) < max(2, series.shape[0] // 4)
     else:
-        mask = np.asarray(baseline)
+        try:
+            mask = np.asarray(baseline)
+        except ValueError:  # ragged nested lists
+            mask = np.empty(0, dtype=object)
         if mask.dtype != np.bool_ or mask.shape != series.shape:
             raise ParameterError(
                 f"The 'baseline' must be a boolean mask of the {series.shape[0]} windows; got "
