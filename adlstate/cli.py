@@ -141,14 +141,30 @@ def _require_store(url: str) -> None:
         _fail(f"no store at {str(path)!r}; only `adlstate seed` creates one (seed it first)")
 
 
-def _files_a_new_store_makes(url: str) -> list[Path]:
-    """The files opening a store at ``url`` would create (the database and SQLite's
-    side files), those not there yet; none where a database is there already."""
+def _claim_a_new_store(url: str) -> list[Path]:
+    """Create the database file at ``url`` if there is none, exclusively, and return
+    it with SQLite's side files not there yet: what a failed ``seed`` may remove.
+    None where a database is there already, or another process made it first."""
     path = None if _is_server(url) else _sqlite_path(url)
-    if path is None or path.exists():
+    if path is None:
         return []
-    candidates = [path, Path(f"{path}-wal"), Path(f"{path}-shm")]
-    return [candidate for candidate in candidates if not candidate.exists()]
+    side = [Path(f"{path}-wal"), Path(f"{path}-shm")]
+    try:
+        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+    except FileExistsError:
+        return []
+    except OSError:
+        return []  # opening the store reports why the path cannot be written
+    return [path, *(candidate for candidate in side if not candidate.exists())]
+
+
+def _unseeded(url: str) -> bool:
+    """Whether the store at ``url`` holds no seed (False where it cannot be read)."""
+    try:
+        with Store(url) as store:
+            return store.latest_seed() is None
+    except AdlStateError:
+        return False
 
 
 def _open_store(url: str, *, create: bool = False) -> Store:
@@ -463,7 +479,7 @@ def seed(data: str, reseed: bool, url: str, as_json: bool) -> None:
     (see Tracker.seed). Creates the store at a path if there is none.
     """
     labels, embeddings, motions, groups = _load_seed_file(data)
-    made = _files_a_new_store_makes(url)
+    made = _claim_a_new_store(url)
     try:
         with _open_tracker(url, create=True) as tracker:
             try:
@@ -479,9 +495,11 @@ def seed(data: str, reseed: bool, url: str, as_json: bool) -> None:
             )
             gate = tracker.gate
     except BaseException:
-        # a store this command made and could not seed is no store: only `seed` makes one
-        for path in made:
-            path.unlink(missing_ok=True)
+        # A store this command made and could not seed is no store (only `seed` makes
+        # one), unless another process seeded it meanwhile: theirs, kept.
+        if made and _unseeded(url):
+            for path in made:
+                path.unlink(missing_ok=True)
         raise
     _emit(as_json, {"seed_version": version, "m_min": gate.m_min, "m_max": gate.m_max}, text)
 

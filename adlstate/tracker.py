@@ -20,7 +20,7 @@ import math
 import os
 import threading
 import time
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -49,7 +49,7 @@ from adlstate.population import Population, group_entries, stored_groups
 from adlstate.profile import UserProfile
 from adlstate.state import State
 from adlstate.store import ConcurrentWriteError, Store, Writer, shown_url
-from adlstate.store.codec import encode
+from adlstate.store.codec import CorruptDataError, encode
 from adlstate.validation import (
     as_float_array,
     as_stored,
@@ -94,6 +94,11 @@ class _DeletedUserError(Exception):
     def __init__(self, name: str) -> None:
         super().__init__(name)
         self.name = name
+
+
+def _small_classes(labels: list[str]) -> dict[str, int]:
+    """The classes of ``labels`` with fewer than NEW_CLASS_MIN members, and their sizes."""
+    return {label: n for label, n in Counter(labels).items() if n < NEW_CLASS_MIN}
 
 
 def _timestamps(values: Any, n: int) -> list[float]:
@@ -294,14 +299,13 @@ class Tracker:
         record = self.store.latest_seed()
         assert record is not None
         labels, embeddings, _ = self.store.seed_data(seed_id)
-        counts = {label: labels.count(label) for label in dict.fromkeys(labels)}
-        small = {label: n for label, n in counts.items() if n < NEW_CLASS_MIN}
+        small = _small_classes(labels)
         if small:
             # seed() refuses such a class: its calibration was never computed
-            raise StoreError(
+            raise CorruptDataError(
                 f"Seed {seed_id} is damaged: every seed class has at least {NEW_CLASS_MIN} "
                 f"members; the stored seed has {small}.",
-                small,
+                ("label", f"seed {seed_id}", small),
             )
         wide = embeddings.astype(np.float64)
         keys = np.asarray(labels, dtype=object)
@@ -403,8 +407,7 @@ class Tracker:
                     f"length >= 1; got {len(label_list)}, {array.shape[0]} and {motion.shape[0]}.",
                     (len(label_list), array.shape[0], motion.shape[0]),
                 )
-            counts = {label: label_list.count(label) for label in dict.fromkeys(label_list)}
-            small = {label: n for label, n in counts.items() if n < NEW_CLASS_MIN}
+            small = _small_classes(label_list)
             if small:
                 raise ParameterError(
                     f"Every seed class needs at least {NEW_CLASS_MIN} members; got {small}.", small

@@ -518,6 +518,20 @@ def test_a_seed_that_fails_removes_only_the_store_it_made(seeded_db, tmp_path) -
         assert tracker.seed_version == 1
 
 
+def test_a_failed_seed_removes_no_store_another_process_made_or_seeded(seeded_db, tmp_path) -> None:
+    # was: the files to remove were listed before the store was opened, so a seed
+    # that lost a race for a new path (AlreadySeededError) unlinked the winner's store
+    from adlstate import cli
+
+    path = (tmp_path / "race.db").resolve()
+    claimed = cli._claim_a_new_store(str(path))
+    assert claimed == [path, Path(f"{path}-wal"), Path(f"{path}-shm")]
+    assert cli._claim_a_new_store(str(path)) == []  # the second process made none
+    db, _ = seeded_db
+    assert not cli._unseeded(db)  # seeded meanwhile: kept
+    assert cli._unseeded(str(path))  # the claimed file, still empty: removable
+
+
 def test_a_window_longer_than_a_store_holds_is_refused(seeded_db) -> None:
     # was: OverflowError from timedelta, a traceback
     db, _ = seeded_db

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -17,9 +18,15 @@ from alembic.runtime.migration import MigrationContext
 from adlstate import ParameterError, SchemaError, StoreError, Tracker, UnknownUserError
 from adlstate.simulate import World
 from adlstate.store import Store, _migrate
-from adlstate.store.codec import CorruptDataError, decode, encode
+from adlstate.store.codec import CorruptDataError, decode, encode, encode_float64
 from adlstate.store.integrity import rebuild, verify
-from adlstate.store.schema import class_stats, metadata, observations, seed_embeddings
+from adlstate.store.schema import (
+    class_stats,
+    metadata,
+    observations,
+    seed_calibration,
+    seed_embeddings,
+)
 
 WORKERS = Path(__file__).with_name("workers.py")
 
@@ -791,6 +798,26 @@ def test_an_unreachable_or_unparsable_server_is_refused_in_one_line_without_its_
     assert PASSWORD not in str(bad.value) and PASSWORD not in repr(bad.value.value)
 
 
+@pytest.mark.parametrize(
+    "url",
+    [
+        # was: parsed as password "se", host "cret@127.0.0.1", shown "ann:***@cret@..."
+        f"postgresql://ann:se@{PASSWORD}@127.0.0.1:1/adl",
+        # was: render_as_string hides the password, not a password in the query
+        f"postgresql://ann@127.0.0.1:1/adl?password={PASSWORD}",
+        # was: the whole URL in the message and the value
+        f"postgresql://ann:{PASSWORD}@127.0.0.1:1/adl\x00",
+    ],
+    ids=["at-in-password", "password-in-query", "nul"],
+)
+def test_no_form_of_a_server_url_shows_its_password(url) -> None:
+    with pytest.raises((StoreError, ParameterError)) as refused:
+        Store(url)
+    shown = str(refused.value) + repr(refused.value.value)
+    assert PASSWORD not in shown, shown
+    assert len(str(refused.value).splitlines()) == 1
+
+
 def test_an_emptied_revision_table_is_refused_untouched(durable_url) -> None:
     # was: the migrations ran again, a write that failed on "table adlstate_meta
     # already exists"
@@ -895,4 +922,48 @@ def test_a_stored_vector_that_is_not_finite_is_refused_and_nothing_is_written(
             reopened.observe("ann", e[8], m[8])  # loads ann's classes
         finally:
             reopened.close()
+    assert _dump_of(durable_url) == before
+
+
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"centroid": encode_float64(np.full(16, np.nan))}, "centroid of the snapshot"),
+        ({"mean_distance": math.inf}, "'mean_distance' of the snapshot"),
+        ({"variance": -1.0}, "'variance' of the snapshot"),
+        ({"n": 0}, "'n' of the snapshot"),
+    ],
+    ids=["centroid-nan", "mean-distance-inf", "variance-negative", "n-0"],
+)
+def test_a_class_snapshot_adlstate_never_writes_is_refused_and_nothing_is_written(
+    make_tracker, durable_url, change, named
+) -> None:
+    # was: a NaN centroid and an infinite D_k opened, and observe stored a "seen"
+    # with d_min nan and d_k inf
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 9)
+    tracker.observe_many("ann", e[:8], m[:8], labels=["adl_00"] * 8)
+    tracker.close()  # writes the class's snapshot
+    before = _tamper(durable_url, sa.update(class_stats).values(**change))
+    with pytest.raises(CorruptDataError, match=named):
+        reopened = Tracker(durable_url)
+        try:
+            reopened.observe("ann", e[8], m[8])  # loads ann's classes
+        finally:
+            reopened.close()
+    assert _dump_of(durable_url) == before
+
+
+def test_stored_calibration_scores_that_are_not_finite_are_refused(
+    make_tracker, durable_url
+) -> None:
+    # was: read as they were, into the thresholds of every decision
+    world = World(dim=16, n_adls=4, seed=5)
+    make_tracker(durable_url, world=world).close()
+    before = _tamper(
+        durable_url, sa.update(seed_calibration).values(scores=encode_float64(np.full(9, np.nan)))
+    )
+    with pytest.raises(CorruptDataError, match=r"scores of seed 1 .* holds nan at index 0"):
+        Tracker(durable_url).close()
     assert _dump_of(durable_url) == before

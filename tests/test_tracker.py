@@ -21,6 +21,7 @@ from adlstate import (
 )
 from adlstate.calibration import calibration_size
 from adlstate.simulate import World
+from adlstate.store.codec import CorruptDataError
 from adlstate.tracker import State, Tracker
 
 DIM = 16
@@ -756,5 +757,6 @@ def test_a_seed_changed_outside_adlstate_is_refused_at_open(tmp_path, world, lab
             sa.update(seed_embeddings).where(seed_embeddings.c.position == 0).values(label=label)
         )
     engine.dispose()
-    with pytest.raises(StoreError, match=says):
+    with pytest.raises(CorruptDataError, match=says) as refused:
         Tracker(path)
+    assert refused.value.value[0] == "label"

@@ -34,6 +34,7 @@ survives power loss too, at the cost of one fsync per transaction.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -167,6 +168,10 @@ class UserLog:
 LogColumns = dict[str, Any]
 
 
+#: Query parameters of a URL that hold secrets (libpq takes the password there too).
+_SECRET_QUERY = frozenset({"password", "sslpassword"})
+
+
 def shown_url(url: str) -> str:
     """``url`` as a message may show it: its password hidden (``***``).
 
@@ -175,10 +180,18 @@ def shown_url(url: str) -> str:
     """
     if "://" not in url:
         return url
+    hidden = url.split("://", 1)[0] + "://..."
     try:
-        return sa.engine.make_url(url).render_as_string(hide_password=True)
+        parsed = sa.engine.make_url(url)
     except (sa.exc.ArgumentError, ValueError):
-        return url.split("://", 1)[0] + "://..."
+        return hidden
+    if parsed.host is not None and "@" in parsed.host:
+        # an @ in the password, not percent-encoded: the parser took part of it for the host
+        return hidden
+    query = {
+        key: "***" if key.lower() in _SECRET_QUERY else value for key, value in parsed.query.items()
+    }
+    return parsed.set(query=query).render_as_string(hide_password=True)
 
 
 def driver_message(exc: BaseException) -> str:
@@ -236,10 +249,14 @@ def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
 def _normalise_url(url: Any) -> tuple[str, bool]:
     text = os.fspath(url) if isinstance(url, (str, os.PathLike)) else None
     if not isinstance(text, str) or not text or "\x00" in text:
+        # a URL is not echoed: it may hold a password
+        url_like = isinstance(text, str) and "://" in text
         raise ParameterError(
             "The 'url' parameter of Store must be ':memory:', a path, or a sqlite:// or "
-            f"postgresql:// URL; got {url!r} instead.",
-            url,
+            "postgresql:// URL; got "
+            + ("a URL with a NUL character" if url_like else f"{url!r}")
+            + " instead.",
+            None if url_like else url,
         )
     if text in (":memory:", "sqlite://", "sqlite:///:memory:"):
         return "sqlite://", True
@@ -249,7 +266,9 @@ def _normalise_url(url: Any) -> tuple[str, bool]:
     if scheme in ("postgresql", "postgres", "postgresql+psycopg"):
         normalised = "postgresql+psycopg://" + rest
         try:
-            sa.engine.make_url(normalised)
+            host = sa.engine.make_url(normalised).host
+            if host is not None and "@" in host:
+                raise ValueError("an @ in the password")
         except (sa.exc.ArgumentError, ValueError):
             # not the parser's message: it may quote part of the password
             raise ParameterError(
@@ -724,6 +743,7 @@ class Store:
                 # a damaged entry named by its key, not only by the column
                 row.scores,
                 name=f"scores of seed {seed_id} ({row.kind!r}, {row.label!r}, {row.size})",
+                finite=True,
             )
             for row in rows
         }
@@ -1137,6 +1157,13 @@ def _newest(rows: Sequence[Any]) -> int:
 #: The columns of the class_stats read (_user_statements) after the label, None
 #: for the centroid (a blob).
 _SNAPSHOT_NUMBERS = ("n", None, "mean_distance", "variance", "last_observation")
+#: What a snapshot's statistics can be: a class of at least one member, finite
+#: distances and variances of at least 0 (NaN and infinity fail the range).
+_SNAPSHOT_RANGES: dict[str, tuple[float, float]] = {
+    "n": (1, math.inf),
+    "mean_distance": (0.0, math.inf),
+    "variance": (0.0, math.inf),
+}
 
 
 def _snapshots(rows: Sequence[Any]) -> dict[str, ClassSnapshot]:
@@ -1144,12 +1171,15 @@ def _snapshots(rows: Sequence[Any]) -> dict[str, ClassSnapshot]:
     for position, column in enumerate(_SNAPSHOT_NUMBERS, start=1):
         if column is not None:
             kind = _kind(class_stats.c[column])
-            check_values([row[position] for row in rows], column, kind, ids=names)
+            within = _SNAPSHOT_RANGES.get(column)
+            check_values([row[position] for row in rows], column, kind, within=within, ids=names)
     return {
         label: ClassSnapshot(
             label=label,
             n=int(n),
-            centroid=decode_float64(centroid, name="centroid"),
+            centroid=decode_float64(
+                centroid, name=f"centroid of the snapshot of class {label!r}", finite=True
+            ),
             mean_distance=float(mean_distance),
             variance=float(variance),
             last_observation=int(last),

@@ -84,7 +84,7 @@ def _blob(value: Any, column: str, width: int, *, nonnegative: bool) -> bytes:
     if not (np.abs(array) <= VALUE_MAX).all():  # NaN fails too
         raise ValueError(
             f"{column!r} holds NaN, infinity or a value beyond {VALUE_MAX:g} in magnitude, "
-            "which adlstate never stores"
+            "which adlstate no longer takes"
         )
     if nonnegative and (array < 0).any():
         raise ValueError(f"{column!r} holds negative path lengths")

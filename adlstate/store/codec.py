@@ -217,15 +217,19 @@ def encode_float64(array: Any) -> bytes:
 
 
 def decode_float64(
-    blob: Any, width: int | None = None, *, name: str = "blob"
+    blob: Any, width: int | None = None, *, name: str = "blob", finite: bool = False
 ) -> NDArray[np.float64]:
     """The float64 array behind :func:`encode_float64` (a writable copy):
-    ``width`` values when given, else every value in ``blob``.
+    ``width`` values when given, else every value in ``blob``. With
+    ``finite``, a value that is not finite is refused (what a decision reads;
+    :mod:`adlstate.store.integrity` reads without it, to report a mismatch).
 
     Raises
     ------
     CorruptBlobError
         ``blob`` does not hold exactly ``width`` values (naming ``name``).
+    CorruptDataError
+        With ``finite``, ``blob`` holds NaN or infinity (naming ``name``).
     """
     array = _decode(blob, _FLOAT64, None, name)
     if width is not None and array.shape[0] != width:
@@ -234,6 +238,14 @@ def decode_float64(
             f"were expected ({len(array) * _FLOAT64.itemsize} bytes, not "
             f"{width * _FLOAT64.itemsize}).",
             (name, array.shape[0] * _FLOAT64.itemsize, width * _FLOAT64.itemsize),
+        )
+    if finite and not np.isfinite(array).all():
+        index = int(np.flatnonzero(~np.isfinite(array))[0])
+        found = float(array[index])
+        raise CorruptDataError(
+            f"The stored {name!r} holds {found} at index {index}, which adlstate never stores "
+            "(it stores finite values); the store was changed outside adlstate.",
+            (name, index, found),
         )
     return array.copy()
 
