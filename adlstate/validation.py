@@ -58,6 +58,9 @@ _NOT_REAL = {
     "m": "timedelta",
     "V": "void",
 }
+# The kinds as_float_array looks at before converting: those above, refused,
+# and object arrays, whose elements it checks one by one.
+_CHECKED_KINDS = frozenset(_NOT_REAL) | {"O"}
 
 #: The longest user name or class label, in characters (both backends).
 NAME_MAX = 200
@@ -81,28 +84,17 @@ def as_float_array(
     ``ndim`` is the number of dimensions, a tuple of the numbers allowed, or
     None for any (the caller checks the shape itself). Raises
     :class:`ShapeError`, naming ``name``, for a value that is not a real
-    numeric array (ragged nested lists, complex, str, bool or datetime
-    values, a masked array that masks some value) or has the wrong number of
-    dimensions, and, with ``finite``, :class:`NonFiniteError` as
+    numeric array (None; ragged nested lists; complex, str, bool or datetime
+    values; an object array holding str, bytes, bool or None; a masked array
+    that masks some value, or a list or tuple of such masked arrays) or has
+    the wrong number of dimensions, and, with ``finite``, :class:`NonFiniteError` as
     :func:`check_finite` does. Callers that pass ``finite=False`` must prove
     finiteness themselves.
     """
-    try:
-        # ragged nested lists raise ValueError here: refused below, by name
-        given = value if isinstance(value, np.ndarray) else np.asarray(value)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
-            f"that numpy cannot convert ({exc}).",
-            value,
-        ) from None
-    kind = _NOT_REAL.get(given.dtype.kind)
-    if kind is not None:
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
-            f"of {kind} values (dtype {given.dtype}), which are not real numbers.",
-            value,
-        )
+    # an ndarray, the hot path (Tracker.observe), pays one isinstance here
+    given = value if isinstance(value, np.ndarray) else _convert(value, name)
+    if given.dtype.kind in _CHECKED_KINDS:
+        _refuse_not_real(value, given, name)
     try:
         array: NDArray[Any] = np.ascontiguousarray(given, dtype=dtype)
     except (TypeError, ValueError, OverflowError) as exc:  # objects that are not numbers
@@ -134,6 +126,81 @@ def as_float_array(
     if finite:
         check_finite(array, name)
     return array
+
+
+def _convert(value: Any, name: str) -> NDArray[Any]:
+    """``value``, not an ndarray, as one, refused (:class:`ShapeError`) where
+    numpy cannot convert it or would drop a mask of its elements."""
+    if value is None:  # numpy makes it a 0-d object array, which converts to NaN
+        raise ShapeError(f"The {name!r} parameter must be a real numeric array; got None.", value)
+    if isinstance(value, (list, tuple)):
+        _refuse_masked_elements(value, name)
+    try:
+        # ragged nested lists raise ValueError here: refused, by name
+        return np.asarray(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ShapeError(
+            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
+            f"that numpy cannot convert ({exc}).",
+            value,
+        ) from None
+
+
+def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> None:
+    """Refuse a list or tuple holding masked arrays that mask some value, at its
+    top level or one level down (a list of lists of arrays), whose masks
+    ``np.asarray`` would drop. Deeper nesting is not looked at: the check
+    stays cheap."""
+    found: list[tuple[tuple[int, ...], Any]] = []
+    for i, element in enumerate(value):
+        if isinstance(element, np.ma.MaskedArray):
+            found.append(((i,), element))
+        elif isinstance(element, (list, tuple)):
+            found.extend(
+                ((i, j), inner)
+                for j, inner in enumerate(element)
+                if isinstance(inner, np.ma.MaskedArray)
+            )
+    count = 0
+    first: tuple[int, ...] | None = None
+    for where, element in found:
+        if not np.ma.is_masked(element):
+            continue
+        masked = np.ma.getmaskarray(element)
+        count += int(masked.sum())
+        if first is None:
+            first = where + tuple(int(k) for k in np.argwhere(masked)[0])
+    if first is not None:
+        raise ShapeError(
+            f"The {name!r} parameter must be a real numeric array; got a "
+            f"{type(value).__name__} of masked arrays with {count} masked value(s), the "
+            f"first at index {first}, whose masks would be dropped. Fill them first "
+            "(numpy.ma.filled), with NaN where the parameter takes NaN for a missing value.",
+            first,
+        )
+
+
+def _refuse_not_real(value: Any, given: NDArray[Any], name: str) -> None:
+    """Refuse ``given`` (``value`` converted), of a dtype kind in
+    :data:`_CHECKED_KINDS`, unless it is an object array of real numbers."""
+    kind = _NOT_REAL.get(given.dtype.kind)
+    if kind is not None:
+        raise ShapeError(
+            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
+            f"of {kind} values (dtype {given.dtype}), which are not real numbers.",
+            value,
+        )
+    # objects: numpy would parse str and bytes ("1.5"), take bools as 0 and 1,
+    # and None as NaN; numbers (int, float, numpy's, Decimal) are taken
+    for index, element in np.ndenumerate(given):
+        if element is None or isinstance(element, (str, bytes, bool, np.bool_)):
+            where = tuple(int(i) for i in index)
+            raise ShapeError(
+                f"The {name!r} parameter must be a real numeric array; got "
+                f"{type(value).__name__} of objects holding {element!r} "
+                f"({type(element).__name__}) at index {where}, which is not a real number.",
+                where,
+            )
 
 
 def check_finite(array: NDArray[Any], name: str) -> None:

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import warnings
+from decimal import Decimal
 
 import numpy as np
 import pytest
@@ -8,8 +9,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from adlstate import NonFiniteError
-from adlstate.validation import VALUE_MAX, as_stored
+from adlstate import NonFiniteError, ShapeError
+from adlstate.validation import VALUE_MAX, as_float_array, as_stored
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
@@ -123,7 +124,13 @@ BAD = {
     # was: taken as 0 and 1, and as the values under the mask
     "bool-array": np.ones(DIM, dtype=bool),
     "masked-array": np.ma.masked_array(np.ones(DIM), mask=[True] + [False] * (DIM - 1)),
-    "huge-array-f32": np.full(DIM, 1e30),
+    # within float32's range, beyond VALUE_MAX
+    "huge-array-1e30": np.full(DIM, 1e30),
+    # was: np.asarray dropped the masks of the elements
+    "list-of-masked": [np.ma.masked_array(np.ones(DIM), mask=[True] + [False] * (DIM - 1))] * 2,
+    # was: object arrays were converted as they came, "1.5" parsed and bools taken as 0 and 1
+    "object-str": np.array(["1.5"] * DIM, dtype=object),
+    "object-bool": np.array([True, False] * (DIM // 2), dtype=object),
 }
 
 
@@ -329,7 +336,6 @@ CALLS = [
 ]
 
 
-#: (call, bad value) pairs known to escape, fixed outside this module's reach.
 @pytest.mark.parametrize("bad_key", sorted(BAD))
 @pytest.mark.parametrize(("name", "valid", "call"), CALLS, ids=[c[0] for c in CALLS])
 def test_every_public_function_refuses_bad_values_with_an_adlstate_error(
@@ -377,3 +383,51 @@ def test_a_class_at_the_bound_keeps_finite_statistics(search) -> None:
     assert math.isfinite(space.mean_distance("far")) and math.isfinite(space.variance("far"))
     with pytest.raises(NonFiniteError, match="1e\\+13"):
         space.add("far", np.full(DIM, 3e38))
+
+
+_MASKED = np.ma.masked_array(np.arange(4.0), mask=[False, True, False, True])
+
+
+@pytest.mark.parametrize(
+    ("value", "ndim", "says"),
+    [
+        # was: "must be a 1-d array; got shape ()", and with ndim=None "must be finite; got nan"
+        (None, 1, "got None\\.$"),
+        (None, None, "got None\\.$"),
+        # was: taken with the masks dropped
+        ([_MASKED, _MASKED], 2, "list of masked arrays with 4 masked value.* index \\(0, 1\\)"),
+        ((np.ones(4), _MASKED), None, "tuple of masked .* 2 masked value.* index \\(1, 1\\)"),
+        ([[_MASKED], [_MASKED]], 3, "4 masked value.* index \\(0, 0, 1\\)"),
+        ([1.0, np.ma.masked], 1, "1 masked value.* index \\(1,\\)"),
+        # was: "1.5" parsed, True taken as 1, None as NaN
+        (np.array([2.0, "1.5"], dtype=object), 1, "'1.5' \\(str\\) at index \\(1,\\)"),
+        (np.array([[1, b"2"]], dtype=object), None, "b'2' \\(bytes\\) at index \\(0, 1\\)"),
+        (np.array([1.0, True], dtype=object), 1, "True \\(bool\\) at index \\(1,\\)"),
+        (np.array([np.bool_(False)], dtype=object), 1, "False_? \\(bool_?\\) at index \\(0,\\)"),
+        ([1.0, None], None, "None \\(NoneType\\) at index \\(1,\\)"),
+    ],
+    ids=[
+        "none",
+        "none-any-ndim",
+        "list-of-masked",
+        "tuple-with-masked",
+        "nested-list-of-masked",
+        "masked-constant",
+        "object-str",
+        "object-bytes",
+        "object-bool",
+        "object-numpy-bool",
+        "object-none",
+    ],
+)
+def test_as_float_array_refuses_values_numpy_would_take_wrongly(value, ndim, says) -> None:
+    start = "^The 'x' parameter must be a real numeric array; "
+    with pytest.raises(ShapeError, match=f"{start}.*{says}"):
+        as_float_array(value, "x", ndim=ndim, finite=False)
+
+
+def test_as_float_array_takes_numbers_as_objects_and_unmasked_lists() -> None:
+    objects = np.array([1, 2.5, np.float32(3.0), np.int64(4), Decimal("0.5")], dtype=object)
+    assert as_float_array(objects, "x", ndim=1).tolist() == [1.0, 2.5, 3.0, 4.0, 0.5]
+    clean = np.ma.masked_array(np.ones(3), mask=False)
+    assert as_float_array([clean, np.zeros(3)], "x", ndim=2).tolist() == [[1.0] * 3, [0.0] * 3]
