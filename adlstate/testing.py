@@ -37,7 +37,7 @@ except ImportError as error:
 
 from adlstate.errors import ParameterError
 from adlstate.space import EmbeddingSpace
-from adlstate.validation import check_finite_number, check_positive_int
+from adlstate.validation import VALUE_MAX, check_finite_number, check_positive_int
 
 __all__ = [
     "dyadic_values",
@@ -93,12 +93,16 @@ def _positive(value: Any, name: str) -> float:
 
 
 def dyadic_values(*, bound: float = 64.0, step: float = 1 / 16) -> st.SearchStrategy[float]:
-    """Floats ``i * step`` in [-bound, bound]; exact under ``+``, ``-`` and ``* 2``."""
+    """Floats ``i * step`` in [-bound, bound]; exact under ``+``, ``-`` and ``* 2``.
+
+    ``bound`` is at most :data:`adlstate.validation.VALUE_MAX` (1e13), the
+    largest magnitude a space and a tracker take.
+    """
     bound, step = _positive(bound, "bound"), _positive(step, "step")
-    if not (step <= bound and bound / step <= 2.0**52):
+    if not (step <= bound <= VALUE_MAX and bound / step <= 2.0**52):
         raise ParameterError(
-            f"dyadic_values needs 0 < step <= bound <= 2**52 step; got bound={bound!r}, "
-            f"step={step!r}.",
+            f"dyadic_values needs 0 < step <= bound <= 2**52 step and bound <= {VALUE_MAX:g} "
+            f"(the largest value a space takes); got bound={bound!r}, step={step!r}.",
             (bound, step),
         )
     limit = int(bound / step)

@@ -24,6 +24,7 @@ from adlstate import testing as adl_st
         (adl_st.dyadic_values, {"bound": -1.0}, "'bound' parameter must be > 0"),
         (adl_st.dyadic_values, {"bound": 1.0, "step": 2.0}, "step <= bound"),
         (adl_st.dyadic_values, {"bound": 1e300, "step": 1e-300}, "bound <= 2**52 step"),
+        (adl_st.dyadic_values, {"bound": 1e14, "step": 1.0}, "bound <= 1e+13"),
         (adl_st.dyadic_values, {"step": None}, "'step'"),
         (adl_st.motion_vectors, {"max_value": "5"}, "'max_value'"),
         (adl_st.embeddings, {"dim": 10**30}, "'dim'"),

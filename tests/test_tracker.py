@@ -696,7 +696,9 @@ def _decisions(transform, seed: int) -> list[tuple[str, float | None]]:
 
 
 @settings(max_examples=6, deadline=None)
-@given(seed=st.integers(0, 10**6), power=st.integers(-40, 40))
+# up to 2**30: the embeddings here reach about 10, and values beyond VALUE_MAX (1e13)
+# are refused (their squared distances would overflow float32)
+@given(seed=st.integers(0, 10**6), power=st.integers(-40, 30))
 def test_decisions_do_not_depend_on_the_embeddings_unit_origin_or_orientation(seed, power):
     # r is scale-free and every distance is measured from the class's own members:
     # a power of two scales every stored value exactly, so every r is the same bits;
