@@ -896,6 +896,15 @@ def test_a_row_changed_outside_adlstate_is_refused_when_read(
     assert _dump_of(durable_url) == before
 
 
+def _observe_after_reopening(url: str, embedding: np.ndarray, motion: np.ndarray) -> None:
+    """Reopen the store at ``url`` and observe ann once: reads the seed and ann's classes."""
+    reopened = Tracker(url)
+    try:
+        reopened.observe("ann", embedding, motion)
+    finally:
+        reopened.close()
+
+
 @pytest.mark.parametrize("table", ["seed_embeddings", "observations"])
 def test_a_stored_vector_that_is_not_finite_is_refused_and_nothing_is_written(
     make_tracker, durable_url, table
@@ -917,11 +926,7 @@ def test_a_stored_vector_that_is_not_finite_is_refused_and_nothing_is_written(
         names = f"'embedding' of row {made[2].id} holds nan"
     before = _tamper(durable_url, change.values(embedding=nan))
     with pytest.raises(CorruptDataError, match=names):
-        reopened = Tracker(durable_url)
-        try:
-            reopened.observe("ann", e[8], m[8])  # loads ann's classes
-        finally:
-            reopened.close()
+        _observe_after_reopening(durable_url, e[8], m[8])
     assert _dump_of(durable_url) == before
 
 
@@ -947,11 +952,7 @@ def test_a_class_snapshot_adlstate_never_writes_is_refused_and_nothing_is_writte
     tracker.close()  # writes the class's snapshot
     before = _tamper(durable_url, sa.update(class_stats).values(**change))
     with pytest.raises(CorruptDataError, match=named):
-        reopened = Tracker(durable_url)
-        try:
-            reopened.observe("ann", e[8], m[8])  # loads ann's classes
-        finally:
-            reopened.close()
+        _observe_after_reopening(durable_url, e[8], m[8])
     assert _dump_of(durable_url) == before
 
 
