@@ -698,11 +698,12 @@ class Store:
             raise StoreError(f"No seed {seed_id!r} in the store.", seed_id)
         names = [f"seed {seed_id} position {row.position}" for row in rows]
         labels = [row.label for row in rows]
-        for where, label in zip(names, labels, strict=True):
+        for label in dict.fromkeys(labels):  # each label once: a seed repeats them
             try:
                 check_name(label, "label")
             except AdlStateError:
                 # a label no seed can be given would fail later as a missing class
+                where = names[labels.index(label)]
                 raise CorruptDataError(
                     f"The stored 'label' of {where} is {label!r}, which breaks the name rule; "
                     "the store was changed outside adlstate.",
