@@ -103,17 +103,8 @@ def as_float_array(
             f"that numpy cannot convert ({exc}).",
             value,
         ) from None
-    if isinstance(given, np.ma.MaskedArray) and np.ma.is_masked(given):
-        # numpy would drop the mask and take the values under it as data
-        masked = np.ma.getmaskarray(given)
-        first = tuple(int(i) for i in np.argwhere(masked)[0])
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got a masked array with "
-            f"{int(masked.sum())} masked value(s), the first at index {first}, whose mask "
-            "would be dropped. Fill them first (numpy.ma.filled), with NaN where the "
-            "parameter takes NaN for a missing value.",
-            first,
-        )
+    if isinstance(given, np.ma.MaskedArray):
+        _refuse_masked([((), given)], "a masked array", name)
     allowed = (ndim,) if isinstance(ndim, int) else ndim
     if allowed is not None and given.ndim not in allowed:
         dims = " or ".join(f"{n}-d" for n in allowed)
@@ -161,6 +152,13 @@ def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> No
                 for j, inner in enumerate(element)
                 if isinstance(inner, np.ma.MaskedArray)
             )
+    _refuse_masked(found, f"a {type(value).__name__} of masked arrays", name)
+
+
+def _refuse_masked(found: list[tuple[tuple[int, ...], Any]], given: str, name: str) -> None:
+    """Refuse masked arrays ``found`` ((index of each in the value, the array) pairs)
+    if any masks a value: numpy would drop the mask and take the values under it
+    as data. ``given`` says what the value is, for the message."""
     count = 0
     first: tuple[int, ...] | None = None
     for where, element in found:
@@ -172,10 +170,10 @@ def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> No
             first = where + tuple(int(k) for k in np.argwhere(masked)[0])
     if first is not None:
         raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got a "
-            f"{type(value).__name__} of masked arrays with {count} masked value(s), the "
-            f"first at index {first}, whose masks would be dropped. Fill them first "
-            "(numpy.ma.filled), with NaN where the parameter takes NaN for a missing value.",
+            f"The {name!r} parameter must be a real numeric array; got {given} with {count} "
+            f"masked value(s), the first at index {first}, whose masks would be dropped. Fill "
+            "them first (numpy.ma.filled), with NaN where the parameter takes NaN for a "
+            "missing value.",
             first,
         )
 
