@@ -28,6 +28,7 @@ __all__ = [
     "CheckpointError",
     "build_model",
     "check_weights",
+    "checked_config",
     "load_checkpoint",
     "load_model",
     "load_weights",
@@ -175,6 +176,15 @@ def load_model(path: str | os.PathLike[str]) -> nn.Module:
     return build_model(payload["model"], payload["config"], payload["state_dict"], os.fspath(path))
 
 
+def checked_config(config: Any, where: str) -> POVNetConfig:
+    """``config`` (a dict, as :meth:`POVNetConfig.to_dict` writes) read from a file
+    at ``where``, or a :class:`CheckpointError` saying why it is invalid."""
+    try:
+        return POVNetConfig.from_dict(config)
+    except (AdlStateError, TypeError) as exc:
+        raise CheckpointError(f"{where!r} holds an invalid config ({exc}).", config) from None
+
+
 def build_model(name: Any, config: Any, state: Any, where: str) -> POVNet:
     """The registered model ``name`` built from ``config`` (a dict, as
     :meth:`POVNetConfig.to_dict` writes) with the weights ``state``, in eval mode.
@@ -188,10 +198,7 @@ def build_model(name: Any, config: Any, state: Any, where: str) -> POVNet:
         raise CheckpointError(
             f"{where!r} names unknown model {name!r} (known: {list_models()}).", name
         )
-    try:
-        options = POVNetConfig.from_dict(config).to_dict_for_build()
-    except (AdlStateError, TypeError) as exc:
-        raise CheckpointError(f"{where!r} holds an invalid config ({exc}).", config) from None
+    options = checked_config(config, where).to_dict_for_build()
     with torch.device("meta"):  # shapes only: counts parameters without memory
         skeleton = create_model(name, **options)
     size = sum(p.numel() for p in skeleton.parameters())

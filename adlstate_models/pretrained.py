@@ -32,9 +32,14 @@ from typing import Any
 import torch
 from torch import nn
 
-from adlstate.errors import AdlStateError, UnknownLabelError
+from adlstate.errors import UnknownLabelError
 from adlstate.validation import check_path
-from adlstate_models.checkpoint import CheckpointError, build_model, read_trusted
+from adlstate_models.checkpoint import (
+    CheckpointError,
+    build_model,
+    checked_config,
+    read_trusted,
+)
 from adlstate_models.config import POVNetConfig
 from adlstate_models.encoder import POVNetEncoder
 from adlstate_models.ensemble import Ensemble
@@ -98,11 +103,7 @@ def _read(path: Path) -> dict[str, Any]:
         raise CheckpointError(f"{str(path)!r} holds no list of members.", type(members).__name__)
     if not isinstance(labels, list) or not all(isinstance(label, str) for label in labels):
         raise CheckpointError(f"{str(path)!r} holds no list of activity names.", labels)
-    config: Any = payload.get("config")
-    try:
-        classes = POVNetConfig.from_dict(config).classes
-    except (AdlStateError, TypeError) as exc:
-        raise CheckpointError(f"{str(path)!r} holds an invalid config ({exc}).", config) from None
+    classes = checked_config(payload.get("config"), str(path)).classes
     # the names are the head's classes, one each: a mismatch only shows later, as
     # a head_rule refused or a class named wrongly
     if len(labels) != classes:
