@@ -478,3 +478,53 @@ def test_a_period_of_the_data_holds_its_first_and_last_observation(make_tracker,
         assert counts.sum() == 2 and counts[0] >= 1 and counts[-1] >= 1, (name, counts)
         each = trends.trend_per_user(tracker.store, [name], by=by, percentiles=False)
         assert each[name].values("count").sum() == 2
+
+
+@pytest.mark.parametrize(
+    ("state", "says"),
+    [
+        ("99", "is int 99"),
+        ("-1", "is int -1"),
+        ("'dancing'", "is str 'dancing'"),
+        ("1.5", "is float 1.5"),
+    ],
+    ids=["99", "-1", "text", "fraction"],
+)
+def test_a_stored_state_that_is_no_code_is_named_by_the_aggregate(
+    make_tracker, durable_url, state, says
+) -> None:
+    # was: the row counted in `count` and in no state's rate, so the rates of
+    # its window summed to less than 1 and nothing said why
+    import sqlalchemy as sa
+
+    if not state.lstrip("-").isdigit() and "://" in durable_url:
+        pytest.skip("PostgreSQL's integer column refuses or rounds the value itself")
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 4)
+    made = tracker.observe_many("ann", e, m, timestamps=[START.timestamp() + i for i in range(4)])
+    tracker.observe_many("bob", e, m, timestamps=[START.timestamp() + i for i in range(4)])
+    engine = sa.create_engine(durable_url if "://" in durable_url else f"sqlite:///{durable_url}")
+    with engine.begin() as connection:
+        connection.exec_driver_sql(
+            f"UPDATE observations SET state = {state} WHERE id = {made[2].id}"
+        )
+        before = connection.exec_driver_sql("SELECT * FROM observations ORDER BY id").all()
+    options = {"drift": False, "percentiles": False}
+    for call in (
+        lambda: trends.trend(tracker.store, "ann", **options),
+        lambda: trends.trend(tracker.store, "ann", adl=made[2].label, by="month", **options),
+        lambda: trends.trend(tracker.store, None),
+        lambda: trends.trend_per_user(tracker.store, ["ann", "bob"], **options),
+    ):
+        with pytest.raises(CorruptDataError, match=f"'state' of row {made[2].id} {says}") as caught:
+            call()
+        assert "changed outside adlstate" in str(caught.value)
+        assert caught.value.value[:2] == ("state", made[2].id)
+    # bob's windows hold no such row, nor does a period without it
+    assert trends.trend(tracker.store, "bob", **options).values("count").sum() == 4
+    later = trends.trend(tracker.store, "ann", start=START.timestamp() + 3, **options)
+    assert later.values("count").sum() == 1
+    with engine.connect() as connection:
+        assert connection.exec_driver_sql("SELECT * FROM observations ORDER BY id").all() == before
+    engine.dispose()

@@ -16,14 +16,14 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import sqlalchemy as sa
 from numpy.typing import NDArray
 
 from adlstate.errors import UnknownUserError
-from adlstate.store.codec import check_values, decode_rows
+from adlstate.store.codec import CorruptDataError, check_values, decode_rows
 from adlstate.store.dialect import Dialect
 from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
 from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name
@@ -35,6 +35,8 @@ AGGREGATE_COLUMNS = ("bucket", "count", *STATE_CODES, "s_mean", "mean_motion")
 #: What the store writes in observations.ts: epoch seconds in the documented range.
 _TIMES = (TIMESTAMP_MIN, TIMESTAMP_MAX)
 _ENDS = ("the oldest observation in scope", "the newest observation in scope")
+#: What the store writes in observations.state: one of the codes.
+_STATES = (0, len(STATE_CODES))
 
 
 @dataclass(frozen=True)
@@ -220,7 +222,14 @@ class TrendReads:
 
     def aggregates(self, scope: Scope, windows: Windows) -> dict[str, NDArray[np.float64]]:
         """Per window with data: its index (``bucket``), ``count``, the count of
-        each state (by its name), ``s_mean`` and ``mean_motion`` (NaN for none)."""
+        each state (by its name), ``s_mean`` and ``mean_motion`` (NaN for none).
+
+        Raises
+        ------
+        CorruptDataError
+            A row in scope and period holds a state that is none of the codes
+            (``schema.STATE_CODES``), naming the column, the row's id and the value.
+        """
         n = self._shape(scope)
         rows = self._run(
             ("aggregate", windows.monthly, *n),
@@ -228,7 +237,42 @@ class TrendReads:
             self._values(scope, windows),
         )
         table = np.array(rows, dtype=np.float64).reshape(len(rows), len(AGGREGATE_COLUMNS))
-        return {name: table[:, i] for i, name in enumerate(AGGREGATE_COLUMNS)}
+        found = {name: table[:, i] for i, name in enumerate(AGGREGATE_COLUMNS)}
+        # A row whose state is none of the codes counts in `count` and in no
+        # state's sum: the difference finds it at no cost to the statement.
+        if np.any(found["count"] != sum(found[state] for state in STATE_CODES)):
+            self._refuse_unknown_state(scope, windows)
+        return found
+
+    def _refuse_unknown_state(self, scope: Scope, windows: Windows) -> NoReturn:
+        """Raise CorruptDataError naming the first row in scope and period (by
+        id) whose state is none of the codes; run only once the aggregate has
+        counted one."""
+        n = self._shape(scope)
+
+        def build() -> Any:
+            state = observations.c.state
+            # literal codes: the statement is compiled once, without expanding binds
+            codes = state.not_in([sa.literal_column(str(c)) for c in STATE_CODES.values()])
+            return (
+                sa.select(observations.c.id, state)
+                .where(*_where(scope, n[0] or 0), sa.or_(codes, state.is_(None)))
+                .order_by(observations.c.id)
+                .limit(1)
+            )
+
+        rows = self._run(("unknown_state", *n), build, self._values(scope, windows))
+        if rows:
+            row_id, state = rows[0]
+            check_values([state], "state", (int,), within=_STATES, ids=[row_id])
+        # Not found again: on PostgreSQL each statement reads its own snapshot,
+        # and the row was changed once more between the two.
+        raise CorruptDataError(
+            "A stored 'state' in scope was none of the codes "
+            f"{sorted(STATE_CODES.values())} when the trend was counted; the store was "
+            "changed outside adlstate.",
+            ("state", None, None),
+        )
 
     def s_by_window(
         self, scope: Scope, windows: Windows
