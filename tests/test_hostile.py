@@ -295,8 +295,12 @@ def _foreign(path: Path, *statements: str) -> bytes:
         (("PRAGMA application_id = 1234",), "another application"),
         (("PRAGMA user_version = 7",), "another application"),
         (("CREATE VIEW v AS SELECT 1",), "not an adlstate store"),
+        (
+            ("PRAGMA journal_mode = WAL", "CREATE TABLE invoices (id INTEGER)"),
+            r"not an adlstate store \(it has \['invoices'\]\)",
+        ),
     ],
-    ids=["other-meta", "meta-without-columns", "application_id", "user_version", "a-view"],
+    ids=["other-meta", "meta-without-columns", "application_id", "user_version", "a-view", "wal"],
 )
 def test_a_foreign_sqlite_file_is_never_written_or_adopted(tmp_path, statements, says) -> None:
     # was: a foreign adlstate_meta file was switched to WAL (header changed);
@@ -309,6 +313,44 @@ def test_a_foreign_sqlite_file_is_never_written_or_adopted(tmp_path, statements,
         Tracker(path)
     assert path.read_bytes() == before
     assert not Path(f"{path}-wal").exists() and not Path(f"{path}-shm").exists()
+
+
+def _listing(folder: Path) -> dict[str, bytes]:
+    """Every file in ``folder`` and its bytes."""
+    return {path.name: path.read_bytes() for path in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("size", [10, 100, 4096, "half", "one page short"])
+def test_a_store_cut_short_is_refused_creating_nothing_beside_it(tmp_path, size) -> None:
+    # was: refused, after its read-only check had made its -wal and -shm (a store
+    # is in WAL mode: SQLite makes them for a reader too)
+    whole = tmp_path / "whole.db"
+    Store(whole).close()
+    data = whole.read_bytes()
+    cut = {"half": len(data) // 2, "one page short": len(data) - 4096}.get(size, size)
+    assert isinstance(cut, int) and 0 < cut < len(data)
+    folder = tmp_path / "cut"
+    folder.mkdir()
+    (folder / "store.db").write_bytes(data[:cut])
+    before = _listing(folder)
+    says = "no SQLite header" if cut < 100 else "corrupt|not a readable SQLite database"
+    with pytest.raises(SchemaError, match=says) as caught:
+        Store(folder / "store.db")
+    assert caught.value.value == str(folder / "store.db")
+    with pytest.raises(SchemaError, match=says):
+        Tracker(folder / "store.db")
+    assert _listing(folder) == before
+
+
+def test_a_file_that_is_no_sqlite_database_is_refused_creating_nothing(tmp_path) -> None:
+    # the first 16 bytes are read before any connection
+    path = tmp_path / "notes.db"
+    path.write_bytes(b"SQLite format 2\x00" + bytes(range(256)) * 16)
+    before = _listing(tmp_path)
+    with pytest.raises(SchemaError, match="no SQLite header") as caught:
+        Store(path)
+    assert caught.value.value == str(path)
+    assert _listing(tmp_path) == before
 
 
 def test_a_store_without_its_revision_table_is_refused(make_tracker, durable_url) -> None:

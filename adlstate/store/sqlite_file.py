@@ -4,7 +4,7 @@ A store writes a file as soon as it connects (switching to WAL mode
 rewrites the header), so a file that is not a sound adlstate store must be
 refused before that: :func:`check_sqlite_file` reads the header, the
 tables, the marker row, the schema revision's table and the file's
-soundness through a read-only connection.
+soundness through a read-only connection, which creates no file beside it.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import sqlite3
 from pathlib import Path
+from urllib.parse import quote
 
 from adlstate.errors import SchemaError, StoreError
 
@@ -82,6 +83,13 @@ def _quoted(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+def _has_side_files(path: Path) -> bool:
+    """Whether SQLite's files beside ``path`` are there: its write-ahead log, the
+    log's index or a rollback journal (the file is open, or was not closed
+    cleanly)."""
+    return any(Path(f"{path}{suffix}").exists() for suffix in ("-wal", "-shm", "-journal"))
+
+
 def check_sqlite_file(path: Path, busy_timeout: float) -> None:
     """Refuse a file that is not a sound adlstate store, reading it only.
 
@@ -90,6 +98,26 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
     schema revision's table, and the file's soundness
     (``_file_problems``: all of ``PRAGMA quick_check`` when the file
     was not closed cleanly, a few cheap probes when it was).
+
+    A non-empty file whose first 16 bytes are not SQLite's header (another
+    program's, or cut short) is refused before any connection, and a SQLite
+    file cut short or damaged is refused as corrupt.
+
+    Nothing is created or changed beside a refused file. Even a read-only
+    connection to a file in WAL mode creates its ``-wal`` and ``-shm``, so a
+    file without side files (closed cleanly, open nowhere) is read as
+    immutable, which creates none; one with them is read through them, as
+    SQLite's locks require (another connection may be writing).
+
+    Raises
+    ------
+    SchemaError
+        Another program's file, a foreign, truncated or corrupt one; it was
+        left untouched (the message names the path and what was found).
+    StoreError
+        The path is a folder or not a regular file, its folder is missing or
+        cannot be written, the file cannot be read and written by this
+        process, or it cannot be read (busy or locked).
     """
     where = str(path)
     if path.is_dir():
@@ -115,8 +143,26 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
             f"{where!r} is not a SQLite database (no SQLite header); it was left untouched.",
             where,
         )
+    alone = not _has_side_files(path)
     try:
-        probe = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=busy_timeout)
+        _check_contents(path, header, busy_timeout, immutable=alone)
+    except SchemaError:
+        if not (alone and _has_side_files(path)):
+            raise
+        # Another connection opened the file while it was read without locks:
+        # what was read may be torn. Read it again, through its locks.
+        _check_contents(path, header, busy_timeout, immutable=False)
+
+
+def _check_contents(path: Path, header: bytes, busy_timeout: float, *, immutable: bool) -> None:
+    """:func:`check_sqlite_file` past the header, on a read-only connection
+    (``immutable``: without locks or side files)."""
+    where = str(path)
+    options = "mode=ro&immutable=1" if immutable else "mode=ro"
+    try:
+        # quoted: a path holding "?", "#" or "%" would otherwise name another file
+        uri = f"file:{quote(str(path))}?{options}"
+        probe = sqlite3.connect(uri, uri=True, timeout=busy_timeout)
         try:
             names = {row[0] for row in probe.execute("SELECT name FROM sqlite_master")}
             if not names:
