@@ -10,6 +10,8 @@ import json
 import os
 import sqlite3
 import stat
+import subprocess
+import sys
 import tracemalloc
 from datetime import UTC, datetime
 from pathlib import Path
@@ -351,6 +353,48 @@ def test_a_file_that_is_no_sqlite_database_is_refused_creating_nothing(tmp_path)
         Store(path)
     assert caught.value.value == str(path)
     assert _listing(tmp_path) == before
+
+
+def test_a_claim_on_an_empty_database_still_in_its_wal_is_refused(tmp_path) -> None:
+    # was: adopted, the application_id read from the file's header, which a
+    # change still in the write-ahead log has not reached
+    path = tmp_path / "other.db"
+    claim = (
+        "import os, sqlite3, sys\n"
+        "connection = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
+        "connection.execute('PRAGMA journal_mode = WAL')\n"
+        "connection.execute('PRAGMA wal_autocheckpoint = 0')\n"
+        "connection.execute('PRAGMA application_id = 1234')\n"
+        "os._exit(0)  # no close: no checkpoint\n"
+    )
+    subprocess.run([sys.executable, "-c", claim, str(path)], check=True)
+    assert int.from_bytes(path.read_bytes()[68:72], "big") == 0
+    assert Path(f"{path}-wal").stat().st_size > 0
+    names = sorted(_listing(tmp_path))
+    kept = {name: data for name, data in _listing(tmp_path).items() if not name.endswith("-shm")}
+    with pytest.raises(SchemaError, match=r"another application \(application_id 1234"):
+        Store(path)
+    # the -shm is the log's index, which a reader may rebuild; the database is the rest
+    assert sorted(_listing(tmp_path)) == names
+    assert {n: d for n, d in _listing(tmp_path).items() if not n.endswith("-shm")} == kept
+
+
+@pytest.mark.parametrize("made", ["zero bytes", "empty database"])
+def test_an_empty_file_no_program_claimed_is_adopted_as_a_new_store(tmp_path, made) -> None:
+    # decided: SQLite itself takes a zero-byte file for an empty database, and a
+    # database without any schema, application_id or user_version cannot be told
+    # from one; a new store in either loses nothing
+    path = tmp_path / "new.db"
+    if made == "zero bytes":
+        path.write_bytes(b"")
+    else:
+        _foreign(path, "CREATE TABLE scratch (a)", "DROP TABLE scratch")
+        assert path.stat().st_size > 0
+    tracker = Tracker(path)
+    tracker.seed(*WORLD.seed_set(per_class=20))
+    tracker.close()
+    with Store(path) as store:
+        assert store.latest_seed() is not None and store.check_file() == []
 
 
 def test_a_store_without_its_revision_table_is_refused(make_tracker, durable_url) -> None:

@@ -14,8 +14,11 @@ adlstate store (another application's, even an empty one that carries an
 when it was not closed cleanly, cheap probes when it was; see
 :meth:`Store.check_file`), one written by a newer adlstate, or a store whose
 schema revision or one of whose tables is gone, is refused with
-:class:`~adlstate.SchemaError`: it is read, never written, before it is
-known to be an adlstate store.
+:class:`~adlstate.SchemaError`: it is read, never written, and nothing is
+created beside it, before it is known to be an adlstate store. A missing or
+zero-byte file, or an empty database no program claimed (its
+``application_id`` and ``user_version`` 0), becomes a new store: SQLite
+itself takes a zero-byte file for an empty database, and nothing is lost.
 
 Names and labels follow one rule on both backends
 (:func:`adlstate.validation.check_name`: 1 to 200 characters, no control

@@ -99,9 +99,16 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
     (``_file_problems``: all of ``PRAGMA quick_check`` when the file
     was not closed cleanly, a few cheap probes when it was).
 
-    A non-empty file whose first 16 bytes are not SQLite's header (another
-    program's, or cut short) is refused before any connection, and a SQLite
-    file cut short or damaged is refused as corrupt.
+    A missing or zero-byte file is adopted: it is an empty database in
+    SQLite's own terms, and a new store loses nothing in it. So is a
+    database with no table, index, view or trigger whose ``application_id``
+    and ``user_version`` are both 0: nothing tells it from one that SQLite
+    made for an empty file. Anything else without the ``adlstate_meta``
+    marker row is another program's and is refused; so is a non-empty file
+    whose first 16 bytes are not SQLite's header (another program's, or cut
+    short), and a SQLite file cut short or damaged is refused as corrupt.
+    Our own stores carry no ``application_id`` (see ``docs/store.md``,
+    Opening).
 
     Nothing is created or changed beside a refused file. Even a read-only
     connection to a file in WAL mode creates its ``-wal`` and ``-shm``, so a
@@ -166,9 +173,11 @@ def _check_contents(path: Path, header: bytes, busy_timeout: float, *, immutable
         try:
             names = {row[0] for row in probe.execute("SELECT name FROM sqlite_master")}
             if not names:
-                # An empty database is adopted only if nothing has claimed it.
-                application = int.from_bytes(header[68:72], "big")
-                version = int.from_bytes(header[60:64], "big")
+                # An empty database is adopted only if nothing has claimed it. The
+                # pragmas, not the header's bytes: a change still in the WAL is
+                # not in the file's header yet.
+                application = probe.execute("PRAGMA application_id").fetchone()[0]
+                version = probe.execute("PRAGMA user_version").fetchone()[0]
                 if application or version:
                     raise SchemaError(
                         f"{where!r} is an empty SQLite database of another application "
