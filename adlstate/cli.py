@@ -46,7 +46,7 @@ from adlstate.errors import (
     UnknownUserError,
 )
 from adlstate.state import State
-from adlstate.store import Store, _normalise_url, driver_message, shown_url
+from adlstate.store import Store, driver_message, engine_url, shown_url
 from adlstate.store.integrity import rebuild, verify
 from adlstate.tracker import Observation, Tracker
 from adlstate.validation import TIMESTAMP_MAX
@@ -119,10 +119,10 @@ def _sqlite_path(url: str) -> Path | None:
 def _require_store(url: str) -> None:
     """Fail unless an adlstate store exists at ``url``; creates nothing."""
     if _is_server(url):
-        engine_url, _ = _normalise_url(url)  # the schemes Store takes, named otherwise
+        connect_to = engine_url(url)  # the schemes Store takes, named otherwise
         shown = shown_url(url)  # never the password
         try:
-            engine = sa.create_engine(engine_url)
+            engine = sa.create_engine(connect_to)
             try:
                 with engine.connect() as connection:
                     exists = sa.inspect(connection).has_table("adlstate_meta")

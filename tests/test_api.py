@@ -31,6 +31,32 @@ def test_every_public_name_is_documented() -> None:
                 assert inspect.getdoc(member), f"adlstate.{name}.{member_name} has no docstring"
 
 
+def test_no_module_imports_a_private_name_of_another() -> None:
+    # was: adlstate.cli imported adlstate.store._normalise_url; a helper two
+    # modules need is public in the module that owns it (private modules,
+    # the package's plumbing, are imported by name)
+    import ast
+    import importlib
+
+    root = Path(adlstate.__file__).resolve().parent.parent
+    reached = []
+    for package in ("adlstate", "adlstate_models"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.ImportFrom) or node.level or not node.module:
+                    continue
+                if node.module.split(".")[0] not in ("adlstate", "adlstate_models"):
+                    continue
+                for alias in node.names:
+                    if not alias.name.startswith("_"):
+                        continue
+                    try:
+                        importlib.import_module(f"{node.module}.{alias.name}")
+                    except ModuleNotFoundError:
+                        reached.append(f"{path.relative_to(root)}: {node.module}.{alias.name}")
+    assert reached == []
+
+
 def test_package_is_typed() -> None:
     assert (Path(adlstate.__file__).parent / "py.typed").is_file()
 

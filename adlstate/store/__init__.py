@@ -105,6 +105,7 @@ __all__ = [
     "UserLog",
     "Writer",
     "driver_message",
+    "engine_url",
     "shown_url",
 ]
 
@@ -249,7 +250,32 @@ def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
     return columns
 
 
+def engine_url(url: str | os.PathLike[str]) -> str:
+    """The SQLAlchemy URL that :class:`Store` connects to for ``url`` (its
+    :attr:`Store.url`), without connecting.
+
+    ``":memory:"`` is ``"sqlite://"``; a path an absolute ``sqlite:///`` URL
+    (``~`` expanded); ``postgres://``, ``postgresql://`` and
+    ``postgresql+psycopg://`` URLs name the psycopg driver; a ``sqlite:///``
+    URL is kept. The URL returned keeps any password in ``url``: show it
+    through :func:`shown_url`.
+
+    Raises
+    ------
+    ParameterError
+        ``url`` is none of those, as :class:`Store` refuses it; the message
+        shows no URL, which may hold a password.
+
+    Example
+    -------
+    >>> engine_url("postgres://ann@db.example/care")
+    'postgresql+psycopg://ann@db.example/care'
+    """
+    return _normalise_url(url)[0]
+
+
 def _normalise_url(url: Any) -> tuple[str, bool]:
+    """:func:`engine_url` of ``url``, and whether it is an in-memory database."""
     text = os.fspath(url) if isinstance(url, (str, os.PathLike)) else None
     if not isinstance(text, str) or not text or "\x00" in text:
         # a URL is not echoed: it may hold a password
