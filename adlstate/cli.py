@@ -131,9 +131,11 @@ def _require_store(url: str) -> None:
         except sa.exc.SQLAlchemyError as exc:
             _fail(f"cannot reach the store at {shown!r}: {driver_message(exc)}")
         if not exists:
+            # The URL is shown only to say which store; with its password
+            # hidden it is no command to copy, so none is written out.
             _fail(
-                f"no adlstate store at {shown!r}; create its tables with "
-                f"`adlstate db upgrade --db {shown}`, then seed it"
+                f"no adlstate store at {shown!r}; create its tables by running "
+                "`adlstate db upgrade` with the same --db URL as here, then seed it"
             )
         return
     path = _sqlite_path(url)

@@ -22,7 +22,7 @@ from click.testing import CliRunner
 from adlstate import Tracker
 from adlstate.cli import main
 from adlstate.simulate import World
-from adlstate.store import _migrate
+from adlstate.store import _migrate, shown_url
 
 README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
 #: Words of Python, not of the command line: no error message may show them.
@@ -328,6 +328,20 @@ def test_nothing_is_created_by_surprise_on_a_server(postgres_url, postgres_admin
     assert "adlstate_meta" in tables()
     assert _invoke(["seed", str(data), "--db", postgres_url]).exit_code == 0
     assert _invoke(["users", "--db", postgres_url]).output == "no users\n"
+
+
+@pytest.mark.postgres
+def test_the_advice_on_an_empty_server_is_no_command_with_a_masked_password(postgres_url) -> None:
+    # was: "`adlstate db upgrade --db postgresql+psycopg://postgres:***@...`", a command
+    # that fails when copied: the password is not "***"
+    given = sa.engine.make_url(postgres_url).set(password="s3cret-pw")
+    given = given.render_as_string(hide_password=False)
+    result = _invoke(["users", "--db", given])
+    # the masked URL only says which store is meant
+    assert ":***@" in shown_url(given)
+    _one_line_error(result, f"no adlstate store at {shown_url(given)!r}; create its tables by")
+    assert "`adlstate db upgrade` with the same --db URL as here, then seed it" in result.stderr
+    assert "--db postgresql" not in result.stderr and "s3cret-pw" not in result.output
 
 
 def test_store_commands(seeded_db, tmp_path) -> None:
