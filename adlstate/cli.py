@@ -110,10 +110,10 @@ def _is_server(url: str) -> bool:
 
 
 def _sqlite_path(url: str) -> Path | None:
-    """The file of a SQLite URL or path; None for an in-memory store."""
-    if url in (":memory:", "sqlite://", "sqlite:///:memory:"):
-        return None
-    return Path(url[len("sqlite:///") :] if url.startswith("sqlite:///") else url).expanduser()
+    """The file of a SQLite URL or path, the one a Store opens; None for an
+    in-memory store."""
+    database = sa.engine.make_url(engine_url(url)).database
+    return None if database is None else Path(database)
 
 
 def _require_store(url: str) -> None:

@@ -397,6 +397,37 @@ def test_an_empty_file_no_program_claimed_is_adopted_as_a_new_store(tmp_path, ma
         assert store.latest_seed() is not None and store.check_file() == []
 
 
+@pytest.mark.parametrize("folder", ["a?b", "a%41b", "a#b"])
+def test_a_path_opens_and_checks_the_file_it_names(tmp_path, folder) -> None:
+    # was: "a?b/store.db" opened the file "a" and "a%41b/store.db" the file "aAb/store.db"
+    # (SQLAlchemy ends a URL's path at "?" and decodes %41), while the check before
+    # opening read the path as given: another file was opened, and never checked
+    (tmp_path / folder).mkdir()
+    path = tmp_path / folder / "store.db"
+    Store(path).close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [folder]
+    assert sorted(p.name for p in path.parent.iterdir()) == ["store.db"]
+    with Store(path) as store:
+        assert store.count() == 0
+    path.write_bytes(path.read_bytes()[:4096])
+    before = _listing(path.parent)
+    with pytest.raises(SchemaError, match=r"corrupt|not a readable") as caught:
+        Store(path)
+    assert caught.value.value == str(path)
+    assert _listing(path.parent) == before
+
+
+def test_a_sqlite_url_with_a_query_is_refused_before_anything_is_opened(tmp_path) -> None:
+    # was: "sqlite:///other.db?timeout=5" skipped the check of other.db (the path
+    # checked held the query), and opening switched another program's file to WAL
+    path = tmp_path / "other.db"
+    before = _foreign(path, "CREATE TABLE invoices (id INTEGER)")
+    for query in ("timeout=5", "mode=ro&uri=true"):
+        with pytest.raises(ParameterError, match=r"without a query .* got one with \["):
+            Store(f"sqlite:///{path}?{query}")
+    assert _listing(tmp_path) == {"other.db": before}
+
+
 def test_a_store_without_its_revision_table_is_refused(make_tracker, durable_url) -> None:
     # was: opening leaked OperationalError (the migrations ran again)
     make_tracker(durable_url, world=WORLD).close()

@@ -4,8 +4,8 @@ A :class:`Store` holds the population seeds, the users, every observation
 (the log) and per-user class statistics snapshots. It is opened by URL:
 
 * ``":memory:"``: an in-process SQLite database, gone on close;
-* a plain path or ``"sqlite:///path.db"``: a SQLite file, in WAL mode with
-  foreign keys on and a busy timeout;
+* a plain path or ``"sqlite:///path.db"`` (without a query): a SQLite
+  file, in WAL mode with foreign keys on and a busy timeout;
 * ``"postgresql+psycopg://user@host/db"``: PostgreSQL.
 
 Opening applies the shipped Alembic migrations; a database that is not an
@@ -290,7 +290,10 @@ def _normalise_url(url: Any) -> tuple[str, bool]:
     if text in (":memory:", "sqlite://", "sqlite:///:memory:"):
         return "sqlite://", True
     if "://" not in text:
-        return "sqlite:///" + str(Path(text).expanduser().resolve()), False
+        # SQLAlchemy decodes %XX in a URL's database and ends it at "?": encoded,
+        # the path names the file that is opened (and checked), not another
+        path = str(Path(text).expanduser().resolve())
+        return "sqlite:///" + path.replace("%", "%25").replace("?", "%3F"), False
     scheme, rest = text.split("://", 1)
     if scheme in ("postgresql", "postgres", "postgresql+psycopg"):
         normalised = "postgresql+psycopg://" + rest
@@ -308,6 +311,15 @@ def _normalise_url(url: Any) -> tuple[str, bool]:
             ) from None
         return normalised, False
     if scheme == "sqlite" and rest.startswith("/"):
+        query = sorted(sa.engine.make_url(text).query)
+        if query:
+            # the driver takes them (uri=true reads the path as another file's
+            # URI): the file checked before opening would not be the one opened
+            raise ParameterError(
+                "The 'url' parameter of Store must be a sqlite:/// URL without a query (the "
+                f"store sets SQLite's options itself); got one with {query} instead.",
+                text,
+            )
         return text, False
     raise ParameterError(
         "The 'url' parameter of Store must be ':memory:', a path, a sqlite:/// URL or a "

@@ -156,7 +156,9 @@ class SqliteDialect(Dialect):
     def check_before_connect(self, url: str) -> None:
         # connecting writes a file's header (WAL mode): check it first
         if not self.in_memory:
-            check_sqlite_file(Path(url[len("sqlite:///") :]), self.busy_timeout)
+            # the file the engine opens: SQLAlchemy's parse, %XX decoded
+            database = sa.engine.make_url(url).database
+            check_sqlite_file(Path(database or ""), self.busy_timeout)
 
     def compiler(self, engine: sa.Engine) -> sa.engine.Dialect:
         # sqlite3 takes :name parameters (SQLAlchemy's default for it is qmark)
