@@ -737,14 +737,18 @@ class Store:
             ).all()
         if record is None:
             raise StoreError(f"No seed {seed_id!r} in the store.", seed_id)
-        names = [f"seed {seed_id} position {row.position}" for row in rows]
+
+        def names(position: int) -> str:
+            # made only for the row an error names: a seed has tens of thousands
+            return f"seed {seed_id} position {rows[position].position}"
+
         labels = [row.label for row in rows]
         for label in dict.fromkeys(labels):  # each label once: a seed repeats them
             try:
                 check_name(label, "label")
             except AdlStateError:
                 # a label no seed can be given would fail later as a missing class
-                where = names[labels.index(label)]
+                where = names(labels.index(label))
                 raise CorruptDataError(
                     f"The stored 'label' of {where} is {label!r}, which breaks the name rule; "
                     "the store was changed outside adlstate.",

@@ -33,7 +33,7 @@ Example
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,7 @@ from adlstate.errors import StoreError
 __all__ = [
     "CorruptBlobError",
     "CorruptDataError",
+    "RowIds",
     "check_values",
     "decode",
     "decode_float64",
@@ -51,6 +52,12 @@ __all__ = [
     "encode",
     "encode_float64",
 ]
+
+#: What names the rows of a read in an error, by position: one id (or str) per
+#: row, or a function of the position, called only for the row an error names
+#: (a read whose names cost more to build than the read itself); None: the
+#: position.
+RowIds = Sequence[Any] | NDArray[Any] | Callable[[int], Any] | None
 
 _FLOAT32 = np.dtype("<f4")
 _FLOAT64 = np.dtype("<f8")
@@ -95,13 +102,14 @@ def decode_rows(
     width: int | None = None,
     *,
     name: str = "blob",
-    ids: Sequence[Any] | NDArray[Any] | None = None,
+    ids: RowIds = None,
 ) -> NDArray[np.float32]:
     """(n, width) float32 from n blobs of one row each (one per stored row,
     as a query returns them); ``width`` is taken from the first when None,
-    and (0, width or 0) comes back for no blobs. ``ids`` (one per blob)
-    name a row in an error (an id, or a str that names it); its position in
-    ``blobs`` otherwise.
+    and (0, width or 0) comes back for no blobs. ``ids`` (one per blob, or
+    a function of a blob's position; see :data:`RowIds`) name a row in an
+    error (an id, or a str that names it); its position in ``blobs``
+    otherwise.
 
     Raises
     ------
@@ -150,7 +158,7 @@ def check_values(
     *,
     nullable: bool = False,
     within: tuple[float, float] | None = None,
-    ids: Sequence[Any] | NDArray[Any] | None = None,
+    ids: RowIds = None,
 ) -> None:
     """Refuse a stored column whose values the store never writes.
 
@@ -197,14 +205,14 @@ def _within(values: Sequence[Any], bounds: tuple[float, float]) -> bool:
     return bool(np.all((numbers >= bounds[0]) & (numbers < bounds[1])))
 
 
-def _key(ids: Sequence[Any] | NDArray[Any] | None, position: int) -> Any:
+def _key(ids: RowIds, position: int) -> Any:
     if ids is None:
         return position
-    key = ids[position]
+    key = ids(position) if callable(ids) else ids[position]
     return int(key) if isinstance(key, np.integer) else key
 
 
-def _row(ids: Sequence[Any] | NDArray[Any] | None, position: int) -> str:
+def _row(ids: RowIds, position: int) -> str:
     if ids is None:
         return f"row {position} of the read"
     key = _key(ids, position)
