@@ -12,6 +12,7 @@ import os
 import unicodedata
 from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -86,10 +87,11 @@ def as_float_array(
     :class:`ShapeError`, naming ``name``, for a value that is not a real
     numeric array (None; ragged nested lists; complex, str, bool or datetime
     values; an object array holding str, bytes, bool or None; a masked array
-    that masks some value, or a list or tuple of such masked arrays) or has
-    the wrong number of dimensions, and, with ``finite``, :class:`NonFiniteError` as
-    :func:`check_finite` does. Callers that pass ``finite=False`` must prove
-    finiteness themselves.
+    that masks some value, or nested lists and tuples holding one at any
+    depth; a list that holds itself) or has the wrong number of dimensions,
+    and, with ``finite``, :class:`NonFiniteError` as :func:`check_finite`
+    does. Callers that pass ``finite=False`` must prove finiteness
+    themselves.
     """
     # an ndarray, the hot path (Tracker.observe), pays one isinstance here
     given = value if isinstance(value, np.ndarray) else _convert(value, name)
@@ -104,7 +106,9 @@ def as_float_array(
             value,
         ) from None
     if isinstance(given, np.ma.MaskedArray):
-        _refuse_masked([((), given)], "a masked array", name)
+        count, first = _masked_values(given)
+        if first is not None:
+            _raise_masked(count, first, "a masked array", name)
     allowed = (ndim,) if isinstance(ndim, int) else ndim
     if allowed is not None and given.ndim not in allowed:
         dims = " or ".join(f"{n}-d" for n in allowed)
@@ -138,44 +142,119 @@ def _convert(value: Any, name: str) -> NDArray[Any]:
 
 
 def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> None:
-    """Refuse a list or tuple holding masked arrays that mask some value, at its
-    top level or one level down (a list of lists of arrays), whose masks
-    ``np.asarray`` would drop. Deeper nesting is not looked at: the check
-    stays cheap."""
-    found: list[tuple[tuple[int, ...], Any]] = []
-    for i, element in enumerate(value):
-        if isinstance(element, np.ma.MaskedArray):
-            found.append(((i,), element))
-        elif isinstance(element, (list, tuple)):
-            found.extend(
-                ((i, j), inner)
-                for j, inner in enumerate(element)
-                if isinstance(inner, np.ma.MaskedArray)
-            )
-    _refuse_masked(found, f"a {type(value).__name__} of masked arrays", name)
-
-
-def _refuse_masked(found: list[tuple[tuple[int, ...], Any]], given: str, name: str) -> None:
-    """Refuse masked arrays ``found`` ((index of each in the value, the array) pairs)
-    if any masks a value: numpy would drop the mask and take the values under it
-    as data. ``given`` says what the value is, for the message."""
-    count = 0
-    first: tuple[int, ...] | None = None
-    for where, element in found:
-        if not np.ma.is_masked(element):
-            continue
-        masked = np.ma.getmaskarray(element)
-        count += int(masked.sum())
-        if first is None:
-            first = where + tuple(int(k) for k in np.argwhere(masked)[0])
+    """Refuse a list or tuple holding, at any depth of nested lists and tuples,
+    masked arrays that mask some value, whose masks ``np.asarray`` would drop;
+    and one that holds itself, which numpy would not finish converting."""
+    if _holds_only_leaves(value):
+        return
+    count, first = _masked_in(value, {}, 0, name)
     if first is not None:
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got {given} with {count} "
-            f"masked value(s), the first at index {first}, whose masks would be dropped. Fill "
-            "them first (numpy.ma.filled), with NaN where the parameter takes NaN for a "
-            "missing value.",
-            first,
-        )
+        _raise_masked(count, first, f"a {type(value).__name__} of masked arrays", name)
+
+
+#: Lists nested deeper are not looked into: numpy refuses an array of more
+#: dimensions (NPY_MAXDIMS) whatever they hold.
+_MAX_NESTING = 64
+# Types of elements not looked into or at: not lists, tuples or masked arrays,
+# nor subclasses of them.
+_LEAVES = frozenset(
+    {float, int, complex, bool, str, bytes, type(None), np.ndarray, *np.sctypeDict.values()}
+)
+_SEQUENCES = frozenset({list, tuple})
+# The most elements _holds_only_leaves looks at (about 0.3 s); beyond, lists
+# held many times could make its work grow with the paths, not the lists.
+_PROOF_BUDGET = 2**22
+
+
+def _holds_only_leaves(value: list[Any] | tuple[Any, ...]) -> bool:
+    """Whether ``value`` is lists and tuples nested to the same depth everywhere
+    of :data:`_LEAVES` (numbers, plain arrays) alone.
+
+    The cheap proof that there is no masked array to look for, the common
+    case: a level at a time, the types of all its elements are taken in C,
+    not in a Python loop (a (16, 19, 3) list of joints is three passes).
+    False for anything else (a masked array, a level that mixes lists and
+    numbers, a subclass of list, nesting deeper than :data:`_MAX_NESTING`,
+    more than :data:`_PROOF_BUDGET` elements), which :func:`_masked_in`
+    then walks.
+    """
+    level: list[Any] = [value]
+    looked_at = 0
+    for _ in range(_MAX_NESTING):
+        looked_at += sum(map(len, level))
+        if looked_at > _PROOF_BUDGET:
+            return False
+        kinds = set(map(type, chain.from_iterable(level)))
+        if _LEAVES.issuperset(kinds):
+            return True
+        if not _SEQUENCES.issuperset(kinds):
+            return False
+        level = list(chain.from_iterable(level))
+    return False
+
+
+# _masked_in's mark of a list or tuple it is inside: met again, the list holds itself
+_WALKING = (-1, None)
+
+
+def _masked_in(
+    sequence: list[Any] | tuple[Any, ...],
+    done: dict[int, tuple[int, tuple[int, ...] | None]],
+    depth: int,
+    name: str,
+) -> tuple[int, tuple[int, ...] | None]:
+    """(masked values, index of the first or None) of the masked arrays in
+    ``sequence`` and the lists and tuples it holds, to :data:`_MAX_NESTING` deep.
+
+    ``done`` (by ``id``) keeps each inner list's answer: a list held many times
+    (``[row] * n``) is walked once, so the walk is linear in the distinct lists
+    and their lengths, whatever the sharing.
+    """
+    done[id(sequence)] = _WALKING
+    if _LEAVES.issuperset(map(type, sequence)):  # a row of numbers: one pass in C
+        done[id(sequence)] = (0, None)
+        return 0, None
+    count, first = 0, None
+    for i, element in enumerate(sequence):
+        if isinstance(element, np.ma.MaskedArray):
+            found = _masked_values(element)
+        elif isinstance(element, (list, tuple)) and depth < _MAX_NESTING:
+            found = done.get(id(element)) or _masked_in(element, done, depth + 1, name)
+            if found is _WALKING:
+                raise ShapeError(
+                    f"The {name!r} parameter must be a real numeric array; got nested lists "
+                    f"where a {type(element).__name__} holds itself, which numpy cannot convert.",
+                    element,
+                )
+        else:
+            continue
+        if found[1] is not None:
+            count += found[0]
+            if first is None:
+                first = (i, *found[1])
+    done[id(sequence)] = (count, first)
+    return count, first
+
+
+def _masked_values(array: np.ma.MaskedArray[Any, Any]) -> tuple[int, tuple[int, ...] | None]:
+    """(masked values, index of the first or None) of one masked array."""
+    if not np.ma.is_masked(array):
+        return 0, None
+    masked = np.ma.getmaskarray(array)
+    return int(masked.sum()), tuple(int(k) for k in np.argwhere(masked)[0])
+
+
+def _raise_masked(count: int, first: tuple[int, ...], given: str, name: str) -> None:
+    """Refuse masked arrays that mask ``count`` values, the first at index ``first``
+    of the value: numpy would drop the masks and take the values under them as
+    data. ``given`` says what the value is, for the message."""
+    raise ShapeError(
+        f"The {name!r} parameter must be a real numeric array; got {given} with {count} "
+        f"masked value(s), the first at index {first}, whose masks would be dropped. Fill "
+        "them first (numpy.ma.filled), with NaN where the parameter takes NaN for a "
+        "missing value.",
+        first,
+    )
 
 
 def _refuse_not_real(value: Any, given: NDArray[Any], name: str) -> None:

@@ -1,7 +1,9 @@
 from __future__ import annotations
 
+import re
 import warnings
 from decimal import Decimal
+from typing import Any
 
 import numpy as np
 import pytest
@@ -398,6 +400,13 @@ _MASKED = np.ma.masked_array(np.arange(4.0), mask=[False, True, False, True])
         ([_MASKED, _MASKED], 2, "list of masked arrays with 4 masked value.* index \\(0, 1\\)"),
         ((np.ones(4), _MASKED), None, "tuple of masked .* 2 masked value.* index \\(1, 1\\)"),
         ([[_MASKED], [_MASKED]], 3, "4 masked value.* index \\(0, 0, 1\\)"),
+        # was: taken as [[[[1.0, 2.0]]]], lists below the second level not looked into
+        (
+            [[[np.ma.masked_array([1.0, 2.0], mask=[False, True])]]],
+            4,
+            "list of masked arrays with 1 masked value.* index \\(0, 0, 0, 1\\)",
+        ),
+        ([(([1.0], np.ma.masked),)], None, "1 masked value.* index \\(0, 0, 1\\)"),
         ([1.0, np.ma.masked], 1, "1 masked value.* index \\(1,\\)"),
         # was: "1.5" parsed, True taken as 1, None as NaN
         (np.array([2.0, "1.5"], dtype=object), 1, "'1.5' \\(str\\) at index \\(1,\\)"),
@@ -412,6 +421,8 @@ _MASKED = np.ma.masked_array(np.arange(4.0), mask=[False, True, False, True])
         "list-of-masked",
         "tuple-with-masked",
         "nested-list-of-masked",
+        "list-of-list-of-list-of-masked",
+        "masked-constant-three-down",
         "masked-constant",
         "object-str",
         "object-bytes",
@@ -431,3 +442,66 @@ def test_as_float_array_takes_numbers_as_objects_and_unmasked_lists() -> None:
     assert as_float_array(objects, "x", ndim=1).tolist() == [1.0, 2.5, 3.0, 4.0, 0.5]
     clean = np.ma.masked_array(np.ones(3), mask=False)
     assert as_float_array([clean, np.zeros(3)], "x", ndim=2).tolist() == [[1.0] * 3, [0.0] * 3]
+
+
+@st.composite
+def _nested_with_one_masked(draw: st.DrawFn) -> tuple[Any, tuple[int, ...], np.ndarray]:
+    """(nested lists and tuples, 1 to 4 deep, of equal float rows; the path of
+    the one row that is a masked array; its mask)."""
+    widths = draw(st.lists(st.integers(1, 3), min_size=1, max_size=4))
+    length = draw(st.integers(1, 5))
+    mask = draw(hnp.arrays(np.bool_, length))
+    path = tuple(draw(st.integers(0, width - 1)) for width in widths)
+    kinds = [draw(st.sampled_from([list, tuple])) for _ in widths]
+    rows = draw(st.sampled_from(["ndarray", "list"]))
+
+    def build(level: int, where: tuple[int, ...]) -> Any:
+        if level == len(widths):
+            data = np.arange(length, dtype=np.float64) + len(where)
+            if where == path:
+                return np.ma.masked_array(data, mask=mask)
+            return data if rows == "ndarray" else data.tolist()
+        return kinds[level](build(level + 1, (*where, i)) for i in range(widths[level]))
+
+    return build(0, ()), path, mask
+
+
+@given(_nested_with_one_masked())
+def test_a_masked_array_at_any_depth_is_refused_and_an_unmasked_one_taken(drawn) -> None:
+    value, path, mask = drawn
+    if mask.any():
+        first = (*path, int(np.flatnonzero(mask)[0]))
+        says = (
+            f"^The 'x' parameter must be a real numeric array; got a {type(value).__name__} of "
+            f"masked arrays with {int(mask.sum())} masked value\\(s\\), the first at index "
+            f"{re.escape(str(first))}, whose masks would be dropped"
+        )
+        with pytest.raises(ShapeError, match=says) as raised:
+            as_float_array(value, "x", ndim=None)
+        assert raised.value.value == first
+    else:
+        # as before: a mask that masks nothing is taken, values and all
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            taken = as_float_array(value, "x", ndim=len(path) + 1)
+        assert taken.tolist() == np.asarray(value).tolist()
+
+
+def test_masked_arrays_in_a_list_held_many_times_are_all_counted() -> None:
+    row = [_MASKED]
+    with pytest.raises(ShapeError, match=r"with 6 masked value.* index \(0, 0, 1\)"):
+        as_float_array([row, row, [_MASKED]], "x", ndim=3)
+    # 2**40 paths through 40 distinct lists: walked once each, not once a path
+    shared: list[Any] = [np.ma.masked_array([1.0], mask=[True])]
+    for _ in range(40):
+        shared = [shared, shared]
+    with pytest.raises(ShapeError, match=f"with {2**40} masked value"):
+        as_float_array(shared, "x", ndim=None)
+
+
+def test_a_list_that_holds_itself_is_refused() -> None:
+    # was: np.asarray ran until memory ran out
+    looped: list[Any] = []
+    looped.extend([looped, looped])
+    with pytest.raises(ShapeError, match=r"'x' parameter .* where a list holds itself"):
+        as_float_array(looped, "x", ndim=None)
