@@ -37,7 +37,7 @@ except ImportError as error:
 
 from adlstate.errors import ParameterError
 from adlstate.space import EmbeddingSpace
-from adlstate.validation import VALUE_MAX, check_finite_number, check_positive_int
+from adlstate.validation import VALUE_MAX, check_positive_int, check_positive_number
 
 __all__ = [
     "dyadic_values",
@@ -85,20 +85,13 @@ def _values(
     return elements
 
 
-def _positive(value: Any, name: str) -> float:
-    number = check_finite_number(value, name)
-    if not number > 0:
-        raise ParameterError(f"The {name!r} parameter must be > 0; got {value!r}.", value)
-    return number
-
-
 def dyadic_values(*, bound: float = 64.0, step: float = 1 / 16) -> st.SearchStrategy[float]:
     """Floats ``i * step`` in [-bound, bound]; exact under ``+``, ``-`` and ``* 2``.
 
     ``bound`` is at most :data:`adlstate.validation.VALUE_MAX` (1e13), the
     largest magnitude a space and a tracker take.
     """
-    bound, step = _positive(bound, "bound"), _positive(step, "step")
+    bound, step = check_positive_number(bound, "bound"), check_positive_number(step, "step")
     if not (step <= bound <= VALUE_MAX and bound / step <= 2.0**52):
         raise ParameterError(
             f"dyadic_values needs 0 < step <= bound <= 2**52 step and bound <= {VALUE_MAX:g} "
@@ -136,7 +129,7 @@ def motion_vectors(
     max_value: float = 5.0,
 ) -> st.SearchStrategy[NDArray[np.float64]]:
     """Motion vectors (per-joint path lengths >= 0): (joints,) or (batch, joints)."""
-    max_value = _positive(max_value, "max_value")
+    max_value = check_positive_number(max_value, "max_value")
     joint_counts = _size(joints, "joints", 1)
     batches = None if batch is None else _size(batch, "batch", 0)
     values = st.floats(0.0, max_value, allow_nan=False, allow_subnormal=False)

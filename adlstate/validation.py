@@ -34,6 +34,7 @@ __all__ = [
     "check_name",
     "check_path",
     "check_positive_int",
+    "check_positive_number",
     "check_probability",
     "check_sequence",
     "check_text",
@@ -394,6 +395,18 @@ def check_finite_number(value: Any, name: str) -> float:
         raise NonFiniteError(
             f"The {name!r} parameter must be finite; got {value!r} instead.", value
         )
+    return number
+
+
+def check_positive_number(value: Any, name: str, *, unit: str = "") -> float:
+    """Return ``value`` as a finite float > 0, or raise as :func:`check_finite_number`
+    does (:class:`ParameterError` for a value that is not a real number,
+    :class:`NonFiniteError` for NaN or infinity) or :class:`ParameterError`
+    for one <= 0. ``unit`` (``" seconds"``) follows the bound in the message.
+    """
+    number = check_finite_number(value, name)
+    if not number > 0:
+        raise ParameterError(f"The {name!r} parameter must be > 0{unit}; got {value!r}.", value)
     return number
 
 

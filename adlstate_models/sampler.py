@@ -21,7 +21,12 @@ from numpy.typing import NDArray
 
 from adlstate import skeleton
 from adlstate.errors import ParameterError, ShapeError
-from adlstate.validation import as_float_array, check_finite_number, check_positive_int
+from adlstate.validation import (
+    as_float_array,
+    check_finite_number,
+    check_positive_int,
+    check_positive_number,
+)
 
 __all__ = [
     "MultimodalSampler",
@@ -162,8 +167,8 @@ class PoseSampler:
     """
 
     def __init__(self, *, window: float = 3.0, hop: float = 1.0, frames: int = 16) -> None:
-        self.window = _positive_seconds(window, "window")
-        self.hop = _positive_seconds(hop, "hop")
+        self.window = check_positive_number(window, "window", unit=" seconds")
+        self.hop = check_positive_number(hop, "hop", unit=" seconds")
         self.frames = check_positive_int(frames, "frames", minimum=4)
         self._times: deque[float] = deque()
         self._joints: deque[NDArray[np.float64]] = deque()
@@ -201,10 +206,3 @@ class PoseSampler:
             end=now,
             count=len(times),
         )
-
-
-def _positive_seconds(value: Any, name: str) -> float:
-    seconds = check_finite_number(value, name)
-    if not seconds > 0:
-        raise ParameterError(f"The {name!r} parameter must be > 0 seconds; got {value!r}.", value)
-    return seconds

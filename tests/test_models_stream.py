@@ -76,6 +76,10 @@ def test_pose_sampler_emits_windows_evenly_in_time() -> None:
         sampler.push(np.zeros((19, 3)), times[-1] + 1)
     with pytest.raises(ParameterError, match="window"):
         am.PoseSampler(window=0.0)
+    # checked by validation.check_positive_number now, the message unchanged
+    with pytest.raises(ParameterError) as caught:
+        am.PoseSampler(hop=0)
+    assert str(caught.value) == "The 'hop' parameter must be > 0 seconds; got 0."
 
 
 def test_resampling_in_time_is_linear() -> None:

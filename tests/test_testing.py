@@ -60,3 +60,10 @@ def test_labelled_embeddings_have_one_label_a_row(drawn) -> None:
 @given(adl_st.embedding_spaces(dim=st.just(2), classes=st.just(3)))
 def test_spaces_come_filled(space) -> None:
     assert isinstance(space, EmbeddingSpace) and len(space) == 3 and space.dim == 2
+
+
+def test_a_bound_or_step_not_above_zero_keeps_its_message() -> None:
+    # checked by validation.check_positive_number now, the message unchanged
+    with pytest.raises(ParameterError) as caught:
+        adl_st.dyadic_values(bound=-1.0)
+    assert str(caught.value) == "The 'bound' parameter must be > 0; got -1.0."

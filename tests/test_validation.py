@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from adlstate import NonFiniteError, ShapeError
-from adlstate.validation import VALUE_MAX, as_float_array, as_stored
+from adlstate import NonFiniteError, ParameterError, ShapeError
+from adlstate.validation import VALUE_MAX, as_float_array, as_stored, check_positive_number
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
@@ -505,3 +505,29 @@ def test_a_list_that_holds_itself_is_refused() -> None:
     looped.extend([looped, looped])
     with pytest.raises(ShapeError, match=r"'x' parameter .* where a list holds itself"):
         as_float_array(looped, "x", ndim=None)
+
+
+@pytest.mark.parametrize(
+    ("value", "unit", "error", "says"),
+    [
+        (0.0, "", ParameterError, "The 'x' parameter must be > 0; got 0.0."),
+        (-1, " seconds", ParameterError, "The 'x' parameter must be > 0 seconds; got -1."),
+        (math.nan, "", NonFiniteError, "The 'x' parameter must be finite; got nan instead."),
+        (math.inf, "", NonFiniteError, "The 'x' parameter must be finite; got inf instead."),
+        ("5", "", ParameterError, "The 'x' parameter must be a real number; got '5' instead."),
+        (True, "", ParameterError, "The 'x' parameter must be a real number; got True instead."),
+        (None, "", ParameterError, "The 'x' parameter must be a real number; got None instead."),
+    ],
+)
+def test_check_positive_number_refuses_what_is_not_a_number_above_zero(
+    value, unit, error, says
+) -> None:
+    with pytest.raises(error) as caught:
+        check_positive_number(value, "x", unit=unit)
+    assert str(caught.value) == says and caught.value.value is value
+
+
+def test_check_positive_number_takes_numbers_above_zero_as_floats() -> None:
+    for value in (1, 1e-300, np.float32(2.5), np.int64(3), VALUE_MAX * 10):
+        number = check_positive_number(value, "x")
+        assert type(number) is float and number == float(value)
