@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError
+from adlstate.validation import check_sequence
 
 __all__ = ["HOUSEHOLD_OBJECTS", "Detection", "Detector", "UltralyticsDetector", "centroids"]
 
@@ -44,14 +45,18 @@ def centroids(detections: Iterable[Detection]) -> NDArray[np.float32]:
 
     Several instances of a class are averaged; classes outside the 38 are
     ignored.
+
+    Raises :class:`~adlstate.ParameterError` for ``detections`` that are
+    not a sequence of (name, u, v) triples (a str, or one triple not in a
+    list, included), a name that is not a str, a u or v that is not a real
+    number, or a centroid outside [0, 1]^2 (NaN included), naming the
+    detection.
     """
+    rows = check_sequence(detections, "detections")
     sums = np.zeros((len(HOUSEHOLD_OBJECTS), 2))
     counts = np.zeros(len(HOUSEHOLD_OBJECTS))
-    for name, u, v in detections:
-        if not (0.0 <= u <= 1.0 and 0.0 <= v <= 1.0):
-            raise ParameterError(
-                f"Detection {name!r} has centroid ({u}, {v}) outside [0, 1]^2.", name
-            )
+    for row, detection in enumerate(rows):
+        name, u, v = _checked_detection(detection, row)
         if name in HOUSEHOLD_OBJECTS:
             index = HOUSEHOLD_OBJECTS.index(name)
             sums[index] += (u, v)
@@ -60,6 +65,36 @@ def centroids(detections: Iterable[Detection]) -> NDArray[np.float32]:
         out = sums / counts[:, None]
     out[counts == 0] = np.nan
     return out.astype(np.float32)
+
+
+def _checked_detection(detection: Any, index: int) -> tuple[str, float, float]:
+    """``detection``, the ``index``-th, as (name, u, v), or a :class:`ParameterError`."""
+    if not isinstance(detection, (tuple, list)) or len(detection) != 3:
+        raise ParameterError(
+            f"The 'detections[{index}]' must be a (name, u, v) triple (the 'detections' a "
+            f"sequence of them); got {type(detection).__name__} {detection!r}.",
+            detection,
+        )
+    name, u, v = detection
+    if not isinstance(name, str):
+        raise ParameterError(
+            f"The 'detections[{index}]' class name must be a str; got {type(name).__name__} "
+            f"{name!r}.",
+            name,
+        )
+    for coordinate in (u, v):
+        # a bool would be taken as 0 or 1, a str compared with floats
+        if isinstance(coordinate, (bool, np.bool_)) or not isinstance(
+            coordinate, (int, float, np.integer, np.floating)
+        ):
+            raise ParameterError(
+                f"Detection {name!r} (detections[{index}]) has a centroid coordinate that is "
+                f"not a real number: {type(coordinate).__name__} {coordinate!r}.",
+                coordinate,
+            )
+    if not (0.0 <= u <= 1.0 and 0.0 <= v <= 1.0):  # NaN fails too
+        raise ParameterError(f"Detection {name!r} has centroid ({u}, {v}) outside [0, 1]^2.", name)
+    return name, float(u), float(v)
 
 
 class UltralyticsDetector:

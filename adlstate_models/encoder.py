@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from adlstate import motion_embedding, skeleton
 from adlstate.errors import ParameterError, ShapeError
 from adlstate.nonconformity import ClassifierHead
-from adlstate.validation import as_float_array
+from adlstate.validation import as_float_array, check_finite
 from adlstate_models.config import POVNetConfig
 from adlstate_models.detect import Detection, Detector, centroids
 from adlstate_models.ensemble import Ensemble
@@ -86,7 +86,19 @@ class POVNetEncoder:
         image: NDArray[np.uint8] | None = None,
         detections: Sequence[Detection] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """The model's input tensors (batch of one) for one window of converted joints."""
+        """The model's input tensors (batch of one) for one window of converted joints.
+
+        ``video`` (the full model's): (3, frames, video_size, video_size)
+        floats in [0, 1], numpy or torch; ``detections`` (name, u, v)
+        triples, or found by the encoder's detector in ``image``.
+
+        Raises :class:`~adlstate.ShapeError` for joints or a video of another
+        shape, a video of other than floats, or a missing video;
+        :class:`~adlstate.NonFiniteError` for NaN, infinity or values beyond
+        :data:`adlstate.validation.VALUE_MAX` in the video;
+        :class:`~adlstate.ParameterError` for detections that are not
+        (str, u, v) triples in [0, 1]^2.
+        """
         prepared = self.prepare(joints)
         return self._tensors(prepared, video=video, image=image, detections=detections)
 
@@ -102,14 +114,15 @@ class POVNetEncoder:
         if self.config.video:
             if video is None:
                 raise ShapeError("This model needs the window's video (3, frames, S, S).", None)
-            clip = torch.as_tensor(np.asarray(video, np.float32)[None])
+            clip = torch.from_numpy(_checked_video(video, self.config)[None])
             if self.channels_last:
                 clip = clip.to(memory_format=torch.channels_last_3d)
             tensors["video"] = clip
         if self.config.use_objects:
             if detections is None and self.detector is not None and image is not None:
                 detections = self.detector.detect(image)
-            tensors["objects"] = torch.as_tensor(centroids(detections or ())[None])
+            found = () if detections is None else detections  # an array has no truth value
+            tensors["objects"] = torch.as_tensor(centroids(found)[None])
         if self.config.include_motion:
             motion = motion_embedding(prepared)
             tensors["motion"] = torch.from_numpy(motion[None].astype(np.float32))
@@ -218,3 +231,51 @@ class POVNetEncoder:
         """:meth:`encode` of a sampler :class:`~adlstate_models.sampler.Window`."""
         image = (window.image.transpose(1, 2, 0) * 255).astype(np.uint8)
         return self.encode(window.joints, video=window.video, image=image, **inputs)
+
+
+def _checked_video(video: Any, config: POVNetConfig) -> NDArray[np.float32]:
+    """``video`` as the float32 C-contiguous (3, frames, S, S) array the model
+    of ``config`` takes: RGB, its ``frames``, frames of ``video_size`` square,
+    floats in [0, 1] (a numpy array, a torch tensor or nested lists).
+
+    Raises :class:`~adlstate.ShapeError` for another shape (a batch, frames
+    last, another frame count or size: the backbone would fail deep inside
+    or, for another size, run on frames it was not made for) and for an
+    array or tensor of another kind than floats (8-bit frames, 0 to 255,
+    would be taken as values up to 255), or what is not a real numeric
+    array; :class:`~adlstate.NonFiniteError` for NaN, infinity or values
+    beyond :data:`adlstate.validation.VALUE_MAX`, which give NaN embeddings
+    or ones no tracker takes. Values are not held to [0, 1]. One pass over
+    the values; no copy for a float32 C-contiguous array.
+    """
+    if isinstance(video, torch.Tensor):
+        if not video.is_floating_point():
+            raise _not_floats(video, video.dtype)
+        # numpy reads no tensor that requires grad, lives off the CPU, or is bfloat16
+        video = video.detach().cpu()
+        if video.dtype not in (torch.float16, torch.float32, torch.float64):
+            video = video.float()
+        video = video.numpy()
+    kind = getattr(video, "dtype", None)  # nested lists have none: numbers are checked
+    if isinstance(kind, np.dtype) and kind.kind != "f":
+        raise _not_floats(video, kind)
+    # checked in its own float dtype: 1e300 is named, not the inf float32 makes of it
+    own = kind.type if isinstance(kind, np.dtype) else np.float64
+    array = as_float_array(video, "video", ndim=None, dtype=own, finite=False)
+    expected = (3, config.frames, config.video_size, config.video_size)
+    if array.shape != expected:
+        raise ShapeError(
+            f"The 'video' must be {expected} (RGB, the model's {config.frames} frames of "
+            f"{config.video_size} x {config.video_size}); got {array.shape}.",
+            array.shape,
+        )
+    check_finite(array, "video")
+    return np.ascontiguousarray(array, dtype=np.float32)
+
+
+def _not_floats(video: Any, dtype: Any) -> ShapeError:
+    return ShapeError(
+        f"The 'video' must hold floats in [0, 1]; got {type(video).__name__} of dtype {dtype} "
+        "(divide 8-bit frames by 255).",
+        dtype,
+    )

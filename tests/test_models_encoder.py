@@ -142,3 +142,119 @@ def test_logits_validates_embeddings_as_encode_does_joints(embeddings, error, sa
     with pytest.raises(error, match=says):
         encoder.logits(embeddings(encoder.embedding_dim))
     assert np.isfinite(encoder.logits(np.full((2, encoder.embedding_dim), 1e13))).all()
+
+
+def _tiny_video_encoder() -> am.POVNetEncoder:
+    torch.manual_seed(0)
+    return am.POVNetEncoder(am.create_model("povnet_plus_tiny"))
+
+
+_JOINTS = np.random.default_rng(4).normal(size=(16, 19, 3))
+_VIDEO = np.random.default_rng(5).random((3, 16, 64, 64), dtype=np.float32)
+
+
+@pytest.mark.parametrize(
+    ("video", "error", "says"),
+    [
+        # was: NaN or infinite embeddings, or 1e20 taken
+        (lambda: np.full((3, 16, 64, 64), np.nan, np.float32), NonFiniteError, "got nan at"),
+        (lambda: np.full((3, 16, 64, 64), -np.inf), NonFiniteError, "got -inf at"),
+        (lambda: np.full((3, 16, 64, 64), 1e300), NonFiniteError, r"1e\+13 .* got 1e\+300 at"),
+        (lambda: _VIDEO * 1e20, NonFiniteError, r"'video' parameter must hold values of at most"),
+        # was: a raw RuntimeError from torch (memory format, conv3d, the fusion's cat)
+        (lambda: _VIDEO[0], ShapeError, r"\(3, 16, 64, 64\) .* got \(16, 64, 64\)"),
+        (lambda: _VIDEO[None], ShapeError, r"got \(1, 3, 16, 64, 64\)"),
+        (lambda: _VIDEO[:1], ShapeError, r"got \(1, 16, 64, 64\)"),
+        (lambda: _VIDEO[:, :8], ShapeError, r"16 frames of 64 x 64\); got \(3, 8, 64, 64\)"),
+        (lambda: _VIDEO.transpose(1, 2, 3, 0), ShapeError, r"got \(16, 64, 64, 3\)"),
+        (lambda: _VIDEO[:, :0], ShapeError, r"got \(3, 0, 64, 64\)"),
+        # was: taken, on frames of a size the backbone was not made for
+        (lambda: _VIDEO[:, :, :32, :32], ShapeError, r"got \(3, 16, 32, 32\)"),
+        # was: 8-bit frames taken as values up to 255
+        (lambda: (_VIDEO * 255).astype(np.uint8), ShapeError, "floats .* dtype uint8 .* 255"),
+        (lambda: torch.zeros((3, 16, 64, 64), dtype=torch.uint8), ShapeError, "torch.uint8"),
+        (lambda: _VIDEO.astype(np.int64), ShapeError, "dtype int64"),
+        (lambda: _VIDEO > 0.5, ShapeError, "dtype bool"),
+        # was: a raw ValueError from numpy
+        (lambda: np.full((3, 16, 64, 64), "a"), ShapeError, "floats .* dtype <U1"),
+        (lambda: [[[[0.5]]], [[[0.5, 0.5]]]], ShapeError, "'video' parameter must be a real"),
+        (
+            lambda: np.ma.masked_array(_VIDEO, mask=_VIDEO > 0.99),
+            ShapeError,
+            "'video' parameter .* masked value",
+        ),
+    ],
+    ids=[
+        "nan",
+        "inf",
+        "1e300",
+        "beyond-value-max",
+        "rank-3",
+        "batched",
+        "one-channel",
+        "8-frames",
+        "frames-last",
+        "empty",
+        "32-pixels",
+        "uint8",
+        "tensor-uint8",
+        "int64",
+        "bool",
+        "str",
+        "ragged",
+        "masked",
+    ],
+)
+def test_the_video_is_validated_as_the_joints_are(video, error, says) -> None:
+    encoder = _tiny_video_encoder()
+    with pytest.raises(error, match=says):
+        encoder.encode(_JOINTS, video=video(), detections=[])
+    with pytest.raises(error, match=says):
+        encoder.encode_clip(
+            np.repeat(_JOINTS, 2, axis=0), layout="nuitrack", video=video(), detections=[]
+        )
+
+
+def test_a_valid_video_is_taken_from_numpy_or_torch_in_any_float_dtype() -> None:
+    encoder = _tiny_video_encoder()
+    reference = encoder.encode(_JOINTS, video=_VIDEO, detections=[])
+    assert np.isfinite(reference).all()
+    for same in (
+        _VIDEO.astype(np.float64),
+        np.asfortranarray(_VIDEO),
+        torch.from_numpy(_VIDEO).requires_grad_(),
+        torch.from_numpy(_VIDEO).to(torch.bfloat16),
+    ):
+        np.testing.assert_allclose(
+            encoder.encode(_JOINTS, video=same, detections=[]), reference, rtol=0.05, atol=0.01
+        )
+
+
+@pytest.mark.parametrize(
+    ("detections", "says"),
+    [
+        # was: a raw ValueError (unpacking) or TypeError (comparing a str with floats)
+        ([("cup", 0.5)], r"'detections\[0\]' must be a \(name, u, v\) triple .*; got tuple"),
+        (("cup", 0.5, 0.5), r"'detections\[0\]' must be a \(name, u, v\) .*; got str 'cup'"),
+        ("cup", "'detections' parameter must be a sequence"),
+        ([("cup", 0.5, 0.5), ("cup", "0.5", 0.5)], r"detections\[1\].* str '0.5'"),
+        # was: taken as 1.0, and as no class at all
+        ([("cup", True, 0.5)], r"not a real number: bool True"),
+        ([(3, 0.5, 0.5)], r"'detections\[0\]' class name must be a str; got int 3"),
+        # as before
+        ([("cup", np.nan, 0.5)], r"centroid \(nan, 0.5\) outside"),
+    ],
+    ids=["pair", "bare-triple", "str", "str-coordinate", "bool", "int-name", "nan"],
+)
+def test_detections_are_validated_by_name(detections, says) -> None:
+    with pytest.raises(ParameterError, match=says):
+        am.centroids(detections)
+    with pytest.raises(ParameterError, match=says):
+        _tiny_video_encoder().encode(_JOINTS, video=_VIDEO, detections=detections)
+
+
+def test_detections_as_an_array_are_refused_by_name() -> None:
+    # was: a raw ValueError ("truth value of an array is ambiguous") in encode
+    rows = np.array([("cup", 0.4, 0.6)], dtype=object)
+    with pytest.raises(ParameterError, match=r"'detections\[0\]' must be a .* got ndarray"):
+        _tiny_video_encoder().encode(_JOINTS, video=_VIDEO, detections=rows)
