@@ -42,7 +42,14 @@ from torch import nn
 from tqdm import tqdm
 
 from adlstate import motion_embedding, skeleton
-from adlstate.errors import ParameterError, ShapeError, UnknownLabelError
+from adlstate.errors import NonFiniteError, ParameterError, ShapeError, UnknownLabelError
+from adlstate.validation import (
+    check_bool,
+    check_finite_number,
+    check_path,
+    check_positive_int,
+    check_positive_number,
+)
 from adlstate_models.checkpoint import load_checkpoint, load_weights, save_checkpoint
 from adlstate_models.data import SkeletonSet
 from adlstate_models.ensemble import Ensemble
@@ -110,6 +117,41 @@ class Augmentation:
     mirror: float = 0.0
     crop: float = 1.0
     noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        # a NaN or out-of-range value trains on NaN or flipped clips, silently
+        _in_range(self.rotation, "rotation", 0.0, math.inf, "Augmentation")
+        _in_range(self.scale, "scale", 0.0, 1.0, "Augmentation", high_open=True)
+        _in_range(self.mirror, "mirror", 0.0, 1.0, "Augmentation")
+        _in_range(self.crop, "crop", 0.0, 1.0, "Augmentation", low_open=True)
+        _in_range(self.noise, "noise", 0.0, math.inf, "Augmentation")
+
+
+def _in_range(
+    value: Any,
+    name: str,
+    low: float,
+    high: float,
+    where: str,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite float from ``low`` to ``high`` (open at either end
+    as asked; ``high`` may be inf), or a :class:`ParameterError` naming the
+    parameter ``name`` of ``where`` (:class:`NonFiniteError` for NaN, inf)."""
+    number = check_finite_number(value, name)
+    above = number > low if low_open else number >= low
+    below = number < high if high_open else number <= high
+    if not (above and below):
+        if math.isinf(high):
+            wanted = f"{'>' if low_open else '>='} {low:g}"
+        else:
+            wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        raise ParameterError(
+            f"The {name!r} parameter of {where} must be a float {wanted}; got {value!r}.", value
+        )
+    return number
 
 
 _MIRROR = [
@@ -230,8 +272,17 @@ def balance_motion(model: POVNet, data: SkeletonSet) -> float:
 def macro_scores(truth: NDArray[np.int64], predicted: NDArray[np.int64]) -> dict[str, float]:
     """Macro precision, recall and F1 over the classes present in ``truth``.
 
-    A class never predicted has precision 0 (not undefined).
+    A class never predicted has precision 0 (not undefined). Raises
+    :class:`~adlstate.ShapeError` unless both are class indices (N,) of the
+    same N: numpy would broadcast a single prediction against every label.
     """
+    truth, predicted = _class_indices(truth, "truth"), _class_indices(predicted, "predicted")
+    if truth.shape != predicted.shape:
+        raise ShapeError(
+            f"The 'truth' and 'predicted' must be of one length; got {truth.shape[0]} and "
+            f"{predicted.shape[0]}.",
+            (truth.shape[0], predicted.shape[0]),
+        )
     precision, recall, f1 = [], [], []
     for label in np.unique(truth):
         tp = float(np.sum((predicted == label) & (truth == label)))
@@ -270,29 +321,81 @@ def _size(inputs: Inputs) -> int:
     return sizes.pop()
 
 
+def _check_finite_inputs(inputs: Inputs) -> None:
+    """Refuse input tensors that are not floating-point or hold NaN or infinity
+    (``objects`` may hold NaN: a class not detected), naming the tensor and the
+    first such value: the model would turn it into NaN logits, and training
+    into NaN weights."""
+    _size(inputs)
+    for key, tensor in inputs.items():
+        if not tensor.is_floating_point():
+            raise ParameterError(
+                f"The 'inputs' tensor {key!r} must be floating-point; got {tensor.dtype}.", key
+            )
+        bad = torch.isinf(tensor) if key == "objects" else ~torch.isfinite(tensor)
+        if bool(bad.any()):
+            index = tuple(int(i) for i in torch.nonzero(bad)[0])
+            raise NonFiniteError(
+                f"The 'inputs' tensor {key!r} must be finite; got {tensor[index].item()} at "
+                f"index {index}.",
+                (key, index),
+            )
+
+
+def _is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (not a bool), so comparing it is safe."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _chosen_augmentation(given: Any, planned: Augmentation | None) -> Augmentation | None:
+    """The :class:`Augmentation` ``given`` (None for none, ``"schedule"`` for the
+    schedule's ``planned`` one), or a :class:`ParameterError`: any other str was
+    taken for ``"schedule"``, so ``"none"`` augmented."""
+    if given == "schedule" and isinstance(given, str):
+        return planned
+    if given is None or isinstance(given, Augmentation):
+        return given
+    raise ParameterError(
+        "The 'augmentation' parameter of train must be an Augmentation, None (no "
+        f"augmentation) or 'schedule' (the schedule's own); got {given!r}.",
+        given,
+    )
+
+
 def predict(model: nn.Module, inputs: Inputs, *, batch_size: int = 256) -> NDArray[np.int64]:
-    """Predicted classes (N,), in eval mode."""
+    """Predicted classes (N,), in eval mode; (0,) for no samples.
+
+    Raises :class:`~adlstate.ParameterError` for inputs that are not a dict of
+    floating-point tensors of one batch size or a ``batch_size`` that is not
+    an int >= 1, :class:`~adlstate.NonFiniteError` for NaN or infinite inputs
+    (argmax would name class 0 for them).
+    """
+    batch_size = check_positive_int(batch_size, "batch_size")
+    _check_finite_inputs(inputs)
+    count = _size(inputs)
     model.eval()
-    out = []
+    out = [np.zeros(0, dtype=np.int64)]
     with torch.no_grad():
-        for start in range(0, _size(inputs), batch_size):
-            batch = _take(inputs, torch.arange(start, min(start + batch_size, _size(inputs))))
+        for start in range(0, count, batch_size):
+            batch = _take(inputs, torch.arange(start, min(start + batch_size, count)))
             out.append(model(batch).argmax(dim=1).numpy())
     return np.concatenate(out).astype(np.int64)
 
 
-def _class_indices(labels: Any) -> NDArray[np.int64]:
+def _class_indices(labels: Any, name: str = "labels") -> NDArray[np.int64]:
     """``labels`` (N,) as class indices >= 0, or a named error."""
     values = np.asarray(labels)  # a str or bytes is 0-d of kind U or S: refused below
     if values.ndim != 1 or values.dtype.kind not in "iu":
         raise ShapeError(
-            f"The 'labels' must be class indices (N,) of ints; got {type(labels).__name__} of "
+            f"The {name!r} must be class indices (N,) of ints; got {type(labels).__name__} of "
             f"shape {values.shape} and dtype {values.dtype}.",
             values.shape,
         )
     if values.size and values.min() < 0:
         raise ParameterError(
-            f"The 'labels' must be class indices >= 0; got {values.min()}.", int(values.min())
+            f"The {name!r} must be class indices >= 0; got {values.min()}.", int(values.min())
         )
     return values.astype(np.int64)
 
@@ -356,38 +459,61 @@ def train(
         For an unknown ``schedule``, naming the valid ones.
     ParameterError, ShapeError
         For a validation fraction or label smoothing outside [0, 1), labels
-        that do not match the inputs, or best-epoch restoring without a
-        validation split.
+        that do not match the inputs, best-epoch restoring without a
+        validation split, an ``augmentation`` that is neither an
+        :class:`Augmentation`, None nor ``"schedule"``, ``epochs`` or
+        ``batch_size`` that is not an int >= 1, a ``seed`` that is not an
+        int >= 0, ``lr`` <= 0, ``weight_decay`` < 0, a flag that is not a
+        bool, or input tensors that are not floating-point. Each is checked
+        before the model or the checkpoint is touched.
+    NonFiniteError
+        For NaN or infinite ``lr`` or ``weight_decay``, or input tensors
+        holding NaN or infinity (``objects`` may hold NaN).
     """
-    if schedule not in SCHEDULES:
+    if not isinstance(schedule, str) or schedule not in SCHEDULES:
         raise UnknownLabelError(
             f"Unknown training schedule {schedule!r}; choose one of {', '.join(SCHEDULES)}.",
             schedule,
         )
     plan = SCHEDULES[schedule]
-    epochs = plan["epochs"] if epochs is None else epochs
-    lr = plan["lr"] if lr is None else lr
-    batch_size = plan["batch_size"] if batch_size is None else batch_size
-    weight_decay = plan["weight_decay"] if weight_decay is None else weight_decay
-    chosen: Augmentation | None = (
-        plan["augmentation"] if isinstance(augmentation, str) else augmentation
+    # every value is checked before the model or the checkpoint is touched: torch
+    # took lr=inf, NaN augmentations and batch_size=-1 and trained a NaN model
+    epochs = check_positive_int(plan["epochs"] if epochs is None else epochs, "epochs")
+    lr = check_positive_number(plan["lr"] if lr is None else lr, "lr")
+    batch_size = check_positive_int(
+        plan["batch_size"] if batch_size is None else batch_size, "batch_size"
     )
-    restore_best = plan["restore_best"] if restore_best is None else restore_best
-    label_smoothing = plan["label_smoothing"] if label_smoothing is None else label_smoothing
-    cosine = plan["cosine"] if cosine is None else cosine
+    weight_decay = _in_range(
+        plan["weight_decay"] if weight_decay is None else weight_decay,
+        "weight_decay",
+        0.0,
+        math.inf,
+        "train",
+    )
+    chosen = _chosen_augmentation(augmentation, plan["augmentation"])
+    restore_best = check_bool(
+        plan["restore_best"] if restore_best is None else restore_best, "restore_best"
+    )
+    cosine = check_bool(plan["cosine"] if cosine is None else cosine, "cosine")
     validation = plan["validation"] if validation is None else validation
+    label_smoothing = plan["label_smoothing"] if label_smoothing is None else label_smoothing
     if restore_best and validation == 0.0:
         raise ParameterError(
             "restore_best needs a validation split; got validation=0.0.", validation
         )
-    if not 0.0 <= validation < 1.0:
+    if not (_is_real(validation) and 0.0 <= validation < 1.0):  # NaN fails too
         raise ParameterError(
             f"The 'validation' fraction must be in [0, 1); got {validation!r}.", validation
         )
-    if not 0.0 <= label_smoothing < 1.0:
+    if not (_is_real(label_smoothing) and 0.0 <= label_smoothing < 1.0):
         raise ParameterError(
             f"The 'label_smoothing' must be in [0, 1); got {label_smoothing!r}.", label_smoothing
         )
+    seed = check_positive_int(seed, "seed", minimum=0)
+    resume, progress = check_bool(resume, "resume"), check_bool(progress, "progress")
+    if checkpoint is not None:
+        check_path(checkpoint, "checkpoint")
+    _check_finite_inputs(inputs)
     targets = torch.as_tensor(_class_indices(labels))
     classes = getattr(getattr(model, "config", None), "classes", None)
     if classes is not None and targets.numel() and int(targets.max()) >= classes:
@@ -535,6 +661,14 @@ def fine_tune(
     unknown = [part for part in parts if not hasattr(model, part)]
     if unknown:
         raise ParameterError(f"The model has no part {unknown[0]!r}.", unknown[0])
+    _size(inputs)  # each a dict of tensors of one batch size
+    _size(replay_inputs)
+    if set(replay_inputs) != set(inputs):
+        raise ParameterError(
+            f"The 'replay_inputs' must have the inputs' tensors {sorted(inputs)}; got "
+            f"{sorted(replay_inputs)}.",
+            sorted(replay_inputs),
+        )
     rng = np.random.default_rng(seed)
     replay_count = min(_size(replay_inputs), round(replay_fraction * _size(inputs)))
     chosen = torch.as_tensor(rng.choice(_size(replay_inputs), replay_count, replace=False))

@@ -8,7 +8,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import ParameterError, ShapeError, UnknownLabelError, skeleton  # noqa: E402
+from adlstate import NonFiniteError, ParameterError, ShapeError, UnknownLabelError, skeleton  # noqa: E402
 from adlstate_models.train import SCHEDULES, augment  # noqa: E402
 
 from .test_models_training import generated, generated_windows, tiny_pose  # noqa: E402
@@ -180,3 +180,144 @@ def test_cosine_decay_and_label_smoothing_resume_on_schedule(tmp_path) -> None:
     resumed = am.train(model, inputs, labels, epochs=4, checkpoint=path, resume=True, **options)
     # the decay is a function of the epoch of the whole run, not of the restart
     assert [h["lr"] for h in resumed.history[2:]] == pytest.approx(lrs[2:])
+
+
+def _with_nan(inputs):
+    joints = inputs["joints"].clone()
+    joints[1, 2, 3, 0] = float("nan")
+    return {"joints": joints}
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "says"),
+    [
+        # was: taken for "schedule", so the schedule's augmentation ran
+        ({"schedule": "small_data", "augmentation": "none"}, ParameterError, "'augmentation'"),
+        # was: no training and an empty history, or a ZeroDivisionError with cosine
+        ({"epochs": 0}, ParameterError, "'epochs' parameter must be an int >= 1"),
+        ({"epochs": 0, "cosine": True}, ParameterError, "'epochs'"),
+        ({"epochs": 1.5}, ParameterError, "'epochs'"),
+        # was: a NaN model (inf), torch's ValueError (-1, NaN)
+        ({"lr": float("inf")}, NonFiniteError, "'lr' parameter must be finite; got inf"),
+        ({"lr": -1.0}, ParameterError, "'lr' parameter must be > 0; got -1.0"),
+        # was: no batches and a NaN loss (-1), a raw ValueError from range (0)
+        ({"batch_size": -1}, ParameterError, "'batch_size'"),
+        ({"batch_size": 0}, ParameterError, "'batch_size'"),
+        ({"weight_decay": -1e-4}, ParameterError, "'weight_decay' parameter of train .* >= 0"),
+        ({"seed": -1}, ParameterError, "'seed' parameter must be an int >= 0"),
+        # was: a TypeError (unhashable, or str compared with float)
+        ({"schedule": ["table1"]}, UnknownLabelError, "Unknown training schedule"),
+        ({"validation": "0.3"}, ParameterError, "'validation' fraction"),
+        ({"label_smoothing": "0.1"}, ParameterError, "'label_smoothing'"),
+        # was: read by its truth
+        ({"restore_best": "no", "validation": 0.3}, ParameterError, "'restore_best'"),
+        ({"cosine": 1}, ParameterError, "'cosine' parameter must be True or False"),
+        ({"checkpoint": 3}, ParameterError, "'checkpoint' parameter must be a file path"),
+    ],
+    ids=[
+        "augmentation-name",
+        "no-epochs",
+        "no-epochs-cosine",
+        "fractional-epochs",
+        "infinite-lr",
+        "negative-lr",
+        "negative-batch",
+        "empty-batch",
+        "negative-weight-decay",
+        "negative-seed",
+        "schedule-list",
+        "validation-str",
+        "label-smoothing-str",
+        "restore-best-str",
+        "cosine-int",
+        "checkpoint-int",
+    ],
+)
+def test_train_refuses_bad_settings_before_touching_the_model(options, error, says) -> None:
+    inputs, labels = generated(12)
+    model = tiny_pose()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    with pytest.raises(error, match=says):
+        am.train(model, inputs, labels, progress=False, **options)
+    after = model.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+def test_train_and_predict_refuse_inputs_that_are_not_finite(tmp_path) -> None:
+    # was: a NaN loss and NaN weights, saved to a checkpoint no loader takes,
+    # and a prediction of class 0 for a NaN clip
+    inputs, labels = generated(12)
+    model = tiny_pose()
+    path = tmp_path / "run.pt"
+    says = r"'inputs' tensor 'joints' must be finite; got nan at index \(1, 2, 3, 0\)"
+    with pytest.raises(NonFiniteError, match=says):
+        am.train(model, _with_nan(inputs), labels, epochs=1, checkpoint=path, progress=False)
+    assert not path.exists()
+    with pytest.raises(NonFiniteError, match=says):
+        am.predict(model, _with_nan(inputs))
+    with pytest.raises(ParameterError, match=r"'joints' must be floating-point; got torch\.int64"):
+        am.predict(model, {"joints": inputs["joints"].long()})
+    # a class not detected is NaN in 'objects', as centroids writes it: taken
+    objects = torch.full((12, 38, 2), float("nan"))
+    am.predict(am.create_model("povnet_plus_tiny"), {**_video_inputs(12), "objects": objects})
+
+
+def _video_inputs(count):
+    return {
+        "joints": torch.zeros(count, 16, 19, 3),
+        "video": torch.rand(count, 3, 16, 64, 64),
+    }
+
+
+def test_predict_takes_no_samples_and_refuses_a_bad_batch_size() -> None:
+    inputs, _ = generated(12)
+    model = tiny_pose()
+    # was: a raw ValueError (nothing to concatenate)
+    empty = am.predict(model, {"joints": inputs["joints"][:0]})
+    assert empty.shape == (0,) and empty.dtype == np.int64
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ParameterError, match="'batch_size'"):
+            am.predict(model, inputs, batch_size=bad)
+
+
+def test_macro_scores_refuse_predictions_of_another_length() -> None:
+    # was: one prediction broadcast against every label: precision 1.0, recall 0.5
+    with pytest.raises(ShapeError, match="one length; got 3 and 1"):
+        am.macro_scores(np.array([0, 1, 1]), np.array([1]))
+    with pytest.raises(ShapeError, match="'predicted' must be class indices"):
+        am.macro_scores(np.array([0, 1]), np.array([0.0, 1.0]))
+    assert am.macro_scores(np.array([0, 1, 1]), np.array([0, 1, 0]))["recall"] == 0.75
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "error"),
+    [
+        ("rotation", float("nan"), NonFiniteError),
+        ("rotation", -0.1, ParameterError),
+        ("scale", 1.0, ParameterError),
+        ("mirror", 2.0, ParameterError),
+        ("crop", 0.0, ParameterError),
+        ("crop", 1.5, ParameterError),
+        ("noise", -0.01, ParameterError),
+        ("noise", "0.02", ParameterError),
+    ],
+)
+def test_an_augmentation_out_of_range_is_refused_when_made(field, value, error) -> None:
+    # was: taken, and a NaN turn or a crop of nothing trained a NaN model
+    with pytest.raises(error, match=f"'{field}' parameter"):
+        am.Augmentation(**{field: value})
+
+
+def test_fine_tune_refuses_replay_inputs_of_other_tensors() -> None:
+    # was: a raw KeyError
+    inputs, labels = generated(12)
+    with pytest.raises(ParameterError, match=r"'replay_inputs' must have .*\['joints'\]"):
+        am.fine_tune(
+            tiny_pose(),
+            inputs,
+            labels,
+            replay_inputs={"motion": torch.zeros(12, 19)},
+            replay_labels=labels,
+            epochs=1,
+            progress=False,
+        )
