@@ -19,7 +19,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from adlstate.errors import AdlStateError
+from adlstate.errors import AdlStateError, NonFiniteError, ParameterError
+from adlstate.validation import check_path, check_positive_int
 from adlstate_models.config import POVNetConfig
 from adlstate_models.povnet import POVNet
 from adlstate_models.registry import create_model, list_models
@@ -33,6 +34,8 @@ __all__ = [
     "load_model",
     "load_weights",
     "read_trusted",
+    "refuse_non_finite",
+    "savable",
     "save_checkpoint",
 ]
 
@@ -57,21 +60,77 @@ def save_checkpoint(
     epoch: int = 0,
     history: list[dict[str, float]] | None = None,
 ) -> None:
-    """Write ``model`` (and training state, for resuming) to ``path`` atomically."""
-    config: POVNetConfig = model.config  # type: ignore[assignment]
+    """Write ``model`` (and training state, for resuming) to ``path`` atomically.
+
+    Only what :func:`load_checkpoint` and :func:`load_model` take is written:
+    raises :class:`~adlstate.ParameterError` for a ``path`` that is not a
+    file path, a ``model`` that is not a registered POVNet (an
+    :class:`~adlstate_models.ensemble.Ensemble` is saved member by member),
+    an ``optimizer`` that is not one, an ``epoch`` that is not an int >= 0
+    or a ``history`` that is not a list of dicts, and
+    :class:`~adlstate.NonFiniteError` for a weight holding NaN or infinity
+    (training that diverged). Nothing is written then, so a checkpoint
+    already at ``path`` is kept.
+    """
+    target = check_path(path, "path")
+    config, state = savable(model, "model"), model.state_dict()
+    if optimizer is not None and not isinstance(optimizer, torch.optim.Optimizer):
+        raise ParameterError(
+            f"The 'optimizer' parameter must be a torch optimizer or None; got "
+            f"{type(optimizer).__name__}.",
+            optimizer,
+        )
+    records = [] if history is None else history
+    if not isinstance(records, list) or not all(isinstance(h, dict) for h in records):
+        raise ParameterError(
+            f"The 'history' parameter must be a list of dicts or None; got {records!r}.", records
+        )
     payload = {
         "format": FORMAT,
         "version": VERSION,
-        "model": getattr(model, "name", "povnet_plus"),
+        "model": model.name,
         "config": config.to_dict(),
-        "state_dict": model.state_dict(),
+        "state_dict": state,
         "optimizer": None if optimizer is None else optimizer.state_dict(),
-        "epoch": int(epoch),
-        "history": list(history or []),
+        "epoch": check_positive_int(epoch, "epoch", minimum=0),
+        "history": list(records),
     }
-    temporary = f"{os.fspath(path)}.tmp"
+    refuse_non_finite(state, target)
+    temporary = f"{target}.tmp"
     torch.save(payload, temporary)
-    os.replace(temporary, path)
+    os.replace(temporary, target)
+
+
+def savable(model: Any, name: str) -> POVNetConfig:
+    """The config of ``model``, a POVNet of a registered name (what a file can
+    name and a loader build), or a :class:`~adlstate.ParameterError` naming
+    the parameter ``name``."""
+    if not isinstance(model, POVNet) or model.name not in list_models():
+        hint = " (save each of an Ensemble's members)" if isinstance(model, nn.Module) else ""
+        raise ParameterError(
+            f"The {name!r} parameter must be a POVNet of a registered model ({list_models()}); "
+            f"got {type(model).__name__} named {getattr(model, 'name', None)!r}{hint}.",
+            model,
+        )
+    return model.config
+
+
+def refuse_non_finite(state: dict[str, torch.Tensor], where: str) -> None:
+    """Raise :class:`~adlstate.NonFiniteError` naming the first weight of
+    ``state``, about to be written to ``where``, that holds NaN or infinity,
+    which :func:`check_weights` refuses when the file is read."""
+    for key, tensor in state.items():
+        if not tensor.is_floating_point():
+            continue
+        finite = torch.isfinite(tensor)
+        if not bool(finite.all()):
+            index = tuple(int(i) for i in torch.nonzero(~finite)[0])
+            raise NonFiniteError(
+                f"Nothing was written to {where!r}: weight {key!r} holds "
+                f"{tensor[index].item()} at index {index}, and no loader takes weights that "
+                "are not finite.",
+                key,
+            )
 
 
 def read_trusted(path: str | Path, what: str) -> Any:

@@ -25,6 +25,7 @@ prepared its clips; feed whole performances, or windows of one, to
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -32,15 +33,16 @@ from typing import Any
 import torch
 from torch import nn
 
-from adlstate.errors import UnknownLabelError
-from adlstate.validation import check_path
+from adlstate.errors import ParameterError, UnknownLabelError
+from adlstate.validation import check_path, check_sequence
 from adlstate_models.checkpoint import (
     CheckpointError,
     build_model,
     checked_config,
     read_trusted,
+    refuse_non_finite,
+    savable,
 )
-from adlstate_models.config import POVNetConfig
 from adlstate_models.encoder import POVNetEncoder
 from adlstate_models.ensemble import Ensemble
 from adlstate_models.povnet import POVNet
@@ -69,23 +71,60 @@ def save_pretrained(
     labels: tuple[str, ...],
     provenance: dict[str, str],
 ) -> None:
-    """Write pose models of one config as one pretrained file (plain values and tensors)."""
-    config: POVNetConfig = members[0].config  # type: ignore[assignment]
+    """Write pose models of one config as one pretrained file (plain values and tensors).
+
+    Only what :func:`load_pretrained` takes is written: raises
+    :class:`~adlstate.ParameterError` for a ``path`` that is not a file path,
+    no ``members``, a member that is not a registered POVNet or whose model
+    or config differs from the first's, ``labels`` that are not one str per
+    class of the head (a str would be split into letters), or a
+    ``provenance`` that is not a mapping; :class:`~adlstate.NonFiniteError`
+    for a weight that holds NaN or infinity once in float16 (as stored:
+    beyond 65504 it becomes infinite). Nothing is written then, so a file
+    already at ``path`` is kept.
+    """
+    target = check_path(path, "path")
+    models = check_sequence(members, "members")
+    if not models:
+        raise ParameterError("The 'members' parameter must hold at least one model; got none.", 0)
+    config = savable(models[0], "members[0]")
+    for index, member in enumerate(models[1:], start=1):
+        if savable(member, f"members[{index}]") != config or member.name != models[0].name:
+            raise ParameterError(
+                f"Pretrained members share one model and config; members[{index}] "
+                f"({member.name}) differs from members[0] ({models[0].name}).",
+                index,
+            )
+    names = check_sequence(labels, "labels")
+    if len(names) != config.classes or not all(isinstance(name, str) for name in names):
+        raise ParameterError(
+            f"The 'labels' parameter must be {config.classes} str, one per class of the head; "
+            f"got {names!r}.",
+            names,
+        )
+    if not isinstance(provenance, Mapping):
+        raise ParameterError(
+            f"The 'provenance' parameter must be a mapping; got {type(provenance).__name__}.",
+            provenance,
+        )
+    # fp16 halves the file; the weights are put back in float32 when loaded
+    halves = [
+        {key: value.half() for key, value in member.state_dict().items()} for member in models
+    ]
+    for state in halves:
+        refuse_non_finite(state, target)
     payload = {
         "format": FORMAT,
         "version": VERSION,
-        "model": getattr(members[0], "name", "povnet_plus_pose"),
+        "model": models[0].name,
         "config": config.to_dict(),
-        # fp16 halves the file; the weights are put back in float32 when loaded
-        "members": [
-            {key: value.half() for key, value in member.state_dict().items()} for member in members
-        ],
-        "labels": list(labels),
+        "members": halves,
+        "labels": list(names),
         "provenance": {str(key): str(value) for key, value in provenance.items()},
     }
-    temporary = f"{os.fspath(path)}.tmp"
+    temporary = f"{target}.tmp"
     torch.save(payload, temporary)
-    os.replace(temporary, path)
+    os.replace(temporary, target)
 
 
 def _read(path: Path) -> dict[str, Any]:

@@ -50,7 +50,7 @@ from adlstate.validation import (
     check_positive_int,
     check_positive_number,
 )
-from adlstate_models.checkpoint import load_checkpoint, load_weights, save_checkpoint
+from adlstate_models.checkpoint import load_checkpoint, load_weights, savable, save_checkpoint
 from adlstate_models.data import SkeletonSet
 from adlstate_models.ensemble import Ensemble
 from adlstate_models.povnet import POVNet
@@ -449,8 +449,10 @@ def train(
     augmented. Each epoch's record holds its loss, its learning rate and,
     with a validation split, its macro P/R/F1.
 
-    With ``checkpoint``, the state is saved after every epoch, and
-    ``resume=True`` continues from it. ``parameters`` restricts what is
+    With ``checkpoint``, the state is saved after every epoch (the model must
+    be a registered POVNet; weights that turned NaN are not saved: the last
+    finite epoch's checkpoint is kept and :class:`~adlstate.NonFiniteError`
+    raised), and ``resume=True`` continues from it. ``parameters`` restricts what is
     trained and ``frozen`` modules stay in eval mode (see :func:`fine_tune`).
 
     Raises
@@ -513,6 +515,7 @@ def train(
     resume, progress = check_bool(resume, "resume"), check_bool(progress, "progress")
     if checkpoint is not None:
         check_path(checkpoint, "checkpoint")
+        savable(model, "model")  # refused now, not after the first epoch
     _check_finite_inputs(inputs)
     targets = torch.as_tensor(_class_indices(labels))
     classes = getattr(getattr(model, "config", None), "classes", None)

@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import ParameterError, UnknownLabelError, skeleton  # noqa: E402
+from adlstate import NonFiniteError, ParameterError, UnknownLabelError, skeleton  # noqa: E402
 from adlstate_models.checkpoint import CheckpointError  # noqa: E402
 from adlstate_models.data import CITI_ACTIONS  # noqa: E402
 
@@ -116,3 +116,52 @@ def test_a_path_that_is_not_a_file_path_is_refused(path) -> None:
     # was: a raw TypeError from pathlib for an int
     with pytest.raises(ParameterError, match="'path' parameter must be a file path"):
         am.load_pretrained("citi_pose", path=path)
+
+
+def _pose(seed: int = 0, **overrides) -> am.POVNet:
+    torch.manual_seed(seed)
+    options = {"gcn_hidden": 16, "attention_heads": 2, "fusion_channels": 16, "embedding_dim": 8}
+    return am.create_model("povnet_plus_pose", classes=3, **{**options, **overrides})
+
+
+def _changed(change) -> am.POVNet:
+    model = _pose()
+    with torch.no_grad():
+        change(model.pose.embed.weight)
+    return model
+
+
+_LABELS = ("sit", "stand", "walk")
+
+
+@pytest.mark.parametrize(
+    ("members", "labels", "provenance", "error", "says"),
+    [
+        # was: a raw IndexError
+        ([], _LABELS, {}, ParameterError, "at least one model"),
+        # each was written, and then refused by load_pretrained
+        ([_pose()], _LABELS[:2], {}, ParameterError, "must be 3 str, one per class"),
+        ([_pose(), _pose(gcn_hidden=8)], _LABELS, {}, ParameterError, r"members\[1\]"),
+        ([am.Ensemble([_pose(), _pose(1)])], _LABELS, {}, ParameterError, "Ensemble's members"),
+        ([_changed(lambda w: w.fill_(float("nan")))], _LABELS, {}, NonFiniteError, "holds nan"),
+        # float16 holds at most 65504: the file would hold inf
+        ([_changed(lambda w: w.mul_(1e6))], _LABELS, {}, NonFiniteError, "holds inf"),
+        # was: written with the labels 's', 'i', 't'
+        ([_pose()], "sit", {}, ParameterError, "'labels' parameter must be a sequence"),
+        # was: a raw AttributeError
+        ([_pose()], _LABELS, ["cited"], ParameterError, "'provenance' parameter"),
+    ],
+    ids=["no-members", "two-labels", "other-config", "ensemble", "nan", "fp16-overflow",
+         "labels-str", "provenance-list"],
+)  # fmt: skip
+def test_save_pretrained_writes_only_what_load_pretrained_takes(
+    tmp_path, members, labels, provenance, error, says
+) -> None:
+    path = tmp_path / "pose.pt"
+    am.save_pretrained(path, [_pose(), _pose(1)], labels=_LABELS, provenance={"data": "generated"})
+    kept = path.read_bytes()
+    with pytest.raises(error, match=says):
+        am.save_pretrained(path, members, labels=labels, provenance=provenance)
+    assert path.read_bytes() == kept and os.listdir(tmp_path) == ["pose.pt"]
+    encoder = am.load_pretrained("citi_pose", path=path)
+    assert encoder.labels == _LABELS and isinstance(encoder.model, am.Ensemble)

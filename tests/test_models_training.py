@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import ParameterError  # noqa: E402
+from adlstate import NonFiniteError, ParameterError  # noqa: E402
 from adlstate_models.checkpoint import CheckpointError  # noqa: E402
 
 
@@ -214,3 +214,56 @@ def test_etri_layout_loader_reads_generated_csvs(tmp_path) -> None:
     assert len(train) == 2 and len(test) == 1
     with pytest.raises(ParameterError, match="No ETRI-Activity3D skeleton CSVs under"):
         am.load_etri(tmp_path / "P001" / "missing")
+
+
+def _nan_model():
+    model = tiny_pose()
+    with torch.no_grad():
+        model.pose.embed.weight[0, 1] = float("nan")
+    return model
+
+
+@pytest.mark.parametrize(
+    ("save", "error", "says"),
+    [
+        # each was written, and then refused by load_checkpoint or load_model
+        (lambda p: am.save_checkpoint(p, tiny_pose(), epoch=-1), ParameterError, "'epoch'"),
+        (lambda p: am.save_checkpoint(p, tiny_pose(), history=[1.0]), ParameterError, "'history'"),
+        (
+            lambda p: am.save_checkpoint(p, _nan_model()),
+            NonFiniteError,
+            r"weight 'pose.embed.weight' holds nan at index \(0, 1\)",
+        ),
+        (
+            lambda p: am.save_checkpoint(p, am.Ensemble([tiny_pose(), tiny_pose()])),
+            ParameterError,
+            "named 'ensemble' \\(save each of an Ensemble's members\\)",
+        ),
+        # was: 2 written for 2.7; a raw AttributeError or TypeError
+        (lambda p: am.save_checkpoint(p, tiny_pose(), epoch=2.7), ParameterError, "'epoch'"),
+        (lambda p: am.save_checkpoint(p, torch.nn.Linear(2, 2)), ParameterError, "got Linear"),
+        (lambda p: am.save_checkpoint(p, tiny_pose(), optimizer="adam"), ParameterError, "optim"),
+        (lambda p: am.save_checkpoint(12345, tiny_pose()), ParameterError, "'path' parameter"),
+    ],
+    ids=["negative-epoch", "history", "nan-weight", "ensemble", "float-epoch", "linear",
+         "optimizer-str", "int-path"],
+)  # fmt: skip
+def test_save_checkpoint_writes_only_what_its_loaders_take(tmp_path, save, error, says) -> None:
+    path = tmp_path / "run.pt"
+    am.save_checkpoint(path, tiny_pose(), epoch=1)
+    kept = path.read_bytes()
+    with pytest.raises(error, match=says):
+        save(path)
+    assert path.read_bytes() == kept and sorted(os.listdir(tmp_path)) == ["run.pt"]
+    assert am.load_checkpoint(path)["epoch"] == 1
+
+
+def test_training_an_ensemble_into_a_checkpoint_is_refused_before_it_starts(tmp_path) -> None:
+    # was: an epoch of training, then a checkpoint of model 'ensemble' that no loader takes
+    inputs, labels = generated(12)
+    ensemble = am.Ensemble([tiny_pose(), tiny_pose()])
+    before = {k: v.clone() for k, v in ensemble.state_dict().items()}
+    with pytest.raises(ParameterError, match="Ensemble's members"):
+        am.train(ensemble, inputs, labels, epochs=1, checkpoint=tmp_path / "e.pt", progress=False)
+    assert all(torch.equal(before[k], v) for k, v in ensemble.state_dict().items())
+    assert not (tmp_path / "e.pt").exists()
