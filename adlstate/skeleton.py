@@ -84,6 +84,7 @@ __all__ = [
     "from_kinect_v2",
     "from_mediapipe",
     "joint_index",
+    "layout_named",
     "outlier_frames",
     "prepare",
     "repair",
@@ -282,7 +283,17 @@ LAYOUTS: dict[str, Layout] = {
 }  # fmt: skip
 
 
-def _layout_named(layout: str) -> Layout:
+def layout_named(layout: Any) -> Layout:
+    """The :class:`Layout` of :data:`LAYOUTS` named ``layout``.
+
+    Raises :class:`~adlstate.UnknownLabelError` for any other value, naming
+    the valid layouts.
+
+    Example
+    -------
+    >>> len(layout_named("kinect_v2").joints)
+    25
+    """
     if not isinstance(layout, str) or layout not in LAYOUTS:
         raise UnknownLabelError(
             f"Unknown skeleton layout {layout!r}; valid layouts are {', '.join(LAYOUTS)}.", layout
@@ -326,7 +337,7 @@ def convert(joints: Any, *, layout: str, mirrored: bool | None = None) -> NDArra
     >>> convert(frame, layout="coco17")[JOINT_NAMES.index("waist")]
     array([0., 0., 0.])
     """
-    spec = _layout_named(layout)
+    spec = layout_named(layout)
     if mirrored is not None:
         mirrored = check_bool(mirrored, "mirrored")
     array = as_float_array(joints, "joints", ndim=(2, 3))

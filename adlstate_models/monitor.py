@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from adlstate import Observation, Tracker
+from adlstate import Observation, Tracker, skeleton
+from adlstate.errors import ParameterError, ShapeError
+from adlstate.validation import as_float_array, check_bool, check_name
 from adlstate_models.encoder import POVNetEncoder
 from adlstate_models.sampler import PoseSampler, PoseWindow
 
@@ -38,6 +40,17 @@ class PoseMonitor:
         The sensor's layout, as for :func:`adlstate.skeleton.convert`.
     window, hop:
         Seconds, as for :class:`~adlstate_models.sampler.PoseSampler`.
+
+    Raises
+    ------
+    ParameterError
+        For an encoder or tracker of another type, a user name the tracker
+        would refuse, or a ``mirrored`` that is neither None nor a bool.
+    UnknownLabelError
+        For an unknown layout, naming the valid ones.
+
+    All are checked here, not when the first window completes, seconds
+    into the stream.
     """
 
     def __init__(
@@ -51,21 +64,41 @@ class PoseMonitor:
         window: float = 3.0,
         hop: float = 1.0,
     ) -> None:
+        parts = ((encoder, POVNetEncoder, "encoder"), (tracker, Tracker, "tracker"))
+        for given, kind, name in parts:
+            if not isinstance(given, kind):
+                raise ParameterError(
+                    f"The {name!r} parameter must be a {kind.__name__}; got "
+                    f"{type(given).__name__}.",
+                    given,
+                )
+        joints = len(skeleton.layout_named(layout).joints)
         self.encoder = encoder
         self.tracker = tracker
-        self.user = user
+        self.user = check_name(user, "user")
         self.layout = layout
-        self.mirrored = mirrored
+        self.mirrored = None if mirrored is None else check_bool(mirrored, "mirrored")
         self.sampler = PoseSampler(window=window, hop=hop, frames=encoder.config.frames)
         self.last_window: PoseWindow | None = None
+        self._frame_shape = (joints, 3)
 
     def push(self, joints: Any, timestamp: float) -> Observation | None:
         """Take one frame (K, 3) at ``timestamp`` (epoch seconds).
 
         Returns the tracker's :class:`~adlstate.Observation` when the frame
-        completes a window, else None.
+        completes a window, else None. Raises :class:`~adlstate.ShapeError`
+        for a frame that is not (K, 3) with K the layout's joint count: the
+        sampler would take it and the window fail to convert, seconds later.
+        A refused frame leaves the stream as it was.
         """
-        window = self.sampler.push(joints, timestamp)
+        points = as_float_array(joints, "joints", ndim=2)
+        if points.shape != self._frame_shape:
+            raise ShapeError(
+                f"The 'joints' of a {self.layout} frame must be {self._frame_shape}; got "
+                f"{points.shape}.",
+                points.shape,
+            )
+        window = self.sampler.push(points, timestamp)
         if window is None:
             return None
         self.last_window = window

@@ -105,3 +105,54 @@ def test_monitor_turns_a_stream_into_observations(citi_clips) -> None:
     assert [o.id for o in observations] == list(range(1, 8))
     assert len(tracker.history("ann")) == 7
     tracker.close()
+
+
+@pytest.mark.parametrize(
+    ("change", "error", "says"),
+    [
+        # each was taken, and failed only when the first window completed
+        ({"layout": "kinect"}, UnknownLabelError, "Unknown skeleton layout 'kinect'; valid"),
+        ({"layout": None}, UnknownLabelError, "Unknown skeleton layout None"),
+        ({"user": ""}, ParameterError, "'user' parameter must not be empty"),
+        ({"user": 7}, ParameterError, "'user' parameter must be a str"),
+        ({"mirrored": "yes"}, ParameterError, "'mirrored' parameter must be True or False"),
+        ({"tracker": None}, ParameterError, "'tracker' parameter must be a Tracker"),
+        # was: a raw AttributeError
+        ({"encoder": "citi_pose"}, ParameterError, "'encoder' parameter must be a POVNetEncoder"),
+    ],
+    ids=["layout", "layout-none", "empty-user", "int-user", "mirrored-str", "tracker", "encoder"],
+)
+def test_a_monitor_refuses_bad_settings_when_made(change, error, says) -> None:
+    tracker = Tracker(":memory:")
+    options = {"encoder": small_encoder(), "tracker": tracker, "user": "ann", "layout": "citi"}
+    options.update(change)
+    encoder, given = options.pop("encoder"), options.pop("tracker")
+    with pytest.raises(error, match=says):
+        am.PoseMonitor(encoder, given, **options)
+    tracker.close()
+
+
+def test_a_monitor_refuses_a_frame_of_another_layout_and_keeps_its_stream(citi_clips) -> None:
+    # was: taken by the sampler (frames are only compared with each other), and
+    # the window failed to convert once the stream had run three seconds
+    encoder = small_encoder()
+    clips = [c for c in citi_clips if c["subject"] <= 6][:60]
+    embeddings, motions = zip(
+        *(encoder.encode_clip(c["positions"], layout="citi") for c in clips), strict=True
+    )
+    stream = np.concatenate([c["positions"] for c in citi_clips[200:202]])
+    made = {}
+    for refuse in (False, True):
+        tracker = Tracker(":memory:")
+        tracker.seed([str(c["action"]) for c in clips], np.stack(embeddings), np.stack(motions))
+        monitor = am.PoseMonitor(encoder, tracker, user="ann", layout="citi")
+        if refuse:
+            with pytest.raises(ShapeError, match=r"citi frame must be \(19, 3\); got \(20, 3\)"):
+                monitor.push(np.zeros((20, 3)), 1_700_000_000 - 1.0)
+        made[refuse] = [
+            (o.timestamp, o.state, o.label, o.d_min, o.mean_motion)
+            for t, frame in enumerate(stream)
+            if (o := monitor.push(frame, 1_700_000_000 + t / 30)) is not None
+        ]
+        tracker.close()
+    assert made[True] == made[False] and len(made[True]) > 0
