@@ -15,6 +15,7 @@ import sys
 import tracemalloc
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -355,10 +356,19 @@ def test_a_file_that_is_no_sqlite_database_is_refused_creating_nothing(tmp_path)
     assert _listing(tmp_path) == before
 
 
-def test_a_claim_on_an_empty_database_still_in_its_wal_is_refused(tmp_path) -> None:
+@pytest.mark.parametrize("named", ["path", "url through a link"])
+def test_a_claim_on_an_empty_database_still_in_its_wal_is_refused(tmp_path, named) -> None:
     # was: adopted, the application_id read from the file's header, which a
-    # change still in the write-ahead log has not reached
-    path = tmp_path / "other.db"
+    # change still in the write-ahead log has not reached; through a link, the
+    # side files were looked for beside the link, the log skipped and the file
+    # adopted
+    path = tmp_path / "real" / "other.db"
+    path.parent.mkdir()
+    given: Any = path
+    if named == "url through a link":
+        link = tmp_path / "link.db"
+        link.symlink_to(path)
+        given = f"sqlite:///{link}"
     claim = (
         "import os, sqlite3, sys\n"
         "connection = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
@@ -370,13 +380,13 @@ def test_a_claim_on_an_empty_database_still_in_its_wal_is_refused(tmp_path) -> N
     subprocess.run([sys.executable, "-c", claim, str(path)], check=True)
     assert int.from_bytes(path.read_bytes()[68:72], "big") == 0
     assert Path(f"{path}-wal").stat().st_size > 0
-    names = sorted(_listing(tmp_path))
-    kept = {name: data for name, data in _listing(tmp_path).items() if not name.endswith("-shm")}
+    names = sorted(_listing(path.parent))
+    kept = {n: d for n, d in _listing(path.parent).items() if not n.endswith("-shm")}
     with pytest.raises(SchemaError, match=r"another application \(application_id 1234"):
-        Store(path)
+        Store(given)
     # the -shm is the log's index, which a reader may rebuild; the database is the rest
-    assert sorted(_listing(tmp_path)) == names
-    assert {n: d for n, d in _listing(tmp_path).items() if not n.endswith("-shm")} == kept
+    assert sorted(_listing(path.parent)) == names
+    assert {n: d for n, d in _listing(path.parent).items() if not n.endswith("-shm")} == kept
 
 
 @pytest.mark.parametrize("made", ["zero bytes", "empty database"])

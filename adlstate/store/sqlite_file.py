@@ -126,6 +126,9 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
         cannot be written, the file cannot be read and written by this
         process, or it cannot be read (busy or locked).
     """
+    # SQLite follows a link and keeps the side files beside the file it names:
+    # they are looked for there, or a live log would be read past
+    path = path.resolve()
     where = str(path)
     if path.is_dir():
         raise StoreError(f"{where!r} is a folder, not a store file.", where)
@@ -151,14 +154,22 @@ def check_sqlite_file(path: Path, busy_timeout: float) -> None:
             where,
         )
     alone = not _has_side_files(path)
+    before = _fingerprint(path)
     try:
         _check_contents(path, header, busy_timeout, immutable=alone)
     except SchemaError:
-        if not (alone and _has_side_files(path)):
+        if not (alone and (_has_side_files(path) or _fingerprint(path) != before)):
             raise
-        # Another connection opened the file while it was read without locks:
+        # Another connection opened or wrote the file while it was read without
+        # locks (a writer that closed meanwhile took its side files with it):
         # what was read may be torn. Read it again, through its locks.
         _check_contents(path, header, busy_timeout, immutable=False)
+
+
+def _fingerprint(path: Path) -> tuple[int, int, int]:
+    """What changes when the file is written or replaced: inode, size, mtime (ns)."""
+    status = path.stat()
+    return status.st_ino, status.st_size, status.st_mtime_ns
 
 
 def _check_contents(path: Path, header: bytes, busy_timeout: float, *, immutable: bool) -> None:
