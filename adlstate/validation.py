@@ -153,8 +153,8 @@ def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> No
         _raise_masked(count, first, f"a {type(value).__name__} of masked arrays", name)
 
 
-#: Lists nested deeper are not looked into: numpy refuses an array of more
-#: dimensions (NPY_MAXDIMS) whatever they hold.
+#: Lists nested deeper are refused: numpy takes no array of more dimensions
+#: (NPY_MAXDIMS), and a loop of lists is found only by walking it.
 _MAX_NESTING = 64
 # Types of elements not looked into or at: not lists, tuples or masked arrays,
 # nor subclasses of them.
@@ -205,7 +205,8 @@ def _masked_in(
     name: str,
 ) -> tuple[int, tuple[int, ...] | None]:
     """(masked values, index of the first or None) of the masked arrays in
-    ``sequence`` and the lists and tuples it holds, to :data:`_MAX_NESTING` deep.
+    ``sequence`` and the lists and tuples it holds; :class:`ShapeError` for a
+    list that holds itself or lists nested :data:`_MAX_NESTING` deep.
 
     ``done`` (by ``id``) keeps each inner list's answer: a list held many times
     (``[row] * n``) is walked once, so the walk is linear in the distinct lists
@@ -219,7 +220,13 @@ def _masked_in(
     for i, element in enumerate(sequence):
         if isinstance(element, np.ma.MaskedArray):
             found = _masked_values(element)
-        elif isinstance(element, (list, tuple)) and depth < _MAX_NESTING:
+        elif isinstance(element, (list, tuple)):
+            if depth + 1 >= _MAX_NESTING:
+                raise ShapeError(
+                    f"The {name!r} parameter must be a real numeric array; got lists nested "
+                    f"{_MAX_NESTING} or more deep, beyond numpy's most dimensions.",
+                    _MAX_NESTING,
+                )
             found = done.get(id(element)) or _masked_in(element, done, depth + 1, name)
             if found is _WALKING:
                 raise ShapeError(

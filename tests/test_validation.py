@@ -507,6 +507,20 @@ def test_a_list_that_holds_itself_is_refused() -> None:
         as_float_array(looped, "x", ndim=None)
 
 
+@pytest.mark.parametrize("levels", [63, 64, 70])
+def test_a_loop_through_many_lists_is_refused(levels) -> None:
+    # was: from 64 lists on the walk stopped looking, and numpy ran out of memory
+    root: list[Any] = []
+    current = root
+    for _ in range(levels - 1):
+        inner: list[Any] = []
+        current.extend([inner, inner])
+        current = inner
+    current.extend([root, root])
+    with pytest.raises(ShapeError, match=r"'x' parameter .* (holds itself|nested 64 or more)"):
+        as_float_array(root, "x", ndim=None)
+
+
 @pytest.mark.parametrize(
     ("value", "unit", "error", "says"),
     [
