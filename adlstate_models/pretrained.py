@@ -107,9 +107,15 @@ def save_pretrained(
             f"The 'provenance' parameter must be a mapping; got {type(provenance).__name__}.",
             provenance,
         )
-    # fp16 halves the file; the weights are put back in float32 when loaded
+    # fp16 halves the file; the weights are put back in float32 when loaded.
+    # Counters (BatchNorm's num_batches_tracked) stay integers: past 65504
+    # batches fp16 would make them inf.
     halves = [
-        {key: value.half() for key, value in member.state_dict().items()} for member in models
+        {
+            key: value.half() if value.is_floating_point() else value
+            for key, value in member.state_dict().items()
+        }
+        for member in models
     ]
     for state in halves:
         refuse_non_finite(state, target)

@@ -165,3 +165,19 @@ def test_save_pretrained_writes_only_what_load_pretrained_takes(
     assert path.read_bytes() == kept and os.listdir(tmp_path) == ["pose.pt"]
     encoder = am.load_pretrained("citi_pose", path=path)
     assert encoder.labels == _LABELS and isinstance(encoder.model, am.Ensemble)
+
+
+def test_a_model_trained_past_65504_batches_is_saved_and_loaded(tmp_path) -> None:
+    # was: the batch counters were written as fp16, inf past 65504, and refused
+    models = [_pose(), _pose(1)]
+    counters = [
+        b for m in models for n, b in m.named_buffers() if n.endswith("num_batches_tracked")
+    ]
+    assert counters
+    for counter in counters:
+        counter.fill_(70_000)
+    path = tmp_path / "pose.pt"
+    am.save_pretrained(path, models, labels=_LABELS, provenance={"data": "generated"})
+    loaded = am.load_pretrained("citi_pose", path=path).model
+    read = [int(b) for n, b in loaded.named_buffers() if n.endswith("num_batches_tracked")]
+    assert len(read) == len(counters) and set(read) == {70_000}
