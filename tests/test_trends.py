@@ -528,3 +528,22 @@ def test_a_stored_state_that_is_no_code_is_named_by_the_aggregate(
     with engine.connect() as connection:
         assert connection.exec_driver_sql("SELECT * FROM observations ORDER BY id").all() == before
     engine.dispose()
+
+
+def test_a_trend_reads_one_snapshot_while_others_write(make_tracker, durable_url) -> None:
+    # was: on PostgreSQL (READ COMMITTED) each of a trend's statements saw the
+    # rows committed before it, so its period, counts and percentiles could
+    # disagree with one another
+    from adlstate.store.trend_reads import Scope, open_trend_reads
+
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 4)
+    tracker.observe_many("ann", e[:2], m[:2], timestamps=[START.timestamp() + i for i in (0, 1)])
+    store = tracker.store
+    everyone = Scope(user_ids=None, adl=None)
+    with open_trend_reads(store.engine, store.dialect, {}) as reads:
+        first = reads.period(everyone)
+        tracker.observe_many("ann", e[2:], m[2:], timestamps=[START.timestamp() + 99] * 2)
+        assert reads.period(everyone) == first
+    assert trends.trend(store, "ann", percentiles=False).values("count").sum() == 4

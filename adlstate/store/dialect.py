@@ -64,6 +64,9 @@ class Dialect(ABC):
 
     #: ``"sqlite"`` or ``"postgresql"``.
     name: ClassVar[str]
+    #: Execution options of a connection whose reads are one report (a trend):
+    #: one snapshot for all its statements.
+    snapshot_options: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, *, in_memory: bool, synchronous: str, busy_timeout: float) -> None:
         self.in_memory = in_memory
@@ -215,6 +218,11 @@ class PostgresDialect(Dialect):
     """PostgreSQL: many writers at once, serialised per user by row locks."""
 
     name = "postgresql"
+    # READ COMMITTED, the default, gives each statement its own snapshot
+    snapshot_options: ClassVar[dict[str, Any]] = {
+        "isolation_level": "REPEATABLE READ",
+        "postgresql_readonly": True,
+    }
 
     def create_engine(self, url: str) -> sa.Engine:
         return sa.create_engine(url, pool_pre_ping=True)

@@ -265,8 +265,7 @@ class TrendReads:
         if rows:
             row_id, state = rows[0]
             check_values([state], "state", (int,), within=_STATES, ids=[row_id])
-        # Not found again: on PostgreSQL each statement reads its own snapshot,
-        # and the row was changed once more between the two.
+        # not reached: the two statements read one snapshot, which holds the row
         raise CorruptDataError(
             "A stored 'state' in scope was none of the codes "
             f"{sorted(STATE_CODES.values())} when the trend was counted; the store was "
@@ -358,6 +357,10 @@ class TrendReads:
 def open_trend_reads(
     engine: sa.Engine, dialect: Dialect, cache: dict[Any, tuple[str, dict[str, Any]]]
 ) -> Iterator[TrendReads]:
-    """:class:`TrendReads` on a connection of ``engine``, in one read transaction."""
-    with engine.connect() as connection, connection.begin():
-        yield TrendReads(connection, dialect, cache)
+    """:class:`TrendReads` on a connection of ``engine``, in one read transaction
+    that sees one snapshot (SQLite's deferred transaction; PostgreSQL's
+    REPEATABLE READ)."""
+    with engine.connect() as connection:
+        connection = connection.execution_options(**dialect.snapshot_options)
+        with connection.begin():
+            yield TrendReads(connection, dialect, cache)
