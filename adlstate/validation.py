@@ -162,8 +162,9 @@ _LEAVES = frozenset(
     {float, int, complex, bool, str, bytes, type(None), np.ndarray, *np.sctypeDict.values()}
 )
 _SEQUENCES = frozenset({list, tuple})
-# The most elements _holds_only_leaves looks at (about 0.3 s); beyond, lists
-# held many times could make its work grow with the paths, not the lists.
+# The most elements _holds_only_leaves looks at: it counts paths, not lists, so
+# a list held many times ([row] * n, nested) would make it grow with the paths;
+# _masked_in, which walks each distinct list once, takes over beyond.
 _PROOF_BUDGET = 2**22
 
 

@@ -121,7 +121,8 @@ class POVNetEncoder:
         if self.config.use_objects:
             if detections is None and self.detector is not None and image is not None:
                 detections = self.detector.detect(image)
-            found = () if detections is None else detections  # an array has no truth value
+            # `detections or ()` would ask an empty numpy array for a truth value
+            found = () if detections is None else detections
             tensors["objects"] = torch.as_tensor(centroids(found)[None])
         if self.config.include_motion:
             motion = motion_embedding(prepared)

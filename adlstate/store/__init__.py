@@ -255,16 +255,18 @@ def engine_url(url: str | os.PathLike[str]) -> str:
     :attr:`Store.url`), without connecting.
 
     ``":memory:"`` is ``"sqlite://"``; a path an absolute ``sqlite:///`` URL
-    (``~`` expanded); ``postgres://``, ``postgresql://`` and
+    (``~`` expanded, ``%`` and ``?`` percent-encoded, so that the URL names
+    that file); ``postgres://``, ``postgresql://`` and
     ``postgresql+psycopg://`` URLs name the psycopg driver; a ``sqlite:///``
-    URL is kept. The URL returned keeps any password in ``url``: show it
-    through :func:`shown_url`.
+    URL without a query is kept. The URL returned keeps any password in
+    ``url``: show it through :func:`shown_url`.
 
     Raises
     ------
     ParameterError
-        ``url`` is none of those, as :class:`Store` refuses it; the message
-        shows no URL, which may hold a password.
+        ``url`` is none of those (a ``sqlite:///`` URL with a query included:
+        the store sets SQLite's options), as :class:`Store` refuses it; the
+        message shows no URL, which may hold a password.
 
     Example
     -------
