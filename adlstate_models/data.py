@@ -13,12 +13,13 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from adlstate import skeleton
-from adlstate.errors import ParameterError
+from adlstate.errors import ParameterError, ShapeError
 
 __all__ = ["SkeletonSet", "cross_subject_split", "load_citi", "load_etri", "resample"]
 
@@ -61,17 +62,30 @@ def load_citi(
     layout, right-handed (:func:`adlstate.skeleton.convert` with
     ``layout="citi"``), not yet prepared. ``clean_only`` leaves out clips
     301-482, which have corrupted frames and no real subject.
+
+    Raises :class:`~adlstate.ParameterError` naming the folder or file for
+    a folder without CITI's two folders, a label file that is missing or
+    not one integer per clip, actions outside 1-15, and a clip file that is
+    missing or unreadable; :class:`~adlstate.ShapeError` for a clip that is
+    not (frames, 57) numbers with at least one frame.
     """
     folder = Path(root)
     labels_dir = folder / "citi_labels"
     if not (folder / "citi_data").is_dir() or not labels_dir.is_dir():
         raise ParameterError(f"No CITI data under {str(folder)!r}.", str(folder))
-    actions = np.load(labels_dir / "action_labels.npy").ravel().astype(int)
-    subjects = np.load(labels_dir / "subject_labels.npy").ravel().astype(int)
-    count = 300 if clean_only else actions.shape[0]
+    actions = _citi_labels(labels_dir / "action_labels.npy")
+    subjects = _citi_labels(labels_dir / "subject_labels.npy")
+    if actions.shape != subjects.shape or not np.all((actions >= 1) & (actions <= 15)):
+        raise ParameterError(
+            f"The CITI labels under {str(labels_dir)!r} must be one action (1-15) and one "
+            f"subject per clip; got {actions.shape[0]} actions from {actions.min()} to "
+            f"{actions.max()} and {subjects.shape[0]} subjects.",
+            str(labels_dir),
+        )
+    count = min(300, actions.shape[0]) if clean_only else actions.shape[0]
     windows = []
     for index in range(1, count + 1):
-        clip = np.load(folder / "citi_data" / f"citi_data_{index:04d}.npy", allow_pickle=False)
+        clip = _citi_clip(folder / "citi_data" / f"citi_data_{index:04d}.npy")
         joints = skeleton.from_citi(clip.reshape(-1, 19, 3))
         windows.append(resample(joints, frames))
     return SkeletonSet(
@@ -80,6 +94,40 @@ def load_citi(
         CITI_ACTIONS,
         subjects[:count].astype(np.int64),
     )
+
+
+def _citi_labels(path: Path) -> NDArray[np.int64]:
+    """One integer label per clip, from CITI's (clips, 1) label file ``path``."""
+    values = _read_npy(path)
+    if values.dtype.kind not in "iu" or values.ndim not in (1, 2) or values.size == 0:
+        raise ParameterError(
+            f"{str(path)!r} must hold one integer label per clip; got {values.dtype} "
+            f"{values.shape}.",
+            str(path),
+        )
+    return values.reshape(-1).astype(np.int64)
+
+
+def _citi_clip(path: Path) -> NDArray[np.float64]:
+    """One CITI clip (frames, 57): x, y, z of 19 joints per frame."""
+    clip = _read_npy(path)
+    if clip.ndim != 2 or clip.shape[0] < 1 or clip.shape[1] != 57 or clip.dtype.kind not in "fiu":
+        raise ShapeError(
+            f"The CITI clip {str(path)!r} must be (frames, 57) numbers (x, y, z of 19 "
+            f"joints); got {clip.dtype} {clip.shape}.",
+            clip.shape,
+        )
+    return clip.astype(np.float64)
+
+
+def _read_npy(path: Path) -> NDArray[Any]:
+    """The array in the .npy file ``path``, or a ParameterError naming it."""
+    try:
+        return np.asarray(np.load(path, allow_pickle=False))
+    except (OSError, ValueError, EOFError) as exc:
+        # numpy's advice to allow pickles is not repeated: a data file holds no objects
+        reason = "missing" if isinstance(exc, FileNotFoundError) else "not a readable .npy file"
+        raise ParameterError(f"The CITI file {str(path)!r} is {reason}.", str(path)) from None
 
 
 _ETRI_NAME = re.compile(r"A(\d{3})_P(\d{3})_G\d{3}_C\d{3}", re.IGNORECASE)

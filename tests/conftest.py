@@ -76,6 +76,14 @@ def _citi() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @pytest.fixture(scope="session")
+def citi_dir() -> Path:
+    """The CITI folder (its README gives the layout), or a skip naming it."""
+    if not (CITI_DIR / "citi_data").is_dir() or not (CITI_DIR / "citi_labels").is_dir():
+        pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
+    return CITI_DIR
+
+
+@pytest.fixture(scope="session")
 def citi_clips() -> list[dict[str, object]]:
     """The real CITI-DailyActivities 3D clips of the clean set, or a skip naming the folder."""
     positions, actions, subjects = _citi()

@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch", exc_type=ImportError)
 
 import adlstate_models as am  # noqa: E402
-from adlstate import NonFiniteError, ParameterError  # noqa: E402
+from adlstate import NonFiniteError, ParameterError, ShapeError  # noqa: E402
 from adlstate_models.checkpoint import CheckpointError  # noqa: E402
 
 
@@ -214,6 +214,70 @@ def test_etri_layout_loader_reads_generated_csvs(tmp_path) -> None:
     assert len(train) == 2 and len(test) == 1
     with pytest.raises(ParameterError, match="No ETRI-Activity3D skeleton CSVs under"):
         am.load_etri(tmp_path / "P001" / "missing")
+
+
+def test_load_citi_reads_the_clean_clips_converted(citi_dir, citi_clips) -> None:
+    data = am.load_citi(citi_dir)
+    assert data.joints.shape == (300, 16, 19, 3) and np.isfinite(data.joints).all()
+    assert data.labels.tolist() == [c["action"] - 1 for c in citi_clips]
+    assert data.subjects.tolist() == [c["subject"] for c in citi_clips]
+    assert data.label_names == am.data.CITI_ACTIONS
+
+
+def _citi_folder(root, clips: int = 3):
+    """A folder in CITI's layout: ``clips`` clips of 10 frames, actions 1-3."""
+    (root / "citi_data").mkdir(parents=True)
+    (root / "citi_labels").mkdir()
+    actions = np.arange(clips, dtype=np.uint8)[:, None] % 3 + 1
+    np.save(root / "citi_labels" / "action_labels.npy", actions)
+    np.save(root / "citi_labels" / "subject_labels.npy", np.ones((clips, 1), np.uint8))
+    rng = np.random.default_rng(0)
+    for index in range(1, clips + 1):
+        np.save(root / "citi_data" / f"citi_data_{index:04d}.npy", rng.normal(size=(10, 57)))
+    return root
+
+
+@pytest.mark.parametrize(
+    ("damage", "error", "says"),
+    [
+        ("no clip", ParameterError, r"citi_data_0002\.npy' is missing"),
+        ("text clip", ParameterError, r"citi_data_0002\.npy' is not a readable \.npy"),
+        ("pickled clip", ParameterError, r"citi_data_0002\.npy' is not a readable \.npy"),
+        ("clip of 19 x 2", ShapeError, r"citi_data_0002\.npy' must be \(frames, 57\).*\(10, 38\)"),
+        ("empty clip", ShapeError, r"citi_data_0002\.npy' must be \(frames, 57\).*\(0, 57\)"),
+        ("no labels", ParameterError, r"action_labels\.npy' is missing"),
+        ("float labels", ParameterError, r"action_labels\.npy' must hold one integer label"),
+        ("action 16", ParameterError, r"one action \(1-15\).*from 1 to 16"),
+        ("fewer subjects", ParameterError, r"3 actions .* and 2 subjects"),
+    ],
+)
+def test_load_citi_names_the_file_it_cannot_take(tmp_path, damage, error, says) -> None:
+    # was: raw FileNotFoundError, ValueError (numpy's reshape, or its advice to
+    # allow pickles) or IndexError, naming no file
+    root = _citi_folder(tmp_path / "citi")
+    clip = root / "citi_data" / "citi_data_0002.npy"
+    labels = root / "citi_labels" / "action_labels.npy"
+    if damage == "no clip":
+        clip.unlink()
+    elif damage == "text clip":
+        clip.write_text("x, y, z")
+    elif damage == "pickled clip":
+        np.save(clip, np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    elif damage == "clip of 19 x 2":
+        np.save(clip, np.zeros((10, 38)))
+    elif damage == "empty clip":
+        np.save(clip, np.zeros((0, 57)))
+    elif damage == "no labels":
+        labels.unlink()
+    elif damage == "float labels":
+        np.save(labels, np.ones((3, 1)))
+    elif damage == "action 16":
+        np.save(labels, np.array([[1], [16], [2]], np.uint8))
+    else:
+        np.save(root / "citi_labels" / "subject_labels.npy", np.ones((2, 1), np.uint8))
+    with pytest.raises(error, match=says):
+        am.load_citi(root)
+    assert len(am.load_citi(_citi_folder(tmp_path / "sound"))) == 3
 
 
 def _nan_model():
