@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError, UnknownLabelError
-from adlstate.validation import check_positive_int
+from adlstate.validation import check_positive_int, check_positive_number
 
 __all__ = ["SHAPES", "Style", "World", "covariance_root", "history"]
 
@@ -69,10 +69,7 @@ class World:
     def __init__(self, dim: int = 32, n_adls: int = 11, *, separation: float = 4.0, seed: int = 0):
         self.dim = check_positive_int(dim, "dim")
         self.n_adls = check_positive_int(n_adls, "n_adls")
-        if not separation > 0:
-            raise ParameterError(
-                f"The 'separation' parameter must be > 0; got {separation!r}.", separation
-            )
+        separation = check_positive_number(separation, "separation")
         self.rng = np.random.default_rng(seed)
         self.labels = [f"adl_{k:02d}" for k in range(self.n_adls)]
         self.spreads = np.exp(self.rng.normal(0.0, 0.25, self.n_adls))
