@@ -75,6 +75,7 @@ from adlstate.store.dialect import (
     observation_insert,
 )
 from adlstate.store.schema import (
+    STORED_RANGES,
     class_stats,
     meta,
     metadata,
@@ -86,8 +87,6 @@ from adlstate.store.schema import (
 )
 from adlstate.store.trend_reads import TrendReads, open_trend_reads
 from adlstate.validation import (
-    TIMESTAMP_MAX,
-    TIMESTAMP_MIN,
     check_choice,
     check_name,
     check_path,
@@ -218,11 +217,6 @@ _KINDS: dict[type[Any], tuple[type, ...]] = {
     sa.Boolean: (bool,),
     sa.String: (str,),
 }
-#: The range of the columns that have one: state codes and timestamps.
-_RANGES: dict[str, tuple[float, float]] = {
-    "state": (0, len(STATES)),
-    "ts": (TIMESTAMP_MIN, TIMESTAMP_MAX),
-}
 
 
 def _kind(column: sa.Column[Any]) -> tuple[type, ...]:
@@ -244,7 +238,7 @@ def _log_columns(result: sa.CursorResult[Any]) -> LogColumns:
                 key,
                 _kind(column),
                 nullable=column.nullable,
-                within=_RANGES.get(key),
+                within=STORED_RANGES.get(key),
                 ids=ids,
             )
     return columns
@@ -963,7 +957,7 @@ class Store:
             ).all()
         codes = [row[1] for row in rows]
         ids = [row[3] for row in rows]
-        check_values(codes, "state", (int,), nullable=True, within=_RANGES["state"], ids=ids)
+        check_values(codes, "state", (int,), nullable=True, within=STORED_RANGES["state"], ids=ids)
         counts: dict[str, dict[State, int]] = {}
         for name, code, count, _ in rows:
             found = counts.setdefault(name, dict.fromkeys(STATES, 0))

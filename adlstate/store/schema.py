@@ -11,6 +11,7 @@ from __future__ import annotations
 import sqlalchemy as sa
 
 from adlstate.state import STATES
+from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN
 
 #: Names constraints and indexes predictably, so migrations can refer to them.
 NAMING_CONVENTION = {
@@ -26,6 +27,13 @@ metadata = sa.MetaData(naming_convention=NAMING_CONVENTION)
 #: How each decision's state is stored in ``observations.state``, by state value
 #: (the codes of :mod:`adlstate.state`, where they are written once).
 STATE_CODES = {state.value: code for code, state in enumerate(STATES)}
+
+#: What the store writes in the columns that have a range, [low, high): state
+#: codes and timestamps (epoch seconds in the documented range).
+STORED_RANGES: dict[str, tuple[float, float]] = {
+    "state": (0, len(STATE_CODES)),
+    "ts": (TIMESTAMP_MIN, TIMESTAMP_MAX),
+}
 
 #: Marks a database as an adlstate store; anything else is refused.
 meta = sa.Table(

@@ -25,18 +25,21 @@ from numpy.typing import NDArray
 from adlstate.errors import UnknownUserError
 from adlstate.store.codec import CorruptDataError, check_values, decode_rows
 from adlstate.store.dialect import Dialect
-from adlstate.store.schema import STATE_CODES, observations, seed_embeddings, seeds, users
-from adlstate.validation import TIMESTAMP_MAX, TIMESTAMP_MIN, check_name
+from adlstate.store.schema import (
+    STATE_CODES,
+    STORED_RANGES,
+    observations,
+    seed_embeddings,
+    seeds,
+    users,
+)
+from adlstate.validation import check_name
 
 __all__ = ["Scope", "TrendReads", "Windows", "open_trend_reads"]
 
 #: The aggregate's columns, by name, in the order the statement selects them.
 AGGREGATE_COLUMNS = ("bucket", "count", *STATE_CODES, "s_mean", "mean_motion")
-#: What the store writes in observations.ts: epoch seconds in the documented range.
-_TIMES = (TIMESTAMP_MIN, TIMESTAMP_MAX)
 _ENDS = ("the oldest observation in scope", "the newest observation in scope")
-#: What the store writes in observations.state: one of the codes.
-_STATES = (0, len(STATE_CODES))
 
 
 @dataclass(frozen=True)
@@ -217,7 +220,7 @@ class TrendReads:
         # The period's ends are every timestamp's bounds (text sorts after every
         # number on SQLite): a value the store never writes is named here, not
         # blamed on a period the caller did not give.
-        check_values([low, high], "ts", (float, int), within=_TIMES, ids=_ENDS)
+        check_values([low, high], "ts", (float, int), within=STORED_RANGES["ts"], ids=_ENDS)
         return float(low), float(high)
 
     def aggregates(self, scope: Scope, windows: Windows) -> dict[str, NDArray[np.float64]]:
@@ -264,7 +267,7 @@ class TrendReads:
         rows = self._run(("unknown_state", *n), build, self._values(scope, windows))
         if rows:
             row_id, state = rows[0]
-            check_values([state], "state", (int,), within=_STATES, ids=[row_id])
+            check_values([state], "state", (int,), within=STORED_RANGES["state"], ids=[row_id])
         # not reached: the two statements read one snapshot, which holds the row
         raise CorruptDataError(
             "A stored 'state' in scope was none of the codes "
@@ -345,7 +348,7 @@ class TrendReads:
 
         rows = self._run(("episodes", *n), build, self._values(scope, None))
         ids = [r[0] for r in rows]
-        check_values([r[2] for r in rows], "ts", (float, int), within=_TIMES, ids=ids)
+        check_values([r[2] for r in rows], "ts", (float, int), within=STORED_RANGES["ts"], ids=ids)
         check_values([r[3] for r in rows], "label", (str,), nullable=True, ids=ids)
         records = [{"id": r[0], "user": r[1], "ts": r[2], "label": r[3]} for r in rows]
         if not rows:
