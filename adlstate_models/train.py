@@ -374,6 +374,11 @@ def predict(model: nn.Module, inputs: Inputs, *, batch_size: int = 256) -> NDArr
     """
     batch_size = check_positive_int(batch_size, "batch_size")
     _check_finite_inputs(inputs)
+    return _predicted(model, inputs, batch_size)
+
+
+def _predicted(model: nn.Module, inputs: Inputs, batch_size: int) -> NDArray[np.int64]:
+    """:func:`predict` of checked inputs (train's validation split each epoch)."""
     count = _size(inputs)
     model.eval()
     out = [np.zeros(0, dtype=np.int64)]
@@ -583,7 +588,9 @@ def train(
         }
         decay.step()
         if len(validation_rows):
-            predicted = predict(model, _take(inputs, torch.as_tensor(validation_rows)))
+            # the inputs were checked before the first epoch
+            rows = torch.as_tensor(validation_rows)
+            predicted = _predicted(model, _take(inputs, rows), batch_size=256)
             record.update(macro_scores(targets.numpy()[validation_rows], predicted))
             if restore_best and record["f1"] > best[0]:
                 best = (record["f1"], epoch + 1, copy.deepcopy(model.state_dict()))
