@@ -101,11 +101,7 @@ def as_float_array(
     try:
         array: NDArray[Any] = np.ascontiguousarray(given, dtype=dtype)
     except (TypeError, ValueError, OverflowError) as exc:  # objects that are not numbers
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
-            f"that numpy cannot convert ({exc}).",
-            value,
-        ) from None
+        raise _unconvertible(value, name, exc) from None
     if isinstance(given, np.ma.MaskedArray):
         count, first = _masked_values(given)
         if first is not None:
@@ -135,11 +131,16 @@ def _convert(value: Any, name: str) -> NDArray[Any]:
         # ragged nested lists raise ValueError here: refused, by name
         return np.asarray(value)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise ShapeError(
-            f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
-            f"that numpy cannot convert ({exc}).",
-            value,
-        ) from None
+        raise _unconvertible(value, name, exc) from None
+
+
+def _unconvertible(value: Any, name: str, exc: Exception) -> ShapeError:
+    """The error for ``value``, which numpy failed to convert with ``exc``."""
+    return ShapeError(
+        f"The {name!r} parameter must be a real numeric array; got {type(value).__name__} "
+        f"that numpy cannot convert ({exc}).",
+        value,
+    )
 
 
 def _refuse_masked_elements(value: list[Any] | tuple[Any, ...], name: str) -> None:
