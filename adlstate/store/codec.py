@@ -142,11 +142,8 @@ def decode_rows(
         position = int(np.flatnonzero(~finite.all(axis=1))[0])
         column = int(np.flatnonzero(~finite[position])[0])
         found = float(array[position, column])
-        raise CorruptDataError(
-            f"The stored {name!r} of {_row(ids, position)} holds {found} at index {column}, "
-            "which adlstate never stores (it stores finite values); the store was changed "
-            "outside adlstate.",
-            (name, _key(ids, position), found),
+        raise _not_finite(
+            f"{name!r} of {_row(ids, position)}", found, column, (name, _key(ids, position), found)
         )
     return array
 
@@ -250,12 +247,18 @@ def decode_float64(
     if finite and not np.isfinite(array).all():
         index = int(np.flatnonzero(~np.isfinite(array))[0])
         found = float(array[index])
-        raise CorruptDataError(
-            f"The stored {name!r} holds {found} at index {index}, which adlstate never stores "
-            "(it stores finite values); the store was changed outside adlstate.",
-            (name, index, found),
-        )
+        raise _not_finite(repr(name), found, index, (name, index, found))
     return array.copy()
+
+
+def _not_finite(stored: str, found: float, index: int, value: Any) -> CorruptDataError:
+    """The error for a stored value that is not finite: ``stored`` names what
+    holds it, ``found`` at ``index``."""
+    return CorruptDataError(
+        f"The stored {stored} holds {found} at index {index}, which adlstate never stores "
+        "(it stores finite values); the store was changed outside adlstate.",
+        value,
+    )
 
 
 def _decode(blob: Any, dtype: np.dtype[Any], width: int | None, name: str) -> NDArray[Any]:
