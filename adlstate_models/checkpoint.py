@@ -37,6 +37,7 @@ __all__ = [
     "refuse_non_finite",
     "savable",
     "save_checkpoint",
+    "write_atomically",
 ]
 
 FORMAT = "adlstate-models-checkpoint"
@@ -96,9 +97,15 @@ def save_checkpoint(
         "history": list(records),
     }
     refuse_non_finite(state, target)
-    temporary = f"{target}.tmp"
+    write_atomically(payload, target)
+
+
+def write_atomically(payload: dict[str, Any], path: str) -> None:
+    """``torch.save`` of ``payload`` to ``path`` through a temporary beside it:
+    a reader sees the old file or the new one, never half of one."""
+    temporary = f"{path}.tmp"
     torch.save(payload, temporary)
-    os.replace(temporary, target)
+    os.replace(temporary, path)
 
 
 def savable(model: Any, name: str) -> POVNetConfig:

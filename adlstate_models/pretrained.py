@@ -30,7 +30,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import torch
 from torch import nn
 
 from adlstate.errors import ParameterError, UnknownLabelError
@@ -42,6 +41,7 @@ from adlstate_models.checkpoint import (
     read_trusted,
     refuse_non_finite,
     savable,
+    write_atomically,
 )
 from adlstate_models.encoder import POVNetEncoder
 from adlstate_models.ensemble import Ensemble
@@ -128,9 +128,7 @@ def save_pretrained(
         "labels": list(names),
         "provenance": {str(key): str(value) for key, value in provenance.items()},
     }
-    temporary = f"{target}.tmp"
-    torch.save(payload, temporary)
-    os.replace(temporary, target)
+    write_atomically(payload, target)
 
 
 def _read(path: Path) -> dict[str, Any]:
