@@ -57,13 +57,18 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 
 
+def _citi_folder() -> Path:
+    """CITI_DIR, or a skip naming it where its two folders are missing (a newcomer's
+    machine without the data)."""
+    if not (CITI_DIR / "citi_data").is_dir() or not (CITI_DIR / "citi_labels").is_dir():
+        pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
+    return CITI_DIR
+
+
 def _citi() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All 482 CITI clips as stored (482, 100, 19, 3), their actions and subjects
     (482,); or a skip naming the folder."""
-    data = CITI_DIR / "citi_data"
-    labels = CITI_DIR / "citi_labels"
-    if not data.is_dir() or not labels.is_dir():
-        pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
+    data, labels = _citi_folder() / "citi_data", CITI_DIR / "citi_labels"
     actions = np.load(labels / "action_labels.npy").ravel().astype(int)
     subjects = np.load(labels / "subject_labels.npy").ravel().astype(int)
     positions = np.stack(
@@ -78,9 +83,7 @@ def _citi() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.fixture(scope="session")
 def citi_dir() -> Path:
     """The CITI folder (its README gives the layout), or a skip naming it."""
-    if not (CITI_DIR / "citi_data").is_dir() or not (CITI_DIR / "citi_labels").is_dir():
-        pytest.skip(f"CITI data not found at {CITI_DIR} (set ADLSTATE_CITI_DIR)")
-    return CITI_DIR
+    return _citi_folder()
 
 
 @pytest.fixture(scope="session")
