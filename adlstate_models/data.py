@@ -9,6 +9,7 @@ labels and subjects.
 from __future__ import annotations
 
 import csv
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from numpy.typing import NDArray
 
 from adlstate import skeleton
 from adlstate.errors import ParameterError, ShapeError
+from adlstate.validation import check_path
 
 __all__ = ["SkeletonSet", "cross_subject_split", "load_citi", "load_etri", "resample"]
 
@@ -69,7 +71,7 @@ def load_citi(
     missing or unreadable; :class:`~adlstate.ShapeError` for a clip that is
     not (frames, 57) numbers with at least one frame.
     """
-    folder = Path(root)
+    folder = Path(check_path(root, "root"))
     labels_dir = folder / "citi_labels"
     if not (folder / "citi_data").is_dir() or not labels_dir.is_dir():
         raise ParameterError(f"No CITI data under {str(folder)!r}.", str(folder))
@@ -130,6 +132,52 @@ def _read_npy(path: Path) -> NDArray[Any]:
         raise ParameterError(f"The CITI file {str(path)!r} is {reason}.", str(path)) from None
 
 
+def _etri_joints(path: Path) -> NDArray[np.float64]:
+    """The first body's x, y, z (frames, 25, 3) per frame of one ETRI CSV ``path``."""
+    first_body: dict[str, list[float]] = {}
+    width = None
+    try:
+        with open(path, newline="") as handle:
+            rows = csv.reader(handle)
+            next(rows, None)  # the header
+            for line, row in enumerate(rows, start=2):
+                if not row:
+                    continue
+                width = len(row) if width is None else width
+                if len(row) != width or (width - 2) % 25 or width - 2 < 75:
+                    raise ParameterError(
+                        f"The ETRI file {str(path)!r} has {len(row)} values on line {line}; "
+                        f"each row must be a frame, a body, then for 25 joints the same "
+                        f"number of values each (at least x, y, z), as many as on the "
+                        f"file's first row ({width}).",
+                        str(path),
+                    )
+                values = [_number_or_nan(text) for text in row[2:]]
+                bad = [row[2 + at] for at, value in enumerate(values) if not math.isfinite(value)]
+                if bad:
+                    raise ParameterError(
+                        f"The ETRI file {str(path)!r} holds {bad[0]!r} on line {line}, which "
+                        f"is not a finite number.",
+                        str(path),
+                    )
+                first_body.setdefault(row[0], values)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ParameterError(
+            f"The ETRI file {str(path)!r} cannot be read as CSV text: {exc}.", str(path)
+        ) from None
+    if not first_body:
+        return np.zeros((0, 25, 3))
+    table = np.array(list(first_body.values()))
+    return table.reshape(table.shape[0], 25, -1)[:, :, :3]
+
+
+def _number_or_nan(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
 _ETRI_NAME = re.compile(r"A(\d{3})_P(\d{3})_G\d{3}_C\d{3}", re.IGNORECASE)
 
 
@@ -141,36 +189,32 @@ def load_etri(root: str | os.PathLike[str], *, frames: int = 16) -> SkeletonSet:
     the body index, then for each of Kinect v2's 25 joints its x, y, z in
     metres followed by any further per-joint values (depth and colour
     coordinates, orientation, tracking state). Only the first body of each
-    frame is used. Labels are action numbers minus one.
+    frame is used. Labels are action numbers minus one. Files named
+    otherwise, and clips of fewer than two frames, are left out.
+
+    Raises :class:`~adlstate.ParameterError` naming the folder when it holds
+    no readable clip, and naming the file and line for a file that cannot
+    be read as text, a value that is not a finite number, or a row whose
+    length is not a frame, a body and the same whole number of values (at
+    least x, y, z) for each of the 25 joints as the file's first row.
     """
-    files = sorted(Path(root).rglob("*.csv"))
+    folder = check_path(root, "root")
+    files = sorted(Path(folder).rglob("*.csv"))
     if not files:
-        raise ParameterError(
-            f"No ETRI-Activity3D skeleton CSVs under {os.fspath(root)!r}.", os.fspath(root)
-        )
+        raise ParameterError(f"No ETRI-Activity3D skeleton CSVs under {folder!r}.", folder)
     windows, labels, subjects = [], [], []
     for path in files:
         match = _ETRI_NAME.search(path.stem)
         if match is None:
             continue
-        with open(path, newline="") as handle:
-            rows = list(csv.reader(handle))
-        values = [row for row in rows[1:] if row]
-        first_body: dict[str, list[float]] = {}
-        for row in values:
-            first_body.setdefault(row[0], [float(x) for x in row[2:]])
-        if len(first_body) < 2:
+        joints = _etri_joints(path)
+        if joints.shape[0] < 2:
             continue
-        table = np.array(list(first_body.values()))
-        per_joint = table.shape[1] // 25
-        joints = table[:, : per_joint * 25].reshape(-1, 25, per_joint)[:, :, :3]
         windows.append(resample(skeleton.from_kinect_v2(joints), frames))
         labels.append(int(match.group(1)) - 1)
         subjects.append(int(match.group(2)))
     if not windows:
-        raise ParameterError(
-            f"No readable ETRI-Activity3D clip under {os.fspath(root)!r}.", os.fspath(root)
-        )
+        raise ParameterError(f"No readable ETRI-Activity3D clip under {folder!r}.", folder)
     names = tuple(f"A{i + 1:03d}" for i in range(max(labels) + 1))
     return SkeletonSet(np.stack(windows), np.array(labels), names, np.array(subjects))
 

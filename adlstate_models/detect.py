@@ -7,6 +7,7 @@ computed elsewhere go straight in through :func:`centroids`.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -14,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError
-from adlstate.validation import check_sequence
+from adlstate.validation import check_finite_number, check_path, check_sequence
 
 __all__ = ["HOUSEHOLD_OBJECTS", "Detection", "Detector", "UltralyticsDetector", "centroids"]
 
@@ -104,10 +105,30 @@ class UltralyticsDetector:
     ----------
     model:
         An ``ultralytics.YOLO`` object, or the path of its weights (which
-        must already be on disk: nothing is downloaded here).
+        must already be on disk: YOLO would download weights it does not
+        find, and nothing is downloaded here).
+    confidence:
+        The least confidence of a detection kept, in [0, 1].
+
+    Raises :class:`~adlstate.ParameterError` for a weights path that is not
+    a file on disk or a confidence outside [0, 1] (both checked before
+    ultralytics is imported), and ImportError without ultralytics.
     """
 
     def __init__(self, model: Any, *, confidence: float = 0.25) -> None:
+        if isinstance(model, (str, os.PathLike)):
+            model = check_path(model, "model")
+            if not os.path.isfile(model):
+                raise ParameterError(
+                    f"The YOLO weights {model!r} are not a file on disk; nothing is "
+                    f"downloaded here.",
+                    model,
+                )
+        confidence = check_finite_number(confidence, "confidence")
+        if not 0.0 <= confidence <= 1.0:
+            raise ParameterError(
+                f"The 'confidence' parameter must be in [0, 1]; got {confidence!r}.", confidence
+            )
         try:
             from ultralytics import YOLO
         except ImportError as exc:

@@ -33,23 +33,40 @@ __all__ = ["Ensemble"]
 class Ensemble(nn.Module):
     """Members with one input configuration, used as one model.
 
-    Raises :class:`~adlstate.ParameterError` for no members, or members
-    that disagree on their inputs or classes.
+    Raises :class:`~adlstate.ParameterError` for no members, a member that
+    is not a :class:`~adlstate_models.povnet.POVNet` (naming its index and
+    type), or members that disagree on their inputs (frames, joints, video
+    and its frame size, objects, centring) or classes.
     """
 
     name = "ensemble"
 
     def __init__(self, members: Sequence[POVNet]) -> None:
         super().__init__()
-        if not members:
-            raise ParameterError("An Ensemble needs at least one member.", 0)
+        if not isinstance(members, (list, tuple)) or not members:
+            raise ParameterError(
+                f"An Ensemble needs at least one member, in a list or tuple of POVNets; got "
+                f"{members!r}.",
+                members,
+            )
+        for index, member in enumerate(members):
+            if not isinstance(member, POVNet):
+                raise ParameterError(
+                    f"Ensemble member {index} must be a POVNet; got {type(member).__name__}.",
+                    index,
+                )
         first = members[0].config
-        keys = ("frames", "joints", "video", "use_objects", "classes", "centring")
+        keys = (
+            *("frames", "joints", "video", "video_size", "use_objects", "objects"),
+            *("classes", "centring"),
+        )
         for index, member in enumerate(members):
             differing = [k for k in keys if getattr(member.config, k) != getattr(first, k)]
             if differing:
                 raise ParameterError(
-                    f"Ensemble member {index} differs from member 0 in {differing[0]!r}.",
+                    f"Ensemble member {index} differs from member 0 in {differing[0]!r}: "
+                    f"{getattr(member.config, differing[0])!r} against "
+                    f"{getattr(first, differing[0])!r}.",
                     differing[0],
                 )
         self.members = nn.ModuleList(members)

@@ -51,6 +51,13 @@ class PoseMonitor:
 
     All are checked here, not when the first window completes, seconds
     into the stream.
+
+    Attributes
+    ----------
+    last_window:
+        The last window the sampler completed, None before the first. It is
+        set before the window is encoded and observed, so a window whose
+        encoding or observation raised can be inspected.
     """
 
     def __init__(

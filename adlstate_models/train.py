@@ -405,6 +405,17 @@ def _class_indices(labels: Any, name: str = "labels") -> NDArray[np.int64]:
     return values.astype(np.int64)
 
 
+def _labels_for(labels: Any, inputs: Inputs, name: str) -> NDArray[np.int64]:
+    """``labels`` as class indices, one per sample of ``inputs``, or a named error."""
+    values = _class_indices(labels, name)
+    if values.shape[0] != _size(inputs):  # _size: a dict of tensors of one batch size
+        raise ShapeError(
+            f"The {name!r} hold {values.shape[0]} labels for {_size(inputs)} samples.",
+            values.shape[0],
+        )
+    return values
+
+
 def _split(
     labels: NDArray[np.int64], validation: float, rng: np.random.Generator
 ) -> tuple[Any, Any]:
@@ -522,17 +533,13 @@ def train(
         check_path(checkpoint, "checkpoint")
         savable(model, "model")  # refused now, not after the first epoch
     _check_finite_inputs(inputs)
-    targets = torch.as_tensor(_class_indices(labels))
+    targets = torch.as_tensor(_labels_for(labels, inputs, "labels"))
     classes = getattr(getattr(model, "config", None), "classes", None)
     if classes is not None and targets.numel() and int(targets.max()) >= classes:
         raise ParameterError(
             f"Label {int(targets.max())} is beyond the model's {classes} classes (0 to "
             f"{classes - 1}).",
             int(targets.max()),
-        )
-    if targets.shape[0] != _size(inputs):
-        raise ShapeError(
-            f"{targets.shape[0]} labels for {_size(inputs)} samples.", targets.shape[0]
         )
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
@@ -662,17 +669,41 @@ def fine_tune(
     A random ``replay_fraction`` of the original data (as a share of the
     new data's size) is mixed in against catastrophic forgetting. The other
     parts keep their weights and, held in eval mode, their batch-norm
-    statistics.
+    statistics. ``parts`` names child modules of the model (a tuple, even of
+    one: ``("pose",)``).
+
+    Raises
+    ------
+    ParameterError, ShapeError
+        For ``parts`` that is not a non-empty tuple or list of the model's
+        child module names (a bare ``"pose"`` is refused, not read letter by
+        letter), a ``replay_fraction`` outside [0, 1], a ``seed`` that is not
+        an int >= 0, ``replay_inputs`` of other tensors than ``inputs``, or
+        labels that are not one class index per sample of their inputs; and
+        whatever :func:`train` refuses. Each is checked before the model is
+        touched.
     """
-    if not 0.0 <= replay_fraction <= 1.0:
+    replay_fraction = _in_range(replay_fraction, "replay_fraction", 0.0, 1.0, "fine_tune")
+    children = dict(model.named_children())
+    if isinstance(parts, str) or not isinstance(parts, (tuple, list)) or not parts:
         raise ParameterError(
-            f"The 'replay_fraction' must be in [0, 1]; got {replay_fraction!r}.", replay_fraction
+            f"The 'parts' of fine_tune must be a non-empty tuple of the model's part names, "
+            f"such as ('pose',); got {parts!r}.",
+            parts,
         )
-    unknown = [part for part in parts if not hasattr(model, part)]
+    unknown = [part for part in parts if not isinstance(part, str) or part not in children]
     if unknown:
-        raise ParameterError(f"The model has no part {unknown[0]!r}.", unknown[0])
-    _size(inputs)  # each a dict of tensors of one batch size
-    _size(replay_inputs)
+        raise ParameterError(
+            f"The model has no part {unknown[0]!r}; its parts are {sorted(children)}.", unknown[0]
+        )
+    seed = check_positive_int(seed, "seed", minimum=0)
+    labels, replay_labels = (
+        _labels_for(given, samples, name)
+        for given, samples, name in (
+            (labels, inputs, "labels"),
+            (replay_labels, replay_inputs, "replay_labels"),
+        )
+    )
     if set(replay_inputs) != set(inputs):
         raise ParameterError(
             f"The 'replay_inputs' must have the inputs' tensors {sorted(inputs)}; got "
@@ -683,8 +714,8 @@ def fine_tune(
     replay_count = min(_size(replay_inputs), round(replay_fraction * _size(inputs)))
     chosen = torch.as_tensor(rng.choice(_size(replay_inputs), replay_count, replace=False))
     mixed = {key: torch.cat([inputs[key], replay_inputs[key][chosen]]) for key in inputs}
-    mixed_labels = np.concatenate([np.asarray(labels), np.asarray(replay_labels)[chosen.numpy()]])
-    trainable = [p for part in parts for p in getattr(model, part).parameters()]
+    mixed_labels = np.concatenate([labels, replay_labels[chosen.numpy()]])
+    trainable = [p for part in parts for p in children[part].parameters()]
     frozen = [module for name, module in model.named_children() if name not in parts]
     return train(
         model, mixed, mixed_labels, seed=seed, parameters=trainable, frozen=frozen, **options

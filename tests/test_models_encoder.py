@@ -258,3 +258,32 @@ def test_detections_as_an_array_are_refused_by_name() -> None:
     rows = np.array([("cup", 0.4, 0.6)], dtype=object)
     with pytest.raises(ParameterError, match=r"'detections\[0\]' must be a .* got ndarray"):
         _tiny_video_encoder().encode(_JOINTS, video=_VIDEO, detections=rows)
+
+
+@pytest.mark.parametrize(
+    ("arguments", "error", "says"),
+    [
+        # was: handed to YOLO, which downloads weights it does not find
+        ({"model": "yolov8n.pt"}, ParameterError, r"weights 'yolov8n.pt' are not a file on disk"),
+        ({"model": "", "confidence": 0.5}, ParameterError, "'model' parameter must be a file path"),
+        # was: taken, and every detection (or none) kept
+        ({"model": object(), "confidence": 1.5}, ParameterError, r"in \[0, 1\]; got 1.5"),
+        ({"model": object(), "confidence": float("nan")}, NonFiniteError, "confidence"),
+    ],
+)
+def test_the_yolo_detector_refuses_missing_weights_before_importing(arguments, error, says) -> None:
+    # checked before ultralytics is imported, so this runs without it
+    with pytest.raises(error, match=says):
+        am.detect.UltralyticsDetector(**arguments)
+
+
+def test_the_yolo_detector_names_weights_on_disk_to_ultralytics(tmp_path) -> None:
+    weights = tmp_path / "weights.pt"
+    weights.write_bytes(b"")
+    try:
+        import ultralytics  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="needs the 'ultralytics' package"):
+            am.detect.UltralyticsDetector(weights)
+    else:
+        pytest.skip("ultralytics is installed; its own loader reads the file")

@@ -321,3 +321,88 @@ def test_fine_tune_refuses_replay_inputs_of_other_tensors() -> None:
             epochs=1,
             progress=False,
         )
+
+
+@pytest.mark.parametrize(
+    ("settings", "error", "message"),
+    [
+        # was: "pose" read letter by letter, refused as "no part 'p'"
+        (
+            {"parts": "pose"},
+            ParameterError,
+            r"parts' of fine_tune must be a non-empty tuple.*'pose'",
+        ),
+        ({"parts": ()}, ParameterError, r"non-empty tuple.*got \(\)"),
+        # was: an attribute that is no module, a raw AttributeError
+        ({"parts": ("training",)}, ParameterError, r"no part 'training'; its parts are \["),
+        ({"parts": (["pose"],)}, ParameterError, r"no part \['pose'\]"),
+        ({"replay_fraction": float("nan")}, NonFiniteError, "replay_fraction"),
+        ({"replay_fraction": "0.2"}, ParameterError, "replay_fraction"),
+        # was: a raw ValueError from numpy's generator
+        ({"seed": -1}, ParameterError, r"'seed' parameter must be an int >= 0"),
+        # was: replay labels shorter than their inputs, a raw IndexError
+        ({"replay_labels": np.arange(3)}, ShapeError, r"'replay_labels' hold 3 labels for 12"),
+        ({"labels": np.arange(5) % 3}, ShapeError, r"'labels' hold 5 labels for 12 samples"),
+        ({"replay_labels": np.full(12, 0.5)}, ShapeError, r"'replay_labels' must be class indices"),
+    ],
+)
+def test_fine_tune_refuses_bad_settings_before_touching_the_model(settings, error, message) -> None:
+    inputs, labels = generated(12)
+    model = tiny_pose()
+    before = [parameter.detach().clone() for parameter in model.parameters()]
+    arguments = {
+        "labels": labels,
+        "replay_inputs": inputs,
+        "replay_labels": labels,
+        "epochs": 1,
+        "progress": False,
+    } | settings
+    with pytest.raises(error, match=message):
+        am.fine_tune(model, inputs, **arguments)
+    assert all(torch.equal(a, b) for a, b in zip(before, model.parameters(), strict=True))
+
+
+def test_fine_tune_trains_only_the_parts_named_in_a_list() -> None:
+    inputs, labels = generated(12)
+    model = tiny_pose()
+    before = {name: part.state_dict() for name, part in model.named_children()}
+    before = {name: {k: v.clone() for k, v in state.items()} for name, state in before.items()}
+    am.fine_tune(
+        model,
+        inputs,
+        labels,
+        replay_inputs=inputs,
+        replay_labels=labels,
+        parts=["fusion"],
+        epochs=1,
+        progress=False,
+    )
+    for name, part in model.named_children():
+        changed = any(
+            not torch.equal(value, before[name][key]) for key, value in part.state_dict().items()
+        )
+        assert changed == (name == "fusion"), name
+
+
+@pytest.mark.parametrize(
+    ("members", "message"),
+    [
+        ([], r"at least one member.*got \[\]"),
+        # was: a generator's truth passed, then a raw TypeError
+        ((m for m in ()), "at least one member, in a list or tuple"),
+        # was: a raw AttributeError on .config
+        (["pose"], "member 0 must be a POVNet; got str"),
+        (lambda: [tiny_pose(), torch.nn.Linear(2, 2)], "member 1 must be a POVNet; got Linear"),
+        # was: taken, and member 1 ran on frames of member 0's size, not its own
+        (
+            lambda: [
+                am.create_model("povnet_plus", video_size=32, x3d_depths=(1, 1, 1, 1)),
+                am.create_model("povnet_plus", video_size=48, x3d_depths=(1, 1, 1, 1)),
+            ],
+            "member 1 differs from member 0 in 'video_size': 48 against 32",
+        ),
+    ],
+)
+def test_an_ensemble_refuses_members_it_cannot_run_as_one_model(members, message) -> None:
+    with pytest.raises(ParameterError, match=message):
+        am.Ensemble(members() if callable(members) else members)

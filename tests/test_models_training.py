@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -331,3 +332,55 @@ def test_training_an_ensemble_into_a_checkpoint_is_refused_before_it_starts(tmp_
         am.train(ensemble, inputs, labels, epochs=1, checkpoint=tmp_path / "e.pt", progress=False)
     assert all(torch.equal(before[k], v) for k, v in ensemble.state_dict().items())
     assert not (tmp_path / "e.pt").exists()
+
+
+def _etri_file(root, lines):
+    """An ETRI CSV of a header and ``lines`` (rows of text) for action 1, person 1."""
+    header = "frameNum,bodyindexID," + ",".join(f"j{j}_{c}" for j in range(25) for c in "xyz")
+    path = root / "A001_P001_G001_C001.csv"
+    path.write_text("\n".join([header, *lines]))
+    return path
+
+
+def _etri_row(frame, value="0.5", per_joint=3):
+    return f"{frame},0," + ",".join([value] + ["0.1"] * (25 * per_joint - 1))
+
+
+@pytest.mark.parametrize(
+    ("lines", "says"),
+    [
+        # was: raw ValueErrors from float() or numpy's reshape, naming no file
+        ([_etri_row(0), _etri_row(1, "abc")], r"holds 'abc' on line 3, which is not a finite"),
+        ([_etri_row(0), _etri_row(1, "nan")], r"holds 'nan' on line 3"),
+        ([_etri_row(0), _etri_row(1, "inf")], r"holds 'inf' on line 3"),
+        ([_etri_row(0), _etri_row(1)[:-4]], r"has 76 values on line 3.*first row \(77\)"),
+        ([_etri_row(0, per_joint=2), _etri_row(1, per_joint=2)], r"has 52 values on line 2"),
+        (["0,0,1,2,3", "1,0,1,2,3"], r"has 5 values on line 2"),
+    ],
+)
+def test_load_etri_names_the_file_and_line_it_cannot_take(tmp_path, lines, says) -> None:
+    path = _etri_file(tmp_path, lines)
+    with pytest.raises(ParameterError, match=re.escape(str(path)) + ".*" + says):
+        am.load_etri(tmp_path)
+
+
+def test_load_etri_names_a_file_that_is_not_text(tmp_path) -> None:
+    (tmp_path / "A001_P001_G001_C001.csv").write_bytes(b"\xff\xfe\x00garbage\x81")
+    with pytest.raises(ParameterError, match="cannot be read as CSV text"):
+        am.load_etri(tmp_path)
+
+
+def test_load_etri_takes_a_clean_file_and_leaves_out_one_frame_clips(tmp_path) -> None:
+    _etri_file(tmp_path, [_etri_row(frame) for frame in range(5)])
+    data = am.load_etri(tmp_path)
+    assert data.joints.shape == (1, 16, 19, 3) and np.isfinite(data.joints).all()
+    _etri_file(tmp_path, [_etri_row(0)])
+    with pytest.raises(ParameterError, match="No readable ETRI-Activity3D clip"):
+        am.load_etri(tmp_path)
+
+
+@pytest.mark.parametrize("loader", [am.load_etri, am.load_citi])
+def test_the_loaders_refuse_a_root_that_is_no_path(loader) -> None:
+    # was: a raw TypeError from pathlib
+    with pytest.raises(ParameterError, match="'root' parameter must be a file path"):
+        loader(None)
