@@ -342,13 +342,6 @@ def _check_finite_inputs(inputs: Inputs) -> None:
             )
 
 
-def _is_real(value: Any) -> bool:
-    """Whether ``value`` is a real number (not a bool), so comparing it is safe."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
-
-
 def _chosen_augmentation(given: Any, planned: Augmentation | None) -> Augmentation | None:
     """The :class:`Augmentation` ``given`` (None for none, ``"schedule"`` for the
     schedule's ``planned`` one), or a :class:`ParameterError`: any other str was
@@ -485,8 +478,9 @@ def train(
         bool, or input tensors that are not floating-point. Each is checked
         before the model or the checkpoint is touched.
     NonFiniteError
-        For NaN or infinite ``lr`` or ``weight_decay``, or input tensors
-        holding NaN or infinity (``objects`` may hold NaN).
+        For NaN or infinite ``lr``, ``weight_decay``, ``validation`` or
+        ``label_smoothing``, or input tensors holding NaN or infinity
+        (``objects`` may hold NaN).
     """
     if not isinstance(schedule, str) or schedule not in SCHEDULES:
         raise UnknownLabelError(
@@ -513,19 +507,25 @@ def train(
         plan["restore_best"] if restore_best is None else restore_best, "restore_best"
     )
     cosine = check_bool(plan["cosine"] if cosine is None else cosine, "cosine")
-    validation = plan["validation"] if validation is None else validation
-    label_smoothing = plan["label_smoothing"] if label_smoothing is None else label_smoothing
+    validation = _in_range(
+        plan["validation"] if validation is None else validation,
+        "validation",
+        0.0,
+        1.0,
+        "train",
+        high_open=True,
+    )
+    label_smoothing = _in_range(
+        plan["label_smoothing"] if label_smoothing is None else label_smoothing,
+        "label_smoothing",
+        0.0,
+        1.0,
+        "train",
+        high_open=True,
+    )
     if restore_best and validation == 0.0:
         raise ParameterError(
             "restore_best needs a validation split; got validation=0.0.", validation
-        )
-    if not (_is_real(validation) and 0.0 <= validation < 1.0):  # NaN fails too
-        raise ParameterError(
-            f"The 'validation' fraction must be in [0, 1); got {validation!r}.", validation
-        )
-    if not (_is_real(label_smoothing) and 0.0 <= label_smoothing < 1.0):
-        raise ParameterError(
-            f"The 'label_smoothing' must be in [0, 1); got {label_smoothing!r}.", label_smoothing
         )
     seed = check_positive_int(seed, "seed", minimum=0)
     resume, progress = check_bool(resume, "resume"), check_bool(progress, "progress")

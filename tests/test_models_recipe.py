@@ -207,7 +207,13 @@ def _with_nan(inputs):
         ({"seed": -1}, ParameterError, "'seed' parameter must be an int >= 0"),
         # was: a TypeError (unhashable, or str compared with float)
         ({"schedule": ["table1"]}, UnknownLabelError, "Unknown training schedule"),
-        ({"validation": "0.3"}, ParameterError, "'validation' fraction"),
+        ({"validation": "0.3"}, ParameterError, "'validation' parameter must be a real number"),
+        (
+            {"validation": 1.0},
+            ParameterError,
+            r"'validation' parameter of train .* \[0, 1\); got 1.0",
+        ),
+        ({"validation": float("nan")}, NonFiniteError, "'validation'"),
         ({"label_smoothing": "0.1"}, ParameterError, "'label_smoothing'"),
         # was: read by its truth
         ({"restore_best": "no", "validation": 0.3}, ParameterError, "'restore_best'"),
@@ -227,6 +233,8 @@ def _with_nan(inputs):
         "negative-seed",
         "schedule-list",
         "validation-str",
+        "validation-one",
+        "validation-nan",
         "label-smoothing-str",
         "restore-best-str",
         "cosine-int",
