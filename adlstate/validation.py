@@ -31,6 +31,7 @@ __all__ = [
     "check_choice",
     "check_finite",
     "check_finite_number",
+    "check_in_range",
     "check_name",
     "check_path",
     "check_positive_int",
@@ -416,6 +417,36 @@ def check_positive_number(value: Any, name: str, *, unit: str = "") -> float:
     number = check_finite_number(value, name)
     if not number > 0:
         raise ParameterError(f"The {name!r} parameter must be > 0{unit}; got {value!r}.", value)
+    return number
+
+
+def check_in_range(
+    value: Any,
+    name: str,
+    low: float,
+    high: float,
+    *,
+    where: str | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float from ``low`` to ``high`` (open at
+    either end as asked; ``high`` may be inf), or raise as
+    :func:`check_finite_number` does, or :class:`ParameterError` naming the
+    parameter ``name`` (of ``where``, a function or class, if given) and the
+    range."""
+    number = check_finite_number(value, name)
+    above = number > low if low_open else number >= low
+    below = number < high if high_open else number <= high
+    if not (above and below):
+        if math.isinf(high):
+            wanted = f"{'>' if low_open else '>='} {low:g}"
+        else:
+            wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        of = "" if where is None else f" of {where}"
+        raise ParameterError(
+            f"The {name!r} parameter{of} must be a float {wanted}; got {value!r}.", value
+        )
     return number
 
 

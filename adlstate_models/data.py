@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate import skeleton
-from adlstate.errors import ParameterError, ShapeError
+from adlstate.errors import NonFiniteError, ParameterError, ShapeError
 from adlstate.validation import check_path
 
 __all__ = ["SkeletonSet", "cross_subject_split", "load_citi", "load_etri", "resample"]
@@ -133,49 +133,66 @@ def _read_npy(path: Path) -> NDArray[Any]:
 
 
 def _etri_joints(path: Path) -> NDArray[np.float64]:
-    """The first body's x, y, z (frames, 25, 3) per frame of one ETRI CSV ``path``."""
-    first_body: dict[str, list[float]] = {}
-    width = None
+    """The first body's x, y, z (frames, 25, 3) per frame of one ETRI CSV ``path``.
+
+    Only the rows kept (each frame's first) and their x, y, z are checked:
+    Kinect's mapper writes -Infinity into the colour and depth columns of
+    joints it cannot map, and other bodies are dropped.
+    """
+    first_body: dict[str, list[str]] = {}
+    width = first_line = 0
     try:
-        with open(path, newline="") as handle:
+        with open(path, newline="", encoding="utf-8") as handle:
             rows = csv.reader(handle)
             next(rows, None)  # the header
-            for line, row in enumerate(rows, start=2):
-                if not row:
+            for row in rows:
+                if not row or row[0] in first_body:
                     continue
-                width = len(row) if width is None else width
-                if len(row) != width or (width - 2) % 25 or width - 2 < 75:
-                    raise ParameterError(
-                        f"The ETRI file {str(path)!r} has {len(row)} values on line {line}; "
-                        f"each row must be a frame, a body, then for 25 joints the same "
-                        f"number of values each (at least x, y, z), as many as on the "
-                        f"file's first row ({width}).",
-                        str(path),
+                if not first_body:
+                    width, first_line = len(row), rows.line_num
+                if width < 2 + 25 * 3:
+                    raise ShapeError(
+                        f"The ETRI file {str(path)!r} has {len(row)} values on line "
+                        f"{rows.line_num}; a frame's row must be a frame, a body, then 25 "
+                        f"joints of at least x, y, z each (77 values or more).",
+                        len(row),
                     )
-                values = [_number_or_nan(text) for text in row[2:]]
-                bad = [row[2 + at] for at, value in enumerate(values) if not math.isfinite(value)]
-                if bad:
-                    raise ParameterError(
-                        f"The ETRI file {str(path)!r} holds {bad[0]!r} on line {line}, which "
-                        f"is not a finite number.",
-                        str(path),
+                if len(row) != width:
+                    raise ShapeError(
+                        f"The ETRI file {str(path)!r} has {len(row)} values on line "
+                        f"{rows.line_num}, where the first frame's row (line {first_line}) "
+                        f"has {width}.",
+                        len(row),
                     )
-                first_body.setdefault(row[0], values)
+                per_joint = (width - 2) // 25
+                first_body[row[0]] = [
+                    row[2 + joint * per_joint + axis] for joint in range(25) for axis in range(3)
+                ]
+                _check_etri_numbers(first_body[row[0]], path, rows.line_num)
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ParameterError(
             f"The ETRI file {str(path)!r} cannot be read as CSV text: {exc}.", str(path)
         ) from None
-    if not first_body:
-        return np.zeros((0, 25, 3))
-    table = np.array(list(first_body.values()))
-    return table.reshape(table.shape[0], 25, -1)[:, :, :3]
+    return np.array(list(first_body.values()), dtype=np.float64).reshape(-1, 25, 3)
 
 
-def _number_or_nan(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        return math.nan
+def _check_etri_numbers(texts: list[str], path: Path, line: int) -> None:
+    """Refuse a joint coordinate on ``line`` of ``path`` that is not a finite number."""
+    for text in texts:
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterError(
+                f"The ETRI file {str(path)!r} holds {text!r} on line {line}, where a joint "
+                f"coordinate must be a number.",
+                str(path),
+            ) from None
+        if not math.isfinite(value):
+            raise NonFiniteError(
+                f"The ETRI file {str(path)!r} holds {text!r} on line {line}, where a joint "
+                f"coordinate must be finite.",
+                str(path),
+            )
 
 
 _ETRI_NAME = re.compile(r"A(\d{3})_P(\d{3})_G\d{3}_C\d{3}", re.IGNORECASE)
@@ -193,10 +210,13 @@ def load_etri(root: str | os.PathLike[str], *, frames: int = 16) -> SkeletonSet:
     otherwise, and clips of fewer than two frames, are left out.
 
     Raises :class:`~adlstate.ParameterError` naming the folder when it holds
-    no readable clip, and naming the file and line for a file that cannot
-    be read as text, a value that is not a finite number, or a row whose
-    length is not a frame, a body and the same whole number of values (at
-    least x, y, z) for each of the 25 joints as the file's first row.
+    no readable clip; naming the file and line, :class:`~adlstate.ParameterError`
+    for a file that cannot be read as text or a joint coordinate that is not
+    a number, :class:`~adlstate.NonFiniteError` for one that is NaN or
+    infinite, and :class:`~adlstate.ShapeError` for a frame's row whose
+    length is not a frame, a body and 25 joints of at least x, y, z, or not
+    the first frame's. Only each frame's first body and its x, y, z are
+    checked, as only they are read.
     """
     folder = check_path(root, "root")
     files = sorted(Path(folder).rglob("*.csv"))

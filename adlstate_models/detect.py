@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adlstate.errors import ParameterError
-from adlstate.validation import check_finite_number, check_path, check_sequence
+from adlstate.validation import check_in_range, check_path, check_sequence
 
 __all__ = ["HOUSEHOLD_OBJECTS", "Detection", "Detector", "UltralyticsDetector", "centroids"]
 
@@ -104,31 +104,32 @@ class UltralyticsDetector:
     Parameters
     ----------
     model:
-        An ``ultralytics.YOLO`` object, or the path of its weights (which
-        must already be on disk: YOLO would download weights it does not
-        find, and nothing is downloaded here).
+        An ``ultralytics.YOLO`` object, or the path of its weights or of an
+        exported model folder, which must already be on disk: YOLO would
+        download weights it does not find, and nothing is downloaded here.
     confidence:
         The least confidence of a detection kept, in [0, 1].
 
-    Raises :class:`~adlstate.ParameterError` for a weights path that is not
-    a file on disk or a confidence outside [0, 1] (both checked before
-    ultralytics is imported), and ImportError without ultralytics.
+    Raises
+    ------
+    ParameterError
+        For a path that is not on disk or a confidence outside [0, 1].
+    NonFiniteError
+        For a NaN or infinite confidence (both checked before ultralytics is
+        imported).
+    ImportError
+        Without ultralytics.
     """
 
     def __init__(self, model: Any, *, confidence: float = 0.25) -> None:
         if isinstance(model, (str, os.PathLike)):
             model = check_path(model, "model")
-            if not os.path.isfile(model):
+            if not os.path.exists(model):
                 raise ParameterError(
-                    f"The YOLO weights {model!r} are not a file on disk; nothing is "
-                    f"downloaded here.",
+                    f"The YOLO model {model!r} is not on disk; nothing is downloaded here.",
                     model,
                 )
-        confidence = check_finite_number(confidence, "confidence")
-        if not 0.0 <= confidence <= 1.0:
-            raise ParameterError(
-                f"The 'confidence' parameter must be in [0, 1]; got {confidence!r}.", confidence
-            )
+        confidence = check_in_range(confidence, "confidence", 0.0, 1.0, where="UltralyticsDetector")
         try:
             from ultralytics import YOLO
         except ImportError as exc:

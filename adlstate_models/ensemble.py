@@ -24,44 +24,59 @@ import torch
 from torch import nn
 
 from adlstate.errors import ParameterError
+from adlstate.validation import check_sequence
 from adlstate_models.config import POVNetConfig
 from adlstate_models.povnet import POVNet, with_motion
 
 __all__ = ["Ensemble"]
+
+# The settings members must share, each with the setting without which it is
+# unused (members without video may differ in their frame size). A setting
+# comes after its switch, so a differing switch is named first.
+_MUST_AGREE: dict[str, str | None] = {
+    "frames": None,
+    "joints": None,
+    "video": None,
+    "video_size": "video",
+    "use_objects": None,
+    "objects": "use_objects",
+    "classes": None,
+    "centring": None,
+}
 
 
 class Ensemble(nn.Module):
     """Members with one input configuration, used as one model.
 
     Raises :class:`~adlstate.ParameterError` for no members, a member that
-    is not a :class:`~adlstate_models.povnet.POVNet` (naming its index and
-    type), or members that disagree on their inputs (frames, joints, video
-    and its frame size, objects, centring) or classes.
+    is neither a :class:`~adlstate_models.povnet.POVNet` nor an Ensemble
+    (naming its index and type), or members that disagree on their inputs
+    (frames, joints, video and its frame size where there is video, objects
+    where they are used, centring) or classes.
     """
 
     name = "ensemble"
 
-    def __init__(self, members: Sequence[POVNet]) -> None:
+    def __init__(self, members: Sequence[POVNet | Ensemble]) -> None:
         super().__init__()
-        if not isinstance(members, (list, tuple)) or not members:
-            raise ParameterError(
-                f"An Ensemble needs at least one member, in a list or tuple of POVNets; got "
-                f"{members!r}.",
-                members,
-            )
+        members = check_sequence(members, "members")
+        if not members:
+            raise ParameterError("An Ensemble needs at least one member.", 0)
         for index, member in enumerate(members):
-            if not isinstance(member, POVNet):
+            if not isinstance(member, (POVNet, Ensemble)):
                 raise ParameterError(
-                    f"Ensemble member {index} must be a POVNet; got {type(member).__name__}.",
+                    f"Ensemble member {index} must be a POVNet or an Ensemble; got "
+                    f"{type(member).__name__}.",
                     index,
                 )
         first = members[0].config
-        keys = (
-            *("frames", "joints", "video", "video_size", "use_objects", "objects"),
-            *("classes", "centring"),
-        )
         for index, member in enumerate(members):
-            differing = [k for k in keys if getattr(member.config, k) != getattr(first, k)]
+            differing = [
+                key
+                for key, switch in _MUST_AGREE.items()
+                if (switch is None or getattr(first, switch))
+                and getattr(member.config, key) != getattr(first, key)
+            ]
             if differing:
                 raise ParameterError(
                     f"Ensemble member {index} differs from member 0 in {differing[0]!r}: "

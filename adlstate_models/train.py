@@ -45,10 +45,11 @@ from adlstate import motion_embedding, skeleton
 from adlstate.errors import NonFiniteError, ParameterError, ShapeError, UnknownLabelError
 from adlstate.validation import (
     check_bool,
-    check_finite_number,
+    check_in_range,
     check_path,
     check_positive_int,
     check_positive_number,
+    check_sequence,
 )
 from adlstate_models.checkpoint import load_checkpoint, load_weights, savable, save_checkpoint
 from adlstate_models.data import SkeletonSet
@@ -120,38 +121,11 @@ class Augmentation:
 
     def __post_init__(self) -> None:
         # a NaN or out-of-range value trains on NaN or flipped clips, silently
-        _in_range(self.rotation, "rotation", 0.0, math.inf, "Augmentation")
-        _in_range(self.scale, "scale", 0.0, 1.0, "Augmentation", high_open=True)
-        _in_range(self.mirror, "mirror", 0.0, 1.0, "Augmentation")
-        _in_range(self.crop, "crop", 0.0, 1.0, "Augmentation", low_open=True)
-        _in_range(self.noise, "noise", 0.0, math.inf, "Augmentation")
-
-
-def _in_range(
-    value: Any,
-    name: str,
-    low: float,
-    high: float,
-    where: str,
-    *,
-    low_open: bool = False,
-    high_open: bool = False,
-) -> float:
-    """``value`` as a finite float from ``low`` to ``high`` (open at either end
-    as asked; ``high`` may be inf), or a :class:`ParameterError` naming the
-    parameter ``name`` of ``where`` (:class:`NonFiniteError` for NaN, inf)."""
-    number = check_finite_number(value, name)
-    above = number > low if low_open else number >= low
-    below = number < high if high_open else number <= high
-    if not (above and below):
-        if math.isinf(high):
-            wanted = f"{'>' if low_open else '>='} {low:g}"
-        else:
-            wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-        raise ParameterError(
-            f"The {name!r} parameter of {where} must be a float {wanted}; got {value!r}.", value
-        )
-    return number
+        check_in_range(self.rotation, "rotation", 0.0, math.inf, where="Augmentation")
+        check_in_range(self.scale, "scale", 0.0, 1.0, where="Augmentation", high_open=True)
+        check_in_range(self.mirror, "mirror", 0.0, 1.0, where="Augmentation")
+        check_in_range(self.crop, "crop", 0.0, 1.0, where="Augmentation", low_open=True)
+        check_in_range(self.noise, "noise", 0.0, math.inf, where="Augmentation")
 
 
 _MIRROR = [
@@ -495,32 +469,32 @@ def train(
     batch_size = check_positive_int(
         plan["batch_size"] if batch_size is None else batch_size, "batch_size"
     )
-    weight_decay = _in_range(
+    weight_decay = check_in_range(
         plan["weight_decay"] if weight_decay is None else weight_decay,
         "weight_decay",
         0.0,
         math.inf,
-        "train",
+        where="train",
     )
     chosen = _chosen_augmentation(augmentation, plan["augmentation"])
     restore_best = check_bool(
         plan["restore_best"] if restore_best is None else restore_best, "restore_best"
     )
     cosine = check_bool(plan["cosine"] if cosine is None else cosine, "cosine")
-    validation = _in_range(
+    validation = check_in_range(
         plan["validation"] if validation is None else validation,
         "validation",
         0.0,
         1.0,
-        "train",
+        where="train",
         high_open=True,
     )
-    label_smoothing = _in_range(
+    label_smoothing = check_in_range(
         plan["label_smoothing"] if label_smoothing is None else label_smoothing,
         "label_smoothing",
         0.0,
         1.0,
-        "train",
+        where="train",
         high_open=True,
     )
     if restore_best and validation == 0.0:
@@ -669,33 +643,52 @@ def fine_tune(
     A random ``replay_fraction`` of the original data (as a share of the
     new data's size) is mixed in against catastrophic forgetting. The other
     parts keep their weights and, held in eval mode, their batch-norm
-    statistics. ``parts`` names child modules of the model (a tuple, even of
-    one: ``("pose",)``).
+    statistics. ``parts`` names child modules of the model (a sequence, even
+    of one: ``("pose",)``).
 
     Raises
     ------
     ParameterError, ShapeError
-        For ``parts`` that is not a non-empty tuple or list of the model's
-        child module names (a bare ``"pose"`` is refused, not read letter by
-        letter), a ``replay_fraction`` outside [0, 1], a ``seed`` that is not
-        an int >= 0, ``replay_inputs`` of other tensors than ``inputs``, or
-        labels that are not one class index per sample of their inputs; and
+        For a ``model`` that is not a torch module, ``parts`` that is not a
+        non-empty sequence of the model's child module names (a bare
+        ``"pose"`` is refused, not read letter by letter), a
+        ``replay_fraction`` outside [0, 1], a ``seed`` that is not an int
+        >= 0, ``replay_inputs`` of other tensors than ``inputs``, or labels
+        that are not one class index per sample of their inputs; and
         whatever :func:`train` refuses. Each is checked before the model is
         touched.
+    NonFiniteError
+        For a NaN or infinite ``replay_fraction``.
     """
-    replay_fraction = _in_range(replay_fraction, "replay_fraction", 0.0, 1.0, "fine_tune")
-    children = dict(model.named_children())
-    if isinstance(parts, str) or not isinstance(parts, (tuple, list)) or not parts:
+    if not isinstance(model, nn.Module):
         raise ParameterError(
-            f"The 'parts' of fine_tune must be a non-empty tuple of the model's part names, "
-            f"such as ('pose',); got {parts!r}.",
+            f"The 'model' of fine_tune must be a torch module (a POVNet); got "
+            f"{type(model).__name__}.",
+            model,
+        )
+    replay_fraction = check_in_range(
+        replay_fraction, "replay_fraction", 0.0, 1.0, where="fine_tune"
+    )
+    if isinstance(parts, (str, bytes)):
+        raise ParameterError(
+            f"The 'parts' of fine_tune must be a sequence of part names, such as ('pose',); "
+            f"got {type(parts).__name__} {parts!r}.",
             parts,
         )
-    unknown = [part for part in parts if not isinstance(part, str) or part not in children]
-    if unknown:
-        raise ParameterError(
-            f"The model has no part {unknown[0]!r}; its parts are {sorted(children)}.", unknown[0]
-        )
+    parts = tuple(check_sequence(parts, "parts"))
+    if not parts:
+        raise ParameterError("The 'parts' of fine_tune name no part of the model.", parts)
+    children = dict(model.named_children())
+    for part in parts:
+        if not isinstance(part, str):
+            raise ParameterError(
+                f"The 'parts' of fine_tune must be part names (str); got {type(part).__name__}.",
+                part,
+            )
+        if part not in children:
+            raise ParameterError(
+                f"The model has no part {part!r}; its parts are {sorted(children)}.", part
+            )
     seed = check_positive_int(seed, "seed", minimum=0)
     labels, replay_labels = (
         _labels_for(given, samples, name)

@@ -264,26 +264,29 @@ def test_detections_as_an_array_are_refused_by_name() -> None:
     ("arguments", "error", "says"),
     [
         # was: handed to YOLO, which downloads weights it does not find
-        ({"model": "yolov8n.pt"}, ParameterError, r"weights 'yolov8n.pt' are not a file on disk"),
-        ({"model": "", "confidence": 0.5}, ParameterError, "'model' parameter must be a file path"),
+        (lambda tmp: {"model": tmp / "missing.pt"}, ParameterError, r"missing.pt' is not on disk"),
+        (lambda tmp: {"model": ""}, ParameterError, "'model' parameter must be a file path"),
         # was: taken, and every detection (or none) kept
-        ({"model": object(), "confidence": 1.5}, ParameterError, r"in \[0, 1\]; got 1.5"),
-        ({"model": object(), "confidence": float("nan")}, NonFiniteError, "confidence"),
+        (lambda tmp: {"model": object(), "confidence": 1.5}, ParameterError, r"got 1.5"),
+        (lambda tmp: {"model": object(), "confidence": np.nan}, NonFiniteError, "confidence"),
     ],
 )
-def test_the_yolo_detector_refuses_missing_weights_before_importing(arguments, error, says) -> None:
+def test_the_yolo_detector_refuses_what_it_cannot_use_before_importing(
+    tmp_path, arguments, error, says
+) -> None:
     # checked before ultralytics is imported, so this runs without it
     with pytest.raises(error, match=says):
-        am.detect.UltralyticsDetector(**arguments)
+        am.detect.UltralyticsDetector(**arguments(tmp_path))
 
 
-def test_the_yolo_detector_names_weights_on_disk_to_ultralytics(tmp_path) -> None:
-    weights = tmp_path / "weights.pt"
-    weights.write_bytes(b"")
+@pytest.mark.parametrize("export", ["weights.pt", "weights_openvino_model"])
+def test_the_yolo_detector_hands_a_model_on_disk_to_ultralytics(tmp_path, export) -> None:
+    path = tmp_path / export
+    path.mkdir() if "." not in export else path.write_bytes(b"")
     try:
         import ultralytics  # noqa: F401
     except ImportError:
         with pytest.raises(ImportError, match="needs the 'ultralytics' package"):
-            am.detect.UltralyticsDetector(weights)
+            am.detect.UltralyticsDetector(path)
     else:
         pytest.skip("ultralytics is installed; its own loader reads the file")

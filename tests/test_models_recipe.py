@@ -335,23 +335,24 @@ def test_fine_tune_refuses_replay_inputs_of_other_tensors() -> None:
     ("settings", "error", "message"),
     [
         # was: "pose" read letter by letter, refused as "no part 'p'"
-        (
-            {"parts": "pose"},
-            ParameterError,
-            r"parts' of fine_tune must be a non-empty tuple.*'pose'",
-        ),
-        ({"parts": ()}, ParameterError, r"non-empty tuple.*got \(\)"),
+        ({"parts": "pose"}, ParameterError, r"parts' of fine_tune must be a sequence.*str 'pose'"),
+        ({"parts": ()}, ParameterError, r"'parts' of fine_tune name no part"),
         # was: an attribute that is no module, a raw AttributeError
         ({"parts": ("training",)}, ParameterError, r"no part 'training'; its parts are \["),
-        ({"parts": (["pose"],)}, ParameterError, r"no part \['pose'\]"),
-        ({"replay_fraction": float("nan")}, NonFiniteError, "replay_fraction"),
+        ({"parts": (["pose"],)}, ParameterError, r"must be part names \(str\); got list"),
         ({"replay_fraction": "0.2"}, ParameterError, "replay_fraction"),
+        # was: a ParameterError, as for a fraction out of range
+        ({"replay_fraction": float("nan")}, NonFiniteError, "replay_fraction"),
         # was: a raw ValueError from numpy's generator
         ({"seed": -1}, ParameterError, r"'seed' parameter must be an int >= 0"),
-        # was: replay labels shorter than their inputs, a raw IndexError
+        # was: replay labels shorter than their inputs, a raw IndexError; longer,
+        # taken, and the replay drew labels of other samples
         ({"replay_labels": np.arange(3)}, ShapeError, r"'replay_labels' hold 3 labels for 12"),
+        ({"replay_labels": np.arange(20) % 3}, ShapeError, r"'replay_labels' hold 20 labels"),
         ({"labels": np.arange(5) % 3}, ShapeError, r"'labels' hold 5 labels for 12 samples"),
         ({"replay_labels": np.full(12, 0.5)}, ShapeError, r"'replay_labels' must be class indices"),
+        # was: a ParameterError only because the object had no part 'pose'
+        ({"model": None}, ParameterError, r"'model' of fine_tune must be a torch module.*NoneType"),
     ],
 )
 def test_fine_tune_refuses_bad_settings_before_touching_the_model(settings, error, message) -> None:
@@ -359,6 +360,7 @@ def test_fine_tune_refuses_bad_settings_before_touching_the_model(settings, erro
     model = tiny_pose()
     before = [parameter.detach().clone() for parameter in model.parameters()]
     arguments = {
+        "model": model,
         "labels": labels,
         "replay_inputs": inputs,
         "replay_labels": labels,
@@ -366,11 +368,13 @@ def test_fine_tune_refuses_bad_settings_before_touching_the_model(settings, erro
         "progress": False,
     } | settings
     with pytest.raises(error, match=message):
-        am.fine_tune(model, inputs, **arguments)
+        am.fine_tune(inputs=inputs, **arguments)
     assert all(torch.equal(a, b) for a, b in zip(before, model.parameters(), strict=True))
 
 
-def test_fine_tune_trains_only_the_parts_named_in_a_list() -> None:
+@pytest.mark.parametrize("parts", [["fusion"], np.array(["fusion"]), {"fusion": 1}.keys()])
+def test_fine_tune_trains_only_the_parts_named_in_any_sequence(parts) -> None:
+    # passes before the checks of parts too: a guard against refusing a sequence of names
     inputs, labels = generated(12)
     model = tiny_pose()
     before = {name: part.state_dict() for name, part in model.named_children()}
@@ -381,7 +385,7 @@ def test_fine_tune_trains_only_the_parts_named_in_a_list() -> None:
         labels,
         replay_inputs=inputs,
         replay_labels=labels,
-        parts=["fusion"],
+        parts=parts,
         epochs=1,
         progress=False,
     )
@@ -395,12 +399,11 @@ def test_fine_tune_trains_only_the_parts_named_in_a_list() -> None:
 @pytest.mark.parametrize(
     ("members", "message"),
     [
-        ([], r"at least one member.*got \[\]"),
-        # was: a generator's truth passed, then a raw TypeError
-        ((m for m in ()), "at least one member, in a list or tuple"),
+        ([], "at least one member"),
         # was: a raw AttributeError on .config
-        (["pose"], "member 0 must be a POVNet; got str"),
-        (lambda: [tiny_pose(), torch.nn.Linear(2, 2)], "member 1 must be a POVNet; got Linear"),
+        (["pose"], "member 0 must be a POVNet or an Ensemble; got str"),
+        (lambda: [tiny_pose(), torch.nn.Linear(2, 2)], "member 1 must be a POVNet .* got Linear"),
+        (3, "'members' parameter must be a sequence"),
         # was: taken, and member 1 ran on frames of member 0's size, not its own
         (
             lambda: [
@@ -414,3 +417,17 @@ def test_fine_tune_trains_only_the_parts_named_in_a_list() -> None:
 def test_an_ensemble_refuses_members_it_cannot_run_as_one_model(members, message) -> None:
     with pytest.raises(ParameterError, match=message):
         am.Ensemble(members() if callable(members) else members)
+
+
+def test_an_ensemble_takes_any_sequence_of_members_and_ensembles() -> None:
+    # but for the generator these ran before the member checks: a guard against
+    # refusing what ran
+    first = am.Ensemble([tiny_pose(), tiny_pose()])
+    assert len(am.Ensemble(first.members).members) == 2  # an nn.ModuleList
+    # was: a raw TypeError (a generator has no [0])
+    assert len(am.Ensemble(m for m in first.members).members) == 2
+    nested = am.Ensemble([first, tiny_pose()])
+    windows, _ = generated_windows(2)
+    assert am.POVNetEncoder(nested).encode(windows[0]).shape == (48,)
+    # without video, members may differ in the frame size they never use
+    assert am.Ensemble([tiny_pose(), tiny_pose(video_size=64)]).config.video_size == 256

@@ -342,25 +342,40 @@ def _etri_file(root, lines):
     return path
 
 
-def _etri_row(frame, value="0.5", per_joint=3):
-    return f"{frame},0," + ",".join([value] + ["0.1"] * (25 * per_joint - 1))
+def _etri_row(frame, value="0.5", per_joint=3, body=0, rest="0.1"):
+    """One body's row: joint 0's x is ``value``; the other x, y, z 0.1, further values ``rest``."""
+    joints = [[value if j == 0 and c == 0 else "0.1" for c in range(3)] for j in range(25)]
+    return f"{frame},{body}," + ",".join(",".join(xyz + [rest] * (per_joint - 3)) for xyz in joints)
 
 
 @pytest.mark.parametrize(
-    ("lines", "says"),
+    ("lines", "error", "says"),
     [
         # was: raw ValueErrors from float() or numpy's reshape, naming no file
-        ([_etri_row(0), _etri_row(1, "abc")], r"holds 'abc' on line 3, which is not a finite"),
-        ([_etri_row(0), _etri_row(1, "nan")], r"holds 'nan' on line 3"),
-        ([_etri_row(0), _etri_row(1, "inf")], r"holds 'inf' on line 3"),
-        ([_etri_row(0), _etri_row(1)[:-4]], r"has 76 values on line 3.*first row \(77\)"),
-        ([_etri_row(0, per_joint=2), _etri_row(1, per_joint=2)], r"has 52 values on line 2"),
-        (["0,0,1,2,3", "1,0,1,2,3"], r"has 5 values on line 2"),
+        (
+            [_etri_row(0), _etri_row(1, "abc")],
+            ParameterError,
+            r"holds 'abc' on line 3, where a joint coordinate must be a number",
+        ),
+        (
+            [_etri_row(0), _etri_row(1)[:-4]],
+            ShapeError,
+            r"has 76 values on line 3, where the first frame's row \(line 2\) has 77",
+        ),
+        (
+            [f"{f},0," + ",".join(["0.1"] * 50) for f in range(2)],  # x, y of 25 joints
+            ShapeError,
+            r"has 52 values on line 2; a frame's row must be .* \(77 values or more\)",
+        ),
+        (["0,0,1,2,3", "1,0,1,2,3"], ShapeError, r"has 5 values on line 2"),
+        # was: a NonFiniteError from the conversion, naming no file
+        ([_etri_row(0), _etri_row(1, "nan")], NonFiniteError, r"holds 'nan' on line 3"),
+        ([_etri_row(0), _etri_row(1, "-Infinity")], NonFiniteError, r"'-Infinity' on line 3"),
     ],
 )
-def test_load_etri_names_the_file_and_line_it_cannot_take(tmp_path, lines, says) -> None:
+def test_load_etri_names_the_file_and_line_it_cannot_take(tmp_path, lines, error, says) -> None:
     path = _etri_file(tmp_path, lines)
-    with pytest.raises(ParameterError, match=re.escape(str(path)) + ".*" + says):
+    with pytest.raises(error, match=re.escape(str(path)) + ".*" + says):
         am.load_etri(tmp_path)
 
 
@@ -370,10 +385,32 @@ def test_load_etri_names_a_file_that_is_not_text(tmp_path) -> None:
         am.load_etri(tmp_path)
 
 
-def test_load_etri_takes_a_clean_file_and_leaves_out_one_frame_clips(tmp_path) -> None:
-    _etri_file(tmp_path, [_etri_row(frame) for frame in range(5)])
+@pytest.mark.parametrize(
+    "lines",
+    [
+        [_etri_row(frame) for frame in range(5)],
+        # values it does not read are not checked: Kinect's mapper writes -Infinity
+        # into the colour and depth columns of a joint it cannot map
+        [_etri_row(frame, per_joint=5, rest="-Infinity") for frame in range(5)],
+        # other bodies are dropped, whatever they hold
+        [row for f in range(5) for row in (_etri_row(f), _etri_row(f, "nan", body=1)[:-9])],
+        # a trailing comma on every row: the values past 25 joints are not read
+        # (was: a raw ValueError from float(""))
+        [_etri_row(frame) + "," for frame in range(5)],
+        # Windows line ends
+        [_etri_row(frame) + "\r" for frame in range(5)],
+    ],
+    ids=["plain", "unmapped-colour", "second-body", "trailing-comma", "crlf"],
+)
+def test_load_etri_takes_what_a_kinect_export_holds(tmp_path, lines) -> None:
+    # but for the trailing comma these loaded before the file checks: a guard against
+    # checks stricter than the reading
+    _etri_file(tmp_path, lines)
     data = am.load_etri(tmp_path)
     assert data.joints.shape == (1, 16, 19, 3) and np.isfinite(data.joints).all()
+
+
+def test_load_etri_leaves_out_one_frame_clips(tmp_path) -> None:
     _etri_file(tmp_path, [_etri_row(0)])
     with pytest.raises(ParameterError, match="No readable ETRI-Activity3D clip"):
         am.load_etri(tmp_path)

@@ -12,7 +12,13 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from adlstate import NonFiniteError, ParameterError, ShapeError
-from adlstate.validation import VALUE_MAX, as_float_array, as_stored, check_positive_number
+from adlstate.validation import (
+    VALUE_MAX,
+    as_float_array,
+    as_stored,
+    check_in_range,
+    check_positive_number,
+)
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
@@ -545,3 +551,32 @@ def test_check_positive_number_takes_numbers_above_zero_as_floats() -> None:
     for value in (1, 1e-300, np.float32(2.5), np.int64(3), VALUE_MAX * 10):
         number = check_positive_number(value, "x")
         assert type(number) is float and number == float(value)
+
+
+@pytest.mark.parametrize(
+    ("value", "bounds", "error", "says"),
+    [
+        (1.0, {"high_open": True}, ParameterError, "parameter of f must be a float in [0, 1)"),
+        (0.0, {"low_open": True}, ParameterError, "parameter of f must be a float in (0, 1]"),
+        (-0.5, {}, ParameterError, "parameter of f must be a float in [0, 1]; got -0.5."),
+        (math.nan, {}, NonFiniteError, "must be finite; got nan"),
+        ("0.5", {}, ParameterError, "must be a real number; got '0.5'"),
+        (-1, {"high": math.inf}, ParameterError, "must be a float >= 0; got -1."),
+        (0, {"high": math.inf, "low_open": True}, ParameterError, "must be a float > 0; got 0."),
+    ],
+)
+def test_check_in_range_refuses_by_name_and_range(value, bounds, error, says) -> None:
+    high = bounds.pop("high", 1.0)
+    with pytest.raises(error) as caught:
+        check_in_range(value, "x", 0.0, high, where="f", **bounds)
+    assert says in str(caught.value) and "'x'" in str(caught.value)
+
+
+@given(st.floats(0.0, 1.0), st.booleans(), st.booleans())
+def test_check_in_range_takes_every_number_inside_its_range(value, low_open, high_open) -> None:
+    inside = (value > 0 if low_open else True) and (value < 1 if high_open else True)
+    if inside:
+        assert check_in_range(value, "x", 0.0, 1.0, low_open=low_open, high_open=high_open) == value
+    else:
+        with pytest.raises(ParameterError, match="'x' parameter must be a float in"):
+            check_in_range(value, "x", 0.0, 1.0, low_open=low_open, high_open=high_open)
