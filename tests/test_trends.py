@@ -530,6 +530,32 @@ def test_a_stored_state_that_is_no_code_is_named_by_the_aggregate(
     engine.dispose()
 
 
+def test_a_stored_state_that_is_no_code_in_the_drift_baseline_is_named(
+    make_tracker, durable_url
+) -> None:
+    # was: drift reads the performed states alone, so a tampered row in its
+    # baseline but outside the period was left out of the baseline unsaid
+    import sqlalchemy as sa
+
+    world = World(dim=16, n_adls=4, seed=5)
+    tracker = make_tracker(durable_url, world=world)
+    e, m = world.performances("adl_00", 8)
+    day = 86400.0
+    stamps = [START.timestamp() + i * day for i in range(8)]
+    made = tracker.observe_many("ann", e, m, timestamps=stamps)
+    baseline = (START, START + timedelta(days=4))
+    period = {"adl": made[1].label, "start": START + timedelta(days=4), "by": "day"}
+    engine = sa.create_engine(durable_url if "://" in durable_url else f"sqlite:///{durable_url}")
+    with engine.begin() as connection:
+        connection.exec_driver_sql(f"UPDATE observations SET state = 99 WHERE id = {made[1].id}")
+    with pytest.raises(CorruptDataError, match=f"'state' of row {made[1].id} is int 99"):
+        trends.trend(tracker.store, "ann", baseline=baseline, percentiles=False, **period)
+    # the period alone, without drift, holds no such row
+    alone = trends.trend(tracker.store, "ann", drift=False, percentiles=False, **period)
+    assert alone.values("count").sum() == 4
+    engine.dispose()
+
+
 def test_a_trend_reads_one_snapshot_while_others_write(make_tracker, durable_url) -> None:
     # was: on PostgreSQL (READ COMMITTED) each of a trend's statements saw the
     # rows committed before it, so its period, counts and percentiles could

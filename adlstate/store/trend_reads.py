@@ -247,10 +247,13 @@ class TrendReads:
             self._refuse_unknown_state(scope, windows)
         return found
 
-    def _refuse_unknown_state(self, scope: Scope, windows: Windows) -> NoReturn:
-        """Raise CorruptDataError naming the first row in scope and period (by
-        id) whose state is none of the codes; run only once the aggregate has
-        counted one."""
+    def refuse_unknown_states(self, scope: Scope, windows: Windows) -> None:
+        """Raise CorruptDataError naming the first row in scope and in
+        ``windows``' span (by id) whose state is none of the codes.
+
+        :meth:`aggregates` finds such rows of its period at no cost; a read
+        over another span (drift's, which holds the baseline) asks here.
+        """
         n = self._shape(scope)
 
         def build() -> Any:
@@ -268,6 +271,11 @@ class TrendReads:
         if rows:
             row_id, state = rows[0]
             check_values([state], "state", (int,), within=STORED_RANGES["state"], ids=[row_id])
+
+    def _refuse_unknown_state(self, scope: Scope, windows: Windows) -> NoReturn:
+        """:meth:`refuse_unknown_states`, run once the aggregate has counted a row
+        of no known state."""
+        self.refuse_unknown_states(scope, windows)
         # not reached: the two statements read one snapshot, which holds the row
         raise CorruptDataError(
             "A stored 'state' in scope was none of the codes "

@@ -200,6 +200,9 @@ def _drift(
         windows.first_month,
     )
     index, stamps, matrix = reads.blobs_by_window(scope, span, "embedding", _PERFORMED)
+    # the read takes the performed states alone: a tampered state in the
+    # baseline, outside the period the aggregate checks, would be dropped unsaid
+    reads.refuse_unknown_states(scope, span)
     drift = np.full(n, np.nan)
     in_reference = (stamps >= low) & (stamps < high)
     if index.shape[0] == 0 or np.count_nonzero(in_reference) < 2:
