@@ -3,7 +3,7 @@
 Run: python benchmarks/bench_citi_openset.py [--pairs 21] [--pair-seed 13]
      [--encoder features|features-no-relations|features-no-trend|features-raw|povnet|...]
      [--rule r|nearest|mahalanobis|subspace]
-     [--in-sample] [--ungrouped] [--still-as-adl] [--repair]
+     [--in-sample] [--ungrouped] [--still-as-adl] [--repair] [--seed-only]
      (about 1 minute on 2 cores for the features)
 
 Subjects 1-6 seed the tracker, subjects 7-10 are its users. "Sit still"
@@ -126,7 +126,10 @@ PARTS = (
     "halves",
     "thirds",
     "thirds-spread",
+    "profile",
 )
+#: The share of a window at which ``profile`` takes each hand relation's level.
+PROFILE_QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
 #: The joint angles of ``clip_features``' angles: (end, vertex, end) by name.
 ANGLES = (
     ("left_shoulder", "left_elbow", "left_wrist"),
@@ -246,7 +249,46 @@ def clip_features(clips: am.SkeletonSet, parts: tuple[str, ...] = ("trend",)) ->
         lean = trunk[..., 2] / (np.linalg.norm(trunk, axis=2) + 1e-9)
         angles = np.arccos(np.clip(np.concatenate([cosine, lean[..., None]], axis=2), -1, 1))
         blocks += _over_time(angles)
+    if "profile" in parts:
+        blocks += _hand_profile(joints)
     return np.concatenate(blocks, axis=1)
+
+
+def _hand_profile(joints: np.ndarray) -> list[np.ndarray]:
+    """``clip_features``' ``profile`` of prepared joints (N, T, 19, 3): how the
+    window's time is spent, where the other parts summarise where the body is.
+
+    Of 13 hand relations (per hand, its distance to the head, collar and
+    waist and its offset x, y, z from the collar; the hands' distance): the
+    quantiles over the window (how long each spends below each level, the
+    same for any monotone warp of time) and the swings (the path over the
+    range plus 1e-3: about 2 per back and forth). Of each hand's speed (body
+    units per window): its quantiles, and its peak over its mean plus 1e-3.
+    """
+    name = skeleton.JOINT_NAMES.index
+    count, frames = joints.shape[:2]
+    hands = joints[:, :, [name("left_hand"), name("right_hand")]]
+    against = joints[:, :, [name("head"), name("collar"), name("waist")]]
+    relations = np.concatenate(
+        [
+            np.linalg.norm(hands[:, :, :, None] - against[:, :, None], axis=4).reshape(
+                count, frames, 6
+            ),
+            (hands - joints[:, :, None, name("collar")]).reshape(count, frames, 6),
+            np.linalg.norm(hands[:, :, 0] - hands[:, :, 1], axis=2)[:, :, None],
+        ],
+        axis=2,
+    )
+    swings = np.abs(np.diff(relations, axis=1)).sum(axis=1) / (
+        relations.max(axis=1) - relations.min(axis=1) + 1e-3
+    )
+    speed = np.linalg.norm(np.diff(hands, axis=1), axis=3) * (frames - 1)
+    return [
+        np.moveaxis(np.quantile(relations, PROFILE_QUANTILES, axis=1), 0, 1).reshape(count, -1),
+        swings,
+        np.moveaxis(np.quantile(speed, PROFILE_QUANTILES, axis=1), 0, 1).reshape(count, -1),
+        speed.max(axis=1) / (speed.mean(axis=1) + 1e-3),
+    ]
 
 
 def broken_stick(values: np.ndarray) -> int:
@@ -417,6 +459,12 @@ ENCODERS: dict[str, Callable[[am.SkeletonSet], Embedder]] = {
     "features-shrink-0.5": lambda seed: features_encoder(
         seed, parts=("trend", "relations"), shrinkage=0.5
     ),
+    "features-profile": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "profile")
+    ),
+    "features-profile-robust": lambda seed: features_encoder(
+        seed, parts=("trend", "relations", "profile"), scale="robust"
+    ),
     "features-all": lambda seed: features_encoder(seed, parts=PARTS[:4]),
     "features-all-residual": lambda seed: features_encoder(seed, parts=PARTS[:4], residual=True),
     "povnet": povnet_encoder,
@@ -470,8 +518,13 @@ def one_pair(
     cross_fit: bool,
     rule: Nonconformity | None = None,
     still: tuple[int, ...] = (),
+    seed_only: bool = False,
 ):
-    train, test = am.cross_subject_split(data, range(1, 7))
+    if seed_only:  # the seed's subjects alone: 1-4 seed (and cross-fit), 5-6 are the users
+        data = data.subset(data.subjects <= 6)
+        train, test = am.cross_subject_split(data, range(1, 5))
+    else:
+        train, test = am.cross_subject_split(data, range(1, 7))
     seed = train.subset(~np.isin(train.labels, [*held, *still]))
     embed = make(seed)
     tracker = Tracker(":memory:", alpha_unseen=alpha, alpha_atypical=alpha, rule=rule)
@@ -530,6 +583,11 @@ def main() -> None:
     parser.add_argument("--encoder", choices=sorted(ENCODERS), default="features")
     parser.add_argument("--alpha", type=float, default=0.05)
     parser.add_argument(
+        "--seed-only",
+        action="store_true",
+        help="subjects 1-6 alone: 1-4 seed (and cross-fit), 5-6 are the users (7-10 left out)",
+    )
+    parser.add_argument(
         "--pair-seed",
         type=int,
         default=13,
@@ -578,7 +636,8 @@ def main() -> None:
     pairs = [all_pairs[i] for i in sorted(chosen)]
     print(
         f"CITI open set, encoder {options.encoder!r}, rule {options.rule!r}: seed subjects "
-        f"1-6, users 7-10 enrolling one trial per known activity, {len(pairs)} held-out "
+        + ("1-4, users 5-6" if options.seed_only else "1-6, users 7-10")
+        + f" enrolling one trial per known activity, {len(pairs)} held-out "
         f"pairs of {len(moving)} activities (pair seed {options.pair_seed}), alpha {options.alpha}"
         + ("" if still else "; sit still and stand still count as ADLs")
         + ("; every clip repaired (skeleton.repair)" if options.repair else "")
@@ -595,6 +654,7 @@ def main() -> None:
             not options.in_sample and options.encoder != "povnet",
             RULES[options.rule],
             still,
+            options.seed_only,
         )
         results.append(value)
         names = " + ".join(data.label_names[i] for i in held)
