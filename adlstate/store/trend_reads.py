@@ -248,11 +248,11 @@ class TrendReads:
         return found
 
     def refuse_unknown_states(self, scope: Scope, windows: Windows) -> None:
-        """Raise CorruptDataError naming the first row in scope and in
-        ``windows``' span (by id) whose state is none of the codes.
+        """Raise CorruptDataError naming the oldest row in scope and in
+        ``windows``' span whose state is none of the codes.
 
         :meth:`aggregates` finds such rows of its period at no cost; a read
-        over another span (drift's, which holds the baseline) asks here.
+        over another span (drift's baseline outside the period) asks here.
         """
         n = self._shape(scope)
 
@@ -260,10 +260,12 @@ class TrendReads:
             state = observations.c.state
             # literal codes: the statement is compiled once, without expanding binds
             codes = state.not_in([sa.literal_column(str(c)) for c in STATE_CODES.values()])
+            # by time, not id: PostgreSQL walked the whole table by its primary
+            # key, in search of the one row a clean store does not have
             return (
                 sa.select(observations.c.id, state)
                 .where(*_where(scope, n[0] or 0), sa.or_(codes, state.is_(None)))
-                .order_by(observations.c.id)
+                .order_by(observations.c.ts, observations.c.id)
                 .limit(1)
             )
 

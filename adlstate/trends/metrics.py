@@ -12,7 +12,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -191,18 +191,13 @@ def _drift(
     """Each window's centroid distance from the baseline's, in baseline D_k units."""
     low, high = base[0].timestamp(), base[1].timestamp()
     # one read covers the period and the baseline, wherever the baseline lies
-    span = Windows(
-        min(windows.low, low),
-        max(windows.high, high),
-        windows.origin,
-        windows.width,
-        windows.first_year,
-        windows.first_month,
-    )
+    span = replace(windows, low=min(windows.low, low), high=max(windows.high, high))
     index, stamps, matrix = reads.blobs_by_window(scope, span, "embedding", _PERFORMED)
     # the read takes the performed states alone: a tampered state in the
     # baseline, outside the period the aggregate checks, would be dropped unsaid
-    reads.refuse_unknown_states(scope, span)
+    for before, after in ((span.low, windows.low), (windows.high, span.high)):
+        if before < after:
+            reads.refuse_unknown_states(scope, replace(span, low=before, high=after))
     drift = np.full(n, np.nan)
     in_reference = (stamps >= low) & (stamps < high)
     if index.shape[0] == 0 or np.count_nonzero(in_reference) < 2:
