@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 import unicodedata
 from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
@@ -531,11 +532,17 @@ def check_path(value: Any, name: str) -> str:
 
 def check_sequence(value: Any, name: str) -> list[Any]:
     """``value`` as a list, refusing a str or bytes (which would be taken char by
-    char), a mapping, or anything that is not iterable."""
-    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
+    char), a mapping, a 0-d array (iterable by type, not in fact), or anything
+    that is not iterable. The message shows the value's repr cut short: a
+    model's runs to pages."""
+    if (
+        isinstance(value, (str, bytes, Mapping))
+        or not isinstance(value, Iterable)
+        or (isinstance(value, np.ndarray) and value.ndim == 0)
+    ):
         raise ParameterError(
-            f"The {name!r} parameter must be a sequence (one entry per row); got "
-            f"{type(value).__name__} {value!r} instead.",
+            f"The {name!r} parameter must be a sequence (one entry per item); got "
+            f"{type(value).__name__} {reprlib.repr(value)} instead.",
             value,
         )
     return list(value)

@@ -139,7 +139,7 @@ def _etri_joints(path: Path) -> NDArray[np.float64]:
     Kinect's mapper writes -Infinity into the colour and depth columns of
     joints it cannot map, and other bodies are dropped.
     """
-    first_body: dict[str, list[str]] = {}
+    first_body: dict[str, list[float]] = {}
     width = first_line = 0
     try:
         with open(path, newline="", encoding="utf-8") as handle:
@@ -165,10 +165,11 @@ def _etri_joints(path: Path) -> NDArray[np.float64]:
                         len(row),
                     )
                 per_joint = (width - 2) // 25
-                first_body[row[0]] = [
-                    row[2 + joint * per_joint + axis] for joint in range(25) for axis in range(3)
-                ]
-                _check_etri_numbers(first_body[row[0]], path, rows.line_num)
+                first_body[row[0]] = _etri_numbers(
+                    [row[2 + joint * per_joint + axis] for joint in range(25) for axis in range(3)],
+                    path,
+                    rows.line_num,
+                )
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ParameterError(
             f"The ETRI file {str(path)!r} cannot be read as CSV text: {exc}.", str(path)
@@ -176,8 +177,10 @@ def _etri_joints(path: Path) -> NDArray[np.float64]:
     return np.array(list(first_body.values()), dtype=np.float64).reshape(-1, 25, 3)
 
 
-def _check_etri_numbers(texts: list[str], path: Path, line: int) -> None:
-    """Refuse a joint coordinate on ``line`` of ``path`` that is not a finite number."""
+def _etri_numbers(texts: list[str], path: Path, line: int) -> list[float]:
+    """The joint coordinates ``texts`` on ``line`` of ``path`` as numbers, or an
+    error naming the first that is not a finite number."""
+    numbers = []
     for text in texts:
         try:
             value = float(text)
@@ -193,6 +196,8 @@ def _check_etri_numbers(texts: list[str], path: Path, line: int) -> None:
                 f"coordinate must be finite.",
                 str(path),
             )
+        numbers.append(value)
+    return numbers
 
 
 _ETRI_NAME = re.compile(r"A(\d{3})_P(\d{3})_G\d{3}_C\d{3}", re.IGNORECASE)

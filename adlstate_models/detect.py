@@ -115,8 +115,9 @@ class UltralyticsDetector:
     ParameterError
         For a path that is not on disk or a confidence outside [0, 1].
     NonFiniteError
-        For a NaN or infinite confidence (both checked before ultralytics is
-        imported).
+        For a NaN or infinite confidence.
+
+    Each is checked before ultralytics is imported.
     ImportError
         Without ultralytics.
     """

@@ -52,13 +52,21 @@ class Ensemble(nn.Module):
     is neither a :class:`~adlstate_models.povnet.POVNet` nor an Ensemble
     (naming its index and type), or members that disagree on their inputs
     (frames, joints, video and its frame size where there is video, objects
-    where they are used, centring) or classes.
+    where they are used, centring) or classes. A member that is an Ensemble
+    counts as one: in ``Ensemble([Ensemble([a, b]), c])`` the class
+    probabilities of ``c`` weigh 1/2, those of ``a`` and ``b`` 1/4 each.
     """
 
     name = "ensemble"
 
     def __init__(self, members: Sequence[POVNet | Ensemble]) -> None:
         super().__init__()
+        if isinstance(members, (POVNet, Ensemble)):
+            raise ParameterError(
+                f"An Ensemble takes a sequence of members; got one {type(members).__name__} "
+                f"(pass [model] for an ensemble of one).",
+                type(members).__name__,
+            )
         members = check_sequence(members, "members")
         if not members:
             raise ParameterError("An Ensemble needs at least one member.", 0)

@@ -404,6 +404,8 @@ def test_fine_tune_trains_only_the_parts_named_in_any_sequence(parts) -> None:
         (["pose"], "member 0 must be a POVNet or an Ensemble; got str"),
         (lambda: [tiny_pose(), torch.nn.Linear(2, 2)], "member 1 must be a POVNet .* got Linear"),
         (3, "'members' parameter must be a sequence"),
+        # was: "must be a sequence", then the model's repr over dozens of lines
+        (lambda: tiny_pose(), r"takes a sequence of members; got one POVNet \(pass \[model\]"),
         # was: taken, and member 1 ran on frames of member 0's size, not its own
         (
             lambda: [

@@ -18,6 +18,7 @@ from adlstate.validation import (
     as_stored,
     check_in_range,
     check_positive_number,
+    check_sequence,
 )
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -580,3 +581,22 @@ def test_check_in_range_takes_every_number_inside_its_range(value, low_open, hig
     else:
         with pytest.raises(ParameterError, match="'x' parameter must be a float in"):
             check_in_range(value, "x", 0.0, 1.0, low_open=low_open, high_open=high_open)
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        # was: taken by type, then a raw TypeError ("iteration over a 0-d array")
+        (np.array("pose"), r"got ndarray array\('pose'"),
+        ("pose", "got str 'pose'"),
+        # the repr is cut short: a model's runs to pages
+        (
+            type("Big", (), {"__iter__": None, "__repr__": lambda self: "x" * 5000})(),
+            r"got Big x+\.\.\.x+ instead",
+        ),
+    ],
+)
+def test_check_sequence_refuses_what_cannot_be_walked_by_name(value, says) -> None:
+    with pytest.raises(ParameterError, match=says) as caught:
+        check_sequence(value, "parts")
+    assert len(str(caught.value)) < 200
