@@ -69,7 +69,12 @@ by its interquartile range / 1.349 instead of its standard deviation
 (``features-robust-halves`` with the halves too), ``features-within-scaled``
 by its pooled within-activity standard deviation; ``features-shrink-0.1``
 and ``features-shrink-0.5`` fix the within-activity covariance's
-shrinkage in place of the Ledoit-Wolf estimate.
+shrinkage in place of the Ledoit-Wolf estimate. ``features-profile`` adds
+the hands' profile over time (``clip_features``' profile: quantiles and
+swings of 13 hand relations, the hands' speed), ``features-profile-robust``
+with the robust scale too (measured, not adopted: docs/decisions.md).
+``--seed-only`` is the check on the seed's subjects alone: subjects 1-4
+seed (and are cross-fitted), 5-6 are the users, 7-10 are left out.
 ``povnet`` trains the pose-only
 POVNet+ on the seed subjects' known activities with the small-data
 schedule of ``bench_citi.py`` (one model per pair: about 4 minutes a pair
@@ -537,6 +542,7 @@ def one_pair(
     embeddings = embed(test)
     motions = np.stack([motion_embedding(w) for w in test.joints])
     known_scores, new_scores, seen, unseen, still_gated = [], [], [], [], []
+    known_states = []
     for subject in np.unique(test.subjects):
         rows = np.flatnonzero(test.subjects == subject)
         first = {}
@@ -563,6 +569,7 @@ def one_pair(
             else:
                 known_scores.append(score)
                 seen.append(o.state.value == "seen" and o.label == data.label_names[test.labels[i]])
+                known_states.append(o.state.value)
     tracker.close()
     known, new = np.asarray(known_scores), np.asarray(new_scores)
     passed_known, passed_new = known[np.isfinite(known)], new[np.isfinite(new)]
@@ -574,6 +581,8 @@ def one_pair(
         float(np.mean(~np.isfinite(known))),
         float(np.mean(~np.isfinite(new))),
         float(np.mean(still_gated)) if still_gated else np.nan,
+        float(np.mean(np.asarray(known_states) == "unseen")),
+        float(np.mean(np.asarray(known_states) == "atypical")),
     )
 
 
@@ -666,11 +675,15 @@ def main() -> None:
         )
     table = np.asarray(results)
     low, median, high = np.nanquantile(table, [0.25, 0.5, 0.75], axis=0)
-    print(f"{len(pairs)} pairs in {time.perf_counter() - start:.0f} s; median [quartiles]:")
+    mean = np.nanmean(table, axis=0)
+    print(
+        f"{len(pairs)} pairs in {time.perf_counter() - start:.0f} s; median [quartiles] "
+        "(mean over the pairs):"
+    )
 
     def line(what: str, i: int, target: str, percent: bool = True) -> None:
         f = (lambda x: f"{x:.1%}") if percent else (lambda x: f"{x:.3f}")
-        print(f"  {what:<58} {f(median[i])} [{f(low[i])}, {f(high[i])}]   {target}")
+        print(f"  {what:<58} {f(median[i])} [{f(low[i])}, {f(high[i])}] ({f(mean[i])})   {target}")
 
     line(
         "AUROC of the deciding score, held-out vs known (gated: +inf):",
@@ -691,6 +704,8 @@ def main() -> None:
     line("held-out clips gated non-ADL:", 5, "")
     if still:
         line("still clips non-ADL (the motion gate, eq. 3):", 6, "")
+    line("known clips unseen:", 7, "")
+    line("known clips atypical:", 8, "")
 
 
 if __name__ == "__main__":
