@@ -481,21 +481,11 @@ def train(
         plan["restore_best"] if restore_best is None else restore_best, "restore_best"
     )
     cosine = check_bool(plan["cosine"] if cosine is None else cosine, "cosine")
-    validation = check_in_range(
-        plan["validation"] if validation is None else validation,
-        "validation",
-        0.0,
-        1.0,
-        where="train",
-        high_open=True,
-    )
-    label_smoothing = check_in_range(
-        plan["label_smoothing"] if label_smoothing is None else label_smoothing,
-        "label_smoothing",
-        0.0,
-        1.0,
-        where="train",
-        high_open=True,
+    validation, label_smoothing = (
+        check_in_range(
+            plan[name] if given is None else given, name, 0.0, 1.0, where="train", high_open=True
+        )
+        for name, given in (("validation", validation), ("label_smoothing", label_smoothing))
     )
     if restore_best and validation == 0.0:
         raise ParameterError(
