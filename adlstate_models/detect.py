@@ -110,14 +110,14 @@ class UltralyticsDetector:
     confidence:
         The least confidence of a detection kept, in [0, 1].
 
+    Both are checked before ultralytics is imported.
+
     Raises
     ------
     ParameterError
         For a path that is not on disk or a confidence outside [0, 1].
     NonFiniteError
         For a NaN or infinite confidence.
-
-    Each is checked before ultralytics is imported.
     ImportError
         Without ultralytics.
     """

@@ -699,7 +699,7 @@ def fine_tune(
     mixed = {key: torch.cat([inputs[key], replay_inputs[key][chosen]]) for key in inputs}
     mixed_labels = np.concatenate([labels, replay_labels[chosen.numpy()]])
     trainable = [p for part in parts for p in children[part].parameters()]
-    frozen = [module for name, module in model.named_children() if name not in parts]
+    frozen = [module for name, module in children.items() if name not in parts]
     return train(
         model, mixed, mixed_labels, seed=seed, parameters=trainable, frozen=frozen, **options
     )
