@@ -68,7 +68,8 @@ def _citi_folder() -> Path:
 def _citi() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All 482 CITI clips as stored (482, 100, 19, 3), their actions and subjects
     (482,); or a skip naming the folder."""
-    data, labels = _citi_folder() / "citi_data", CITI_DIR / "citi_labels"
+    folder = _citi_folder()
+    data, labels = folder / "citi_data", folder / "citi_labels"
     actions = np.load(labels / "action_labels.npy").ravel().astype(int)
     subjects = np.load(labels / "subject_labels.npy").ravel().astype(int)
     positions = np.stack(

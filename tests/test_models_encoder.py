@@ -283,10 +283,10 @@ def test_the_yolo_detector_refuses_what_it_cannot_use_before_importing(
 def test_the_yolo_detector_hands_a_model_on_disk_to_ultralytics(tmp_path, export) -> None:
     path = tmp_path / export
     path.mkdir() if "." not in export else path.write_bytes(b"")
-    try:
-        import ultralytics  # noqa: F401
-    except ImportError:
-        with pytest.raises(ImportError, match="needs the 'ultralytics' package"):
-            am.detect.UltralyticsDetector(path)
-    else:
-        pytest.skip("ultralytics is installed; its own loader reads the file")
+    # past the checks, the path goes on: without ultralytics its import fails;
+    # with it, its own loader reads (and refuses) the empty export
+    with pytest.raises(Exception) as caught:
+        am.detect.UltralyticsDetector(path)
+    assert not isinstance(caught.value, ParameterError), caught.value
+    if isinstance(caught.value, ImportError):
+        assert "needs the 'ultralytics' package" in str(caught.value)

@@ -377,8 +377,10 @@ def test_fine_tune_trains_only_the_parts_named_in_any_sequence(parts) -> None:
     # passes before the checks of parts too: a guard against refusing a sequence of names
     inputs, labels = generated(12)
     model = tiny_pose()
-    before = {name: part.state_dict() for name, part in model.named_children()}
-    before = {name: {k: v.clone() for k, v in state.items()} for name, state in before.items()}
+    before = {
+        name: {key: value.clone() for key, value in part.state_dict().items()}
+        for name, part in model.named_children()
+    }
     am.fine_tune(
         model,
         inputs,
